@@ -1,0 +1,153 @@
+"""The command law, eqs. (16)-(24): from the force field to thrust, bank and flight-path commands.
+
+Given the desired velocity U (NED, from eq. 16) and the vehicle estimate:
+
+* gamma_c = atan2(-U_down, |U_horizontal|)                       eq. (17), climb positive
+* psi_c = atan2(U_east, U_north); the error psi_c - psi wrapped    eq. (18)
+* v_c = U . x_b, x_b the body x axis of eq. (20)'s first row       eqs. (19)-(21)
+* T_rc = D(v, n_c) + omega_v m (v_c - v) + m g sin(gamma)          eq. (22)
+* a = omega_gamma v (gamma_c - gamma) / g + cos(gamma)
+  b = omega_psi v (psi_c - psi) / g cos(gamma)
+  n_c = sqrt(a^2 + b^2), phi_c = atan(b / a)                       eqs. (23)-(24)
+
+Decisions: v_c is held within [V_min + margin, V_max]; n_c is bounded by the load factor
+the bank limit allows (1 / cos(phi_max)) before it enters the drag feed-forward of eq. (22)
+(unbounded, it asks for far too much thrust); a <= 0 (a push-over beyond -1 g) is taken
+as a small positive number so phi_c stays the bank of an upright aircraft. Every command
+is saturated to the airframe's limits, and a computation that is not finite for any reason
+falls back to wings level, level flight and trim thrust: no non-finite command leaves here.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from .airframe import Airframe
+from .frames import wrap_pi
+from .gains import Gains
+
+_MIN_LAW_SPEED_MPS = 1.0
+_MAX_LAW_SPEED_MPS = 1000.0
+
+
+class VehicleEstimate(NamedTuple):
+    """What the guidance knows of the aircraft (NED metres, radians, m/s)."""
+
+    t_s: float
+    north_m: float
+    east_m: float
+    down_m: float
+    heading_rad: float
+    airspeed_mps: float
+    gamma_rad: float
+    bank_rad: float
+
+
+class Command(NamedTuple):
+    """A saturated guidance command and the intermediate values that produced it."""
+
+    thrust_n: float  # T_rc
+    bank_rad: float  # phi_c
+    gamma_rad: float  # gamma_c (flight-path angle; pitch = gamma + the airframe's pitch offset)
+    heading_rad: float  # psi_c
+    speed_mps: float  # v_c
+    load_factor: float  # n_c, bounded
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+def command_law(
+    af: Airframe,
+    g: Gains,
+    est: VehicleEstimate,
+    u_ned: tuple[float, float, float],
+    goal_ned: tuple[float, float, float] | None = None,
+) -> Command:
+    """Eqs. (17)-(24) for desired velocity ``u_ned``; always finite and within the airframe's limits.
+
+    With ``goal_ned`` given, the heading is held while the goal lies inside the turn
+    circle on the side the aircraft would turn to: a max-bank turn cannot reach such a
+    goal, and pursuing it is the classic orbit around a waypoint. Flying on moves the
+    circle past the goal, after which the pursuit turn reaches it.
+    """
+    try:
+        cmd = _law(af, g, est, u_ned, goal_ned)
+    except (ArithmeticError, ValueError):
+        cmd = None
+    if cmd is None or not all(math.isfinite(x) for x in cmd):
+        return safe_command(af, g, est)
+    return cmd
+
+
+def _speed(af: Airframe, est: VehicleEstimate) -> float:
+    v = est.airspeed_mps
+    if not v > _MIN_LAW_SPEED_MPS:  # also catches NaN
+        return _MIN_LAW_SPEED_MPS
+    return v if v < _MAX_LAW_SPEED_MPS else _MAX_LAW_SPEED_MPS
+
+
+def _law(
+    af: Airframe,
+    g: Gains,
+    est: VehicleEstimate,
+    u_ned: tuple[float, float, float],
+    goal_ned: tuple[float, float, float] | None,
+) -> Command:
+    un, ue, ud = u_ned
+    grav = af.gravity_mps2
+    v = _speed(af, est)
+    gam = est.gamma_rad
+    psi = est.heading_rad
+    u_h = math.hypot(un, ue)
+    gamma_c = _clamp(math.atan2(-ud, u_h), af.gamma_min_rad, af.gamma_max_rad)  # eq. (17)
+    psi_c = math.atan2(ue, un) if u_h > 0.0 else psi  # eq. (18)
+    e_psi = wrap_pi(psi_c - psi)
+    if goal_ned is not None and e_psi != 0.0 and _goal_inside_turn_circle(af, est, v, e_psi, goal_ned):
+        e_psi = 0.0
+        psi_c = psi
+    # eqs. (19)-(21): x_b = (cos th cos psi, cos th sin psi, -sin th), th = gamma for the point mass
+    cth = math.cos(gam)
+    v_c = un * cth * math.cos(psi) + ue * cth * math.sin(psi) - ud * math.sin(gam)
+    v_c = _clamp(v_c, af.speed_min_mps + g.speed_margin_mps, af.speed_max_mps)
+    cg = math.cos(gam)
+    a = g.omega_gamma_per_s * v * (gamma_c - gam) / grav + cg  # eq. (23)
+    b = g.omega_psi_per_s * v * e_psi / grav * cg
+    n_c = min(math.hypot(a, b), af.load_factor_max)
+    phi_c = math.atan2(b, a if a > 1e-3 else 1e-3)  # eq. (24), upright
+    phi_c = _clamp(phi_c, af.bank_min_rad, af.bank_max_rad)
+    thrust = af.drag_n(v, n_c) + g.omega_v_per_s * af.mass_kg * (v_c - v) + af.weight_n * math.sin(gam)  # eq. (22)
+    thrust = _clamp(thrust, af.thrust_min_n, af.thrust_max_n)
+    return Command(thrust, phi_c, gamma_c, wrap_pi(psi_c), v_c, n_c)
+
+
+def turn_radius_m(af: Airframe, speed_mps: float) -> float:
+    """Radius of a level coordinated turn at the bank limit: v^2 / (g tan(phi_max))."""
+    return speed_mps * speed_mps / (af.gravity_mps2 * math.tan(min(abs(af.bank_min_rad), af.bank_max_rad)))
+
+
+def _goal_inside_turn_circle(
+    af: Airframe, est: VehicleEstimate, v: float, e_psi: float, goal: tuple[float, float, float]
+) -> bool:
+    r = turn_radius_m(af, v * math.cos(est.gamma_rad))
+    dn = goal[0] - est.north_m
+    de = goal[1] - est.east_m
+    if dn * dn + de * de > 4.0 * r * r:
+        return False
+    side = 1.0 if e_psi > 0.0 else -1.0  # positive e_psi: turn right (clockwise seen from above)
+    psi = est.heading_rad
+    # centre of the turn circle: r to the right (or left) of the velocity
+    cn = -side * r * math.sin(psi)
+    ce = side * r * math.cos(psi)
+    return (dn - cn) ** 2 + (de - ce) ** 2 < r * r
+
+
+def safe_command(af: Airframe, g: Gains, est: VehicleEstimate) -> Command:
+    """Wings level, level flight, thrust for level flight at the floor speed: the fallback command."""
+    v = af.speed_min_mps + g.speed_margin_mps
+    psi = est.heading_rad
+    heading = wrap_pi(psi) if math.isfinite(psi) else 0.0
+    thrust = _clamp(af.drag_n(v, 1.0), af.thrust_min_n, af.thrust_max_n)
+    return Command(thrust, 0.0, 0.0, heading, v, 1.0)

@@ -1,0 +1,139 @@
+"""Paper-style figures (Figs. 3-14) from a trajectory table: matplotlib, imported only here.
+
+``plot_trajectory`` writes PNG files into a directory: the 3D trajectory with the
+obstacles and waypoints (Figs. 3, 9), thrust (4, 10), bank (5, 11), flight-path angle
+(6, 12), speed with the stall line (7, 13) and heading (8, 14), and a plan view.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+from .airframe import Airframe
+from .field import Obstacle
+from .frames import alt_from_down
+from .mission import Mission
+from .trajectory import INDEX, Row
+
+
+def _pyplot():  # type: ignore[no-untyped-def]
+    try:
+        import matplotlib
+    except ImportError:
+        raise RuntimeError("plotting needs matplotlib: pip install 'apf-mav[plot]'") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _obstacle_surface(ob: Obstacle):  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    u = np.linspace(0.0, 2.0 * math.pi, 40)
+    if ob.shape == "cylinder":
+        z = np.linspace(-ob.down_m, -ob.down_m + ob.height_m, 8)
+        uu, zz = np.meshgrid(u, z)
+        return ob.north_m + ob.radius_m * np.cos(uu), ob.east_m + ob.radius_m * np.sin(uu), zz
+    top = math.pi / 2
+    v = np.linspace(0.0, top, 12) if ob.shape == "hemisphere" else np.linspace(-top, top, 24)
+    uu, vv = np.meshgrid(u, v)
+    x = ob.north_m + ob.radius_m * np.cos(vv) * np.cos(uu)
+    y = ob.east_m + ob.radius_m * np.cos(vv) * np.sin(uu)
+    z = -ob.down_m + ob.radius_m * np.sin(vv)
+    return x, y, z
+
+
+def plot_trajectory(
+    rows: Sequence[Row],
+    out_dir: Path,
+    *,
+    airframe: Airframe,
+    mission: Mission,
+    obstacles: Sequence[Obstacle] = (),
+    title: str = "",
+    overlays: dict[str, Sequence[tuple[float, float]]] | None = None,
+) -> list[Path]:
+    """Write the paper's figures as PNGs into ``out_dir``; returns the paths written.
+
+    ``overlays`` maps a column name (e.g. ``bank_cmd_rad``) to extra (t, value) series
+    drawn on that figure, for commanded-vs-logged comparisons.
+    """
+    plt = _pyplot()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    c = INDEX
+    col = lambda name: [r[c[name]] for r in rows]  # noqa: E731
+    t = col("t_s")
+    north, east, alt = col("north_m"), col("east_m"), col("alt_m")
+    wps = mission.waypoints_ned
+    written: list[Path] = []
+
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    # the paper plots x (north) and y (east) on the horizontal axes, z (altitude) up
+    ax.plot(north, east, alt, lw=1.5, label="trajectory")
+    ax.scatter([w[0] for w in wps], [w[1] for w in wps], [alt_from_down(w[2]) for w in wps], c="r", marker="o",
+               s=30, label="waypoints")
+    ax.scatter([north[0]], [east[0]], [alt[0]], c="g", marker="^", s=40, label="start")
+    for ob in obstacles:
+        x, y, z = _obstacle_surface(ob)
+        ax.plot_surface(x, y, z, color="grey", alpha=0.4, linewidth=0)
+    ax.set_xlabel("x = north (m)")
+    ax.set_ylabel("y = east (m)")
+    ax.set_zlabel("z = altitude (m)")
+    ax.set_title(title or "Generated trajectory")
+    ax.legend(loc="upper left")
+    written.append(_save(fig, out_dir / "trajectory_3d.png", plt))
+
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    ax.plot(east, north, lw=1.5)
+    ax.plot([w[1] for w in wps], [w[0] for w in wps], "ro")
+    for i, w in enumerate(wps):
+        ax.annotate(str(i + 1), (w[1], w[0]), textcoords="offset points", xytext=(5, 5))
+        ax.add_patch(plt.Circle((w[1], w[0]), mission.acceptance_radius_m, fill=False, color="r", lw=0.6))
+    for ob in obstacles:
+        ax.add_patch(plt.Circle((ob.east_m, ob.north_m), ob.radius_m, color="grey", alpha=0.5))
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.set_title("Plan view")
+    written.append(_save(fig, out_dir / "plan_view.png", plt))
+
+    deg = 180.0 / math.pi
+    series = [
+        ("thrust.png", "Thrust force", "thrust (N)", "thrust_n", "thrust_cmd_n", 1.0,
+         [(airframe.thrust_max_n, "T max")]),
+        ("bank.png", "Roll (bank) angle", "bank (deg)", "bank_rad", "bank_cmd_rad", deg,
+         [(airframe.bank_max_rad * deg, "limit"), (airframe.bank_min_rad * deg, None)]),
+        ("gamma.png", "Flight-path angle (the paper's angle of attack)", "gamma (deg)", "gamma_rad", "gamma_cmd_rad",
+         deg, [(airframe.gamma_max_rad * deg, "limit"), (airframe.gamma_min_rad * deg, None)]),
+        ("speed.png", "Speed", "airspeed (m/s)", "speed_mps", "speed_cmd_mps", 1.0,
+         [(airframe.speed_min_mps, "V min"), (airframe.stall_speed_mps, "stall, eq. (8)")]),
+        ("heading.png", "Heading (yaw) angle", "heading (deg)", "heading_rad", "heading_cmd_rad", deg, []),
+    ]  # fmt: skip
+    for fname, name, ylabel, column, cmd_column, scale, lines in series:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot(t, [v * scale for v in col(column)], lw=1.4, label=column)
+        ax.plot(t, [v * scale for v in col(cmd_column)], lw=0.9, ls="--", label=cmd_column)
+        for extra_name, pts in (overlays or {}).items():
+            if extra_name == cmd_column and pts:
+                ax.plot([p[0] for p in pts], [p[1] * scale for p in pts], lw=0.9, ls=":", label="logged command")
+        for value, label in lines:
+            ax.axhline(value, color="r", lw=0.8, ls="-." if label != "V min" else "-", label=label)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(ylabel)
+        ax.set_title(name)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+        written.append(_save(fig, out_dir / fname, plt))
+    return written
+
+
+def _save(fig, path: Path, plt) -> Path:  # type: ignore[no-untyped-def]
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

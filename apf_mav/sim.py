@@ -1,0 +1,97 @@
+"""The offline driver: the guidance core flying the plant's dynamics in one process.
+
+Each control step (``Scenario.control_rate_hz``, 25 Hz by default, the bridge's rate)
+reads the true state as the estimate, asks :class:`~apf_mav.guidance.Guidance` for a
+command and holds it over ``plant_substeps`` RK4 steps of the plant. The run ends when
+the last waypoint is reached or at ``duration_s``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sitl_plant.dynamics import Dynamics, PlantState
+
+from .guidance import Guidance
+from .law import VehicleEstimate
+from .scenario import Scenario
+from .trajectory import Row, summarize, write_csv
+
+
+@dataclass(frozen=True)
+class SimResult:
+    scenario: Scenario
+    rows: list[Row]
+    summary: dict[str, Any]
+
+
+def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
+    s = sc.start
+    thrust = s.thrust_n if s.thrust_n is not None else dyn.trim_thrust_n(s.airspeed_mps, s.gamma_rad, s.bank_rad)
+    thrust = min(max(thrust, sc.airframe.thrust_min_n), sc.airframe.thrust_max_n)
+    return PlantState(s.north_m, s.east_m, s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad, thrust)
+
+
+def fly(sc: Scenario) -> list[Row]:
+    """Fly the scenario; the trajectory rows (see :data:`apf_mav.trajectory.COLUMNS`)."""
+    dyn = Dynamics(sc.airframe, sc.wind_ned_mps)
+    guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
+    gs = guidance.initial_state()
+    s = initial_plant_state(sc, dyn)
+    dt = 1.0 / sc.control_rate_hz
+    sub = sc.plant_substeps
+    h = dt / sub
+    n_wp = len(sc.mission)
+    steps = int(math.floor(sc.duration_s * sc.control_rate_hz + 1e-9))
+    rows: list[Row] = []
+    append = rows.append
+    cos = math.cos
+    step = dyn.step
+    for k in range(steps + 1):
+        t = k * dt
+        cmd, gs = guidance.step(gs, VehicleEstimate(t, s[0], s[1], s[2], s[3], s[4], s[5], s[6]))
+        append(
+            (t, s[0], s[1], -s[2], s[3], s[4], s[5], s[6], s[7], cos(s[5]) / cos(s[6]),
+             cmd[2], cmd[1], cmd[0], gs.wp_index, cmd[3], cmd[4], cmd[5])
+        )  # fmt: skip
+        if gs.wp_index >= n_wp:
+            break
+        for _ in range(sub):
+            s = step(s, cmd[0], cmd[1], cmd[2], h)
+    return rows
+
+
+def run(sc: Scenario) -> SimResult:
+    rows = fly(sc)
+    su = sc.success
+    summary = summarize(
+        rows,
+        scenario_name=sc.name,
+        airframe=sc.airframe,
+        gains=sc.gains,
+        mission=sc.mission,
+        obstacles=sc.obstacles,
+        min_clearance_m=su.min_clearance_m,
+        min_speed_mps=su.min_speed_mps if su.min_speed_mps is not None else sc.airframe.speed_min_mps,
+        speed_check_after_s=su.speed_check_after_s,
+        extra={
+            "driver": "sim",
+            "control_rate_hz": sc.control_rate_hz,
+            "plant_substeps": sc.plant_substeps,
+            "wind_ned_mps": list(sc.wind_ned_mps),
+            "load_factor_model": "coordinated: n = cos(gamma) / cos(bank)",
+        },
+    )
+    return SimResult(sc, rows, summary)
+
+
+def write_outputs(result: SimResult, out_dir: Path) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(out_dir / "trajectory.csv", result.rows)
+    with open(out_dir / "summary.json", "w", encoding="utf-8") as fh:
+        json.dump(result.summary, fh, indent=2)
+        fh.write("\n")

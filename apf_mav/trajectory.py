@@ -1,0 +1,177 @@
+"""The trajectory table shared by ``apf-mav sim``, the plant's truth file and ``apf-mav sitl``:
+its columns, CSV reading and writing, and the mission summary computed from it.
+
+One row per control step: the true state at ``t_s`` and the command computed from it.
+Units are in the column names; altitude is up, angles are radians.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from .airframe import Airframe
+from .field import Obstacle
+from .frames import alt_from_down
+from .gains import Gains
+from .mission import Mission
+
+COLUMNS = (
+    "t_s",
+    "north_m",
+    "east_m",
+    "alt_m",
+    "heading_rad",
+    "speed_mps",
+    "gamma_rad",
+    "bank_rad",
+    "thrust_n",
+    "load_factor",
+    "gamma_cmd_rad",
+    "bank_cmd_rad",
+    "thrust_cmd_n",
+    "wp_index",
+    "heading_cmd_rad",
+    "speed_cmd_mps",
+    "load_factor_cmd",
+)
+INDEX = {name: i for i, name in enumerate(COLUMNS)}
+
+Row = tuple[float, ...]
+
+
+def write_csv(path: Path, rows: Iterable[Row]) -> None:
+    """Write rows (tuples in ``COLUMNS`` order) with a header; floats in full precision."""
+    wp = INDEX["wp_index"]
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        fh.write(",".join(COLUMNS) + "\n")
+        for row in rows:
+            fh.write(",".join(str(int(x)) if i == wp else repr(float(x)) for i, x in enumerate(row)) + "\n")
+
+
+def read_csv(path: Path) -> list[Row]:
+    """Rows of a trajectory CSV as float tuples in ``COLUMNS`` order (extra columns ignored)."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        where = [header.index(c) for c in COLUMNS]
+        return [tuple(float(r[i]) for i in where) for r in reader if r]
+
+
+def summarize(
+    rows: Sequence[Row],
+    *,
+    scenario_name: str,
+    airframe: Airframe,
+    gains: Gains,
+    mission: Mission,
+    obstacles: Sequence[Obstacle],
+    min_clearance_m: float,
+    min_speed_mps: float,
+    speed_check_after_s: float,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The mission summary: waypoints, clearances, limits, speed range and the verdict."""
+    if not rows:
+        raise ValueError("no trajectory rows to summarize")
+    c = INDEX
+    t = [r[c["t_s"]] for r in rows]
+    n = [r[c["north_m"]] for r in rows]
+    e = [r[c["east_m"]] for r in rows]
+    alt = [r[c["alt_m"]] for r in rows]
+    wpi = [int(r[c["wp_index"]]) for r in rows]
+    failures: list[str] = []
+
+    waypoints = []
+    for i, (wn, we, wd) in enumerate(mission.waypoints_ned):
+        active = [k for k, w in enumerate(wpi) if w == i]
+        reached_at = next((k for k, w in enumerate(wpi) if w > i), None)
+        dists = [math.dist((n[k], e[k], alt[k]), (wn, we, alt_from_down(wd))) for k in active]
+        closest = min(dists) if dists else math.inf
+        entry = {
+            "index": i,
+            "north_m": wn,
+            "east_m": we,
+            "alt_m": alt_from_down(wd),
+            "reached": reached_at is not None,
+            "time_s": t[reached_at] if reached_at is not None else None,
+            "closest_approach_m": closest if math.isfinite(closest) else None,
+        }
+        waypoints.append(entry)
+        if reached_at is None:
+            failures.append(f"waypoint {i} not reached (closest {closest:.1f} m)")
+
+    obstacle_report = []
+    for ob in obstacles:
+        clear = [ob.surface(n[k], e[k], -alt[k])[0] for k in range(len(rows))]
+        k_min = min(range(len(clear)), key=clear.__getitem__)
+        obstacle_report.append(
+            {"name": ob.name, "shape": ob.shape, "min_clearance_m": clear[k_min], "time_s": t[k_min]}
+        )
+        if clear[k_min] < min_clearance_m:
+            failures.append(f"clearance to {ob.name or ob.shape} {clear[k_min]:.2f} m < {min_clearance_m} m")
+
+    path = sum(math.dist((n[k], e[k], alt[k]), (n[k + 1], e[k + 1], alt[k + 1])) for k in range(len(rows) - 1))
+    speeds = [r[c["speed_mps"]] for r in rows]
+    late = [r[c["speed_mps"]] for r in rows if r[c["t_s"]] >= speed_check_after_s]
+    min_late = min(late) if late else None
+    if min_late is not None and min_late < min_speed_mps:
+        failures.append(f"speed {min_late:.2f} m/s < {min_speed_mps} m/s after {speed_check_after_s} s")
+
+    tol = 1e-9
+    limits = {
+        "bank_rad": _range(rows, "bank_rad"),
+        "gamma_rad": _range(rows, "gamma_rad"),
+        "thrust_n": _range(rows, "thrust_n"),
+        "bank_cmd_rad": _range(rows, "bank_cmd_rad"),
+        "gamma_cmd_rad": _range(rows, "gamma_cmd_rad"),
+        "thrust_cmd_n": _range(rows, "thrust_cmd_n"),
+    }
+    bounds = {
+        "bank": (airframe.bank_min_rad, airframe.bank_max_rad),
+        "gamma": (airframe.gamma_min_rad, airframe.gamma_max_rad),
+        "thrust": (airframe.thrust_min_n, airframe.thrust_max_n),
+    }
+    within = True
+    for key, (lo, hi) in limits.items():
+        blo, bhi = bounds[key.split("_")[0]]
+        if lo < blo - tol or hi > bhi + tol:
+            within = False
+            failures.append(f"{key} range [{lo:.4g}, {hi:.4g}] outside [{blo:.4g}, {bhi:.4g}]")
+    min_alt = min(alt)
+    if min_alt < -1e-6:
+        failures.append(f"below ground: altitude {min_alt:.2f} m")
+
+    summary: dict[str, Any] = {
+        "scenario": scenario_name,
+        "success": not failures,
+        "failures": failures,
+        "flight_time_s": t[-1] - t[0],
+        "path_length_m": path,
+        "speed_mps": {"min": min(speeds), "max": max(speeds), "min_after_check": min_late},
+        "min_speed_required_mps": min_speed_mps,
+        "speed_check_after_s": speed_check_after_s,
+        "min_alt_m": min_alt,
+        "waypoints_reached": sum(1 for w in waypoints if w["reached"]),
+        "waypoints": waypoints,
+        "acceptance_radius_m": mission.acceptance_radius_m,
+        "obstacles": obstacle_report,
+        "min_clearance_required_m": min_clearance_m,
+        "limits": {k: {"min": lo, "max": hi} for k, (lo, hi) in limits.items()},
+        "within_limits": within,
+        "airframe": airframe.to_dict(),
+        "gains": gains.to_dict(),
+        "steps": len(rows),
+    }
+    if extra:
+        summary.update(extra)
+    return summary
+
+
+def _range(rows: Sequence[Row], column: str) -> tuple[float, float]:
+    i = INDEX[column]
+    values = [r[i] for r in rows]
+    return min(values), max(values)
