@@ -47,7 +47,9 @@ def _print_summary(summary: dict, out_dir: Path) -> None:  # type: ignore[type-a
         closest = w["closest_approach_m"]
         when = f"t={w['time_s']:.1f} s" if w["time_s"] is not None else "not reached"
         miss = f"{closest:.2f} m" if closest is not None else "-"
-        print(f"  wp {w['index'] + 1} ({w['north_m']:.0f}, {w['east_m']:.0f}, {w['alt_m']:.0f}): {when}, closest {miss}")
+        print(
+            f"  wp {w['index'] + 1} ({w['north_m']:.0f}, {w['east_m']:.0f}, {w['alt_m']:.0f}): {when}, closest {miss}"
+        )
     for o in summary["obstacles"]:
         print(f"  {o['name']}: min clearance {o['min_clearance_m']:.2f} m at t={o['time_s']:.1f} s")
     sp = summary["speed_mps"]

@@ -117,7 +117,9 @@ def _surface(
     return rad - r, dn / rad, de / rad, dd / rad
 
 
-def attraction(gains: Gains, n: float, e: float, d: float, gn: float, ge: float, gd: float) -> tuple[float, float, float]:
+def attraction(
+    gains: Gains, n: float, e: float, d: float, gn: float, ge: float, gd: float
+) -> tuple[float, float, float]:
     """Eq. (13): F_att = -K_a (q0 - q_goal), its magnitude capped at ``K_a * attraction_cap_m`` if set."""
     vn, ve, vd = gn - n, ge - e, gd - d
     k = gains.attraction_n_per_m

@@ -29,7 +29,9 @@ class GuidanceState(NamedTuple):
 class Guidance:
     """One mission, obstacle set, airframe and gain set; :meth:`step` is a pure function."""
 
-    def __init__(self, airframe: Airframe, gains: Gains, mission: Mission, obstacles: tuple[Obstacle, ...] = ()) -> None:
+    def __init__(
+        self, airframe: Airframe, gains: Gains, mission: Mission, obstacles: tuple[Obstacle, ...] = ()
+    ) -> None:
         self.airframe = airframe
         self.gains = gains
         self.mission = mission
@@ -39,7 +41,17 @@ class Guidance:
         return GuidanceState(0, math.inf, None, None)
 
     def step(self, gs: GuidanceState, est: VehicleEstimate) -> tuple[Command, GuidanceState]:
-        """Advance the waypoint sequencing and compute the command for the estimate ``est``."""
+        """Advance the waypoint sequencing and compute the command for the estimate ``est``.
+
+        Always returns a finite command within the airframe's limits: a state so far out
+        that the arithmetic overflows gets the safe command (wings level, level flight).
+        """
+        try:
+            return self._step(gs, est)
+        except ArithmeticError:
+            return safe_command(self.airframe, self.gains, est), gs
+
+    def _step(self, gs: GuidanceState, est: VehicleEstimate) -> tuple[Command, GuidanceState]:
         wps = self.mission.waypoints_ned
         idx, best, u_prev, t_prev = gs
         pos = (est.north_m, est.east_m, est.down_m)
@@ -48,7 +60,8 @@ class Guidance:
         # waypoint sequencing: reached once inside the acceptance radius and no longer closing in
         while idx < len(wps):
             wp = wps[idx]
-            dist = math.sqrt((pos[0] - wp[0]) ** 2 + (pos[1] - wp[1]) ** 2 + (pos[2] - wp[2]) ** 2)
+            dn, de, dd = pos[0] - wp[0], pos[1] - wp[1], pos[2] - wp[2]
+            dist = math.sqrt(dn * dn + de * de + dd * dd)
             if dist <= self.mission.acceptance_radius_m and dist > best:
                 idx += 1
                 best = math.inf

@@ -74,8 +74,15 @@ def plot_trajectory(
     ax = fig.add_subplot(projection="3d")
     # the paper plots x (north) and y (east) on the horizontal axes, z (altitude) up
     ax.plot(north, east, alt, lw=1.5, label="trajectory")
-    ax.scatter([w[0] for w in wps], [w[1] for w in wps], [alt_from_down(w[2]) for w in wps], c="r", marker="o",
-               s=30, label="waypoints")
+    ax.scatter(
+        [w[0] for w in wps],
+        [w[1] for w in wps],
+        [alt_from_down(w[2]) for w in wps],
+        c="r",
+        marker="o",
+        s=30,
+        label="waypoints",
+    )
     ax.scatter([north[0]], [east[0]], [alt[0]], c="g", marker="^", s=40, label="start")
     for ob in obstacles:
         x, y, z = _obstacle_surface(ob)

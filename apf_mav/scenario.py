@@ -163,8 +163,19 @@ def scenario_from_mapping(
 ) -> Scenario:
     _check_keys(
         data,
-        {"name", "description", "duration_s", "airframe", "start", "mission", "obstacles", "gains", "wind", "success",
-         "control_rate_hz"},
+        {
+            "name",
+            "description",
+            "duration_s",
+            "airframe",
+            "start",
+            "mission",
+            "obstacles",
+            "gains",
+            "wind",
+            "success",
+            "control_rate_hz",
+        },
         "scenario",
     )
     af = _airframe(data.get("airframe"), base_dir, airframe)

@@ -83,7 +83,9 @@ class Dynamics:
             clamp(gamma_rad, a.gamma_min_rad, a.gamma_max_rad),
         )
 
-    def derivatives(self, s: PlantState | tuple[float, ...], thrust_c: float, bank_c: float, gamma_c: float) -> tuple[float, ...]:
+    def derivatives(
+        self, s: PlantState | tuple[float, ...], thrust_c: float, bank_c: float, gamma_c: float
+    ) -> tuple[float, ...]:
         """Time derivative of the state for saturated commands, eqs. (1)-(5) and (9)-(11)."""
         a = self.airframe
         _, _, _, psi, v, gam, phi, thr = s
@@ -108,7 +110,9 @@ class Dynamics:
             (thrust_c - thr) / a.tau_thrust_s,  # eq. (9)
         )
 
-    def step(self, s: PlantState, thrust_cmd_n: float, bank_cmd_rad: float, gamma_cmd_rad: float, dt_s: float) -> PlantState:
+    def step(
+        self, s: PlantState, thrust_cmd_n: float, bank_cmd_rad: float, gamma_cmd_rad: float, dt_s: float
+    ) -> PlantState:
         """One fixed RK4 step of length ``dt_s`` with the (saturated) commands held."""
         tc, bc, gc = self.saturate(thrust_cmd_n, bank_cmd_rad, gamma_cmd_rad)
         f = self.derivatives

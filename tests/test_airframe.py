@@ -1,0 +1,76 @@
+import math
+from pathlib import Path
+
+import pytest
+
+from apf_mav.airframe import builtin_airframe, load_airframe
+from apf_mav.errors import InputError
+
+
+def test_aerosonde_table1_values():
+    a = builtin_airframe()
+    assert a.mass_kg == 13.5
+    assert a.wing_area_m2 == 1.5
+    assert a.cd0 == 0.043
+    assert a.thrust_max_n == 200.0
+    assert a.speed_min_mps == 12.0
+    assert math.degrees(a.bank_max_rad) == pytest.approx(30.0)
+    assert math.degrees(a.gamma_min_rad) == pytest.approx(-20.0)
+
+
+def test_stall_speed_from_eq8():
+    a = builtin_airframe()
+    # eq. (8) by hand: sqrt(2 m g / (rho C_L S)) = sqrt(2*13.5*9.80665 / (1.211*1.5*1.5))
+    assert a.stall_speed_mps == pytest.approx(9.8578, abs=1e-3)
+    assert a.stall_speed_mps < a.speed_min_mps
+
+
+def test_induced_drag_factor_from_aspect_ratio():
+    a = builtin_airframe()
+    ar = 2.9**2 / 1.5
+    assert a.induced_drag_k == pytest.approx(1 / (math.pi * 0.8 * ar))
+
+
+def test_drag_eq6_by_hand():
+    a = builtin_airframe()
+    v, n = 15.0, 1.2
+    parasitic = 0.5 * 1.211 * v**2 * 1.5 * 0.043
+    induced = 2 * a.induced_drag_k * n**2 * (13.5 * a.gravity_mps2) ** 2 / (1.211 * v**2 * 1.5)
+    assert a.drag_n(v, n) == pytest.approx(parasitic + induced, rel=1e-12)
+
+
+def test_toml_override_over_base(tmp_path: Path):
+    f = tmp_path / "fast.toml"
+    f.write_text('base = "aerosonde"\nmass_kg = 20.0\nbank_max_deg = 45\nbank_min_deg = -45\n')
+    a = load_airframe(f)
+    assert a.mass_kg == 20.0
+    assert a.name == "fast"
+    assert math.degrees(a.bank_max_rad) == pytest.approx(45.0)
+    assert a.stall_speed_mps == pytest.approx(math.sqrt(2 * 20 * a.gravity_mps2 / (1.211 * 1.5 * 1.5)))
+    assert a.cd0 == 0.043  # untouched
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ('base = "aerosonde"\nmass_kg = -1.0\n', "mass_kg must be positive, got -1.0"),
+        ('base = "aerosonde"\nmass_kg = "heavy"\n', "mass_kg must be a finite number"),
+        ('base = "aerosonde"\nwingspan = 3\n', "unknown airframe field 'wingspan'"),
+        ('base = "aerosonde"\nmass_kg = nan\n', "mass_kg must be a finite number"),
+        ("mass_kg = 1.0\n", "missing airframe field"),
+        ('base = "cessna"\n', "unknown built-in airframe 'cessna'"),
+        ("mass_kg = [", "malformed TOML"),
+    ],
+)
+def test_bad_airframe_files(tmp_path: Path, text: str, needle: str):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(InputError) as exc:
+        load_airframe(f)
+    assert needle in str(exc.value)
+    assert "\n" not in str(exc.value)
+
+
+def test_missing_airframe_file(tmp_path: Path):
+    with pytest.raises(InputError, match="no such file"):
+        load_airframe(tmp_path / "nope.toml")

@@ -1,0 +1,116 @@
+"""The command line as a person meets it: real subprocesses, exit codes, one-line errors."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+GOOD = """
+name = "tiny"
+duration_s = 60.0
+[start]
+north_m = 0.0
+east_m = 0.0
+alt_m = 10.0
+heading_deg = 0.0
+speed_mps = 13.0
+[mission]
+waypoints = [[100.0, 0.0, 10.0]]
+"""
+
+
+def run(*args: str, cwd: Path | None = None, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "apf_mav.cli", *args], capture_output=True, text=True, timeout=timeout, cwd=cwd
+    )
+
+
+def test_help_is_fast_and_lists_sim():
+    p = run("--help")
+    assert p.returncode == 0
+    assert "sim" in p.stdout
+
+
+def test_help_does_not_import_heavy_modules():
+    code = "import sys; from apf_mav import cli; print(' '.join(sorted(sys.modules)))"
+    mods = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30).stdout.split()
+    for heavy in ("scipy", "filterpy", "matplotlib", "pymavlink", "numpy"):
+        assert heavy not in mods
+
+
+def test_sim_runs_and_prints_a_summary(tmp_path: Path):
+    f = tmp_path / "tiny.toml"
+    f.write_text(GOOD)
+    p = run("sim", str(f), "--out", str(tmp_path / "out"))
+    assert p.returncode == 0, p.stderr
+    assert "tiny: SUCCESS" in p.stdout
+    assert (tmp_path / "out" / "trajectory.csv").exists()
+    assert (tmp_path / "out" / "summary.json").exists()
+
+
+def test_sim_plot_writes_the_paper_figures(tmp_path: Path):
+    pytest.importorskip("matplotlib")
+    p = run("sim", "paper-figure8-hemisphere", "--out", str(tmp_path), "--plot", "--quiet", timeout=120)
+    assert p.returncode == 0, p.stderr
+    for name in ("trajectory_3d", "plan_view", "thrust", "bank", "gamma", "speed", "heading"):
+        png = tmp_path / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert png.stat().st_size > 10_000
+
+
+def test_failed_mission_exits_1(tmp_path: Path):
+    f = tmp_path / "short.toml"
+    f.write_text(GOOD.replace("duration_s = 60.0", "duration_s = 2.0"))
+    p = run("sim", str(f), "--out", str(tmp_path / "o"))
+    assert p.returncode == 1
+    assert "FAILED" in p.stdout
+    assert "waypoint 0 not reached" in p.stdout
+
+
+SPHERE0 = '[[obstacles]]\nshape = "sphere"\nnorth_m = 50.0\neast_m = 0.0\nalt_m = 10.0\nradius_m = 0.0\n'
+NEG_MASS = 'airframe = { base = "aerosonde", mass_kg = -2.0 }\n'
+
+BAD = [
+    ("unknown scenario", None, "unknown scenario 'paper-figure9'"),
+    ("malformed", "duration_s = [\n", "malformed TOML"),
+    ("negative mass", NEG_MASS + GOOD, "mass_kg must be positive, got -2.0"),
+    ("zero radius", GOOD + SPHERE0, "obstacles[0].radius_m: must be positive, got 0.0"),
+    ("empty waypoints", GOOD.replace("waypoints = [[100.0, 0.0, 10.0]]", "waypoints = []"),
+     "mission.waypoints: the waypoint list is empty"),
+    ("bad waypoint", GOOD.replace("[[100.0, 0.0, 10.0]]", "[[100.0, 0.0]]"), "mission.waypoints[0]"),
+    ("unknown gain", GOOD + "[gains]\nk_att = 3.0\n", "unknown gain 'k_att'"),
+    ("bad shape", GOOD + '[[obstacles]]\nshape = "cube"\nnorth_m = 1.0\neast_m = 0.0\nradius_m = 2.0\n',
+     "obstacles[0].shape: must be sphere, hemisphere or cylinder, got 'cube'"),
+    ("negative duration", GOOD.replace("duration_s = 60.0", "duration_s = -5.0"), "duration_s: must be positive"),
+    ("string number", GOOD.replace("speed_mps = 13.0", 'speed_mps = "fast"'),
+     "start.speed_mps: must be a finite number"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("label", "text", "needle"), BAD, ids=[b[0] for b in BAD])
+def test_bad_input_one_line_exit_2(tmp_path: Path, label: str, text: str | None, needle: str):
+    if text is None:
+        p = run("sim", "paper-figure9")
+    else:
+        f = tmp_path / "bad.toml"
+        f.write_text(text)
+        p = run("sim", str(f), "--out", str(tmp_path / "o"))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert "Traceback" not in p.stderr
+    assert needle in lines[0]
+
+
+def test_airframe_override_flag(tmp_path: Path):
+    af = tmp_path / "heavy.toml"
+    af.write_text('base = "aerosonde"\nmass_kg = 16.0\n')
+    out = tmp_path / "o"
+    p = run("sim", "paper-figure8", "--airframe", str(af), "--out", str(out), "--quiet")
+    import json
+
+    assert json.loads((out / "summary.json").read_text())["airframe"]["mass_kg"] == 16.0
+    assert p.returncode in (0, 1)
+    p = run("sim", "paper-figure8", "--airframe", str(tmp_path / "missing.toml"))
+    assert p.returncode == 2 and "no such file" in p.stderr

@@ -1,0 +1,103 @@
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from apf_mav.field import Obstacle, attraction, repulsion, resultant
+from apf_mav.gains import Gains
+
+SPHERE = Obstacle("sphere", 10.0, 20.0, -30.0, 5.0, name="ball")
+HEMI = Obstacle("hemisphere", 0.0, 0.0, 0.0, 15.0, name="dome")
+TOWER = Obstacle("cylinder", 0.0, 0.0, 0.0, 4.0, height_m=50.0, name="tower")
+
+
+def test_sphere_surface_distance_and_normal():
+    d, nn, ne, nd = SPHERE.surface(10.0, 32.0, -30.0)
+    assert d == pytest.approx(7.0)
+    assert (nn, ne, nd) == pytest.approx((0.0, 1.0, 0.0))
+    assert SPHERE.surface(10.0, 20.0, -32.0)[0] == pytest.approx(-3.0)  # inside
+
+
+def test_hemisphere_uses_the_dome_not_the_centre():
+    # 10 m above the top of the dome
+    d, nn, ne, nd = HEMI.surface(0.0, 0.0, -25.0)
+    assert d == pytest.approx(10.0)
+    assert nd == pytest.approx(-1.0)
+    # on the ground 20 m from the centre: 5 m from the rim
+    assert HEMI.surface(20.0, 0.0, 0.0)[0] == pytest.approx(5.0)
+    # below the ground plane counts as at the rim level
+    assert HEMI.surface(20.0, 0.0, 3.0)[0] == pytest.approx(5.0)
+
+
+def test_cylinder_side_roof_and_edge():
+    assert TOWER.surface(10.0, 0.0, -20.0)[:2] == pytest.approx((6.0, 1.0))  # side wall
+    d, nn, ne, nd = TOWER.surface(0.0, 2.0, -58.0)
+    assert (d, nd) == pytest.approx((8.0, -1.0))  # above the roof
+    d, nn, ne, nd = TOWER.surface(7.0, 0.0, -54.0)  # beside and above the roof edge: 3-4-5
+    assert d == pytest.approx(5.0)
+    assert (nn, nd) == pytest.approx((0.6, -0.8))
+    assert TOWER.surface(1.0, 0.0, -20.0)[0] == pytest.approx(-3.0)  # inside, nearest the wall
+
+
+def test_bad_obstacles_name_the_field():
+    from apf_mav.errors import InputError
+
+    with pytest.raises(InputError, match="radius_m must be positive, got 0"):
+        Obstacle("sphere", 0, 0, 0, 0)
+    with pytest.raises(InputError, match="height_m must be positive"):
+        Obstacle("cylinder", 0, 0, 0, 3.0)
+    with pytest.raises(InputError, match="shape must be"):
+        Obstacle("cube", 0, 0, 0, 3.0)  # type: ignore[arg-type]
+
+
+def test_attraction_eq13_and_cap():
+    g = Gains(attraction_n_per_m=2.0, attraction_cap_m=0.0)
+    assert attraction(g, 0, 0, 0, 3, 4, 0) == pytest.approx((6.0, 8.0, 0.0))
+    capped = attraction(Gains(attraction_n_per_m=2.0, attraction_cap_m=1.0), 0, 0, 0, 30, 40, 0)
+    assert capped == pytest.approx((1.2, 1.6, 0.0))
+
+
+@pytest.mark.parametrize("form", ["paper", "swirl"])
+def test_repulsion_zero_beyond_influence_and_decays(form: str):
+    g = Gains(repulsion=form, influence_m=20.0)
+    far = repulsion(g, (HEMI,), 40.0, 0.0, -1.0, 100.0, 0.0, 0.0)
+    assert far == (0.0, 0.0, 0.0)
+    mags = []
+    for dist in (1.0, 5.0, 10.0, 19.0):
+        f = repulsion(g, (HEMI,), 15.0 + dist, 0.0, 0.0, -100.0, 0.0, math.pi)
+        mags.append(math.hypot(*f))
+        assert f[0] > 0.0  # pushes away (north, the aircraft is north of the dome)
+    assert mags == sorted(mags, reverse=True)
+
+
+def test_paper_magnitude_is_exponential():
+    g = Gains(repulsion="paper", repulsion_n=100.0, repulsion_decay_per_m=0.1, influence_m=50.0)
+    f = repulsion(g, (SPHERE,), 10.0, 20.0 + 5.0 + 7.0, -30.0, 0.0, 0.0, 0.0)
+    assert math.hypot(*f) == pytest.approx(100.0 * math.exp(-0.7))
+
+
+def test_head_on_paper_form_has_no_sideways_push_and_swirl_does():
+    # aircraft south of the dome flying north toward a goal straight behind it
+    args = (-25.0, 0.0, -2.0, 100.0, 0.0, 0.0)
+    paper = repulsion(Gains(repulsion="paper"), (HEMI,), *args)
+    swirl = repulsion(Gains(repulsion="swirl"), (HEMI,), *args)
+    assert paper[1] == pytest.approx(0.0, abs=1e-12)
+    assert abs(swirl[1]) > 0.5 * abs(swirl[0])
+
+
+def test_swirl_turns_toward_the_goal_side():
+    # goal ahead and slightly east of the obstacle: the tangential push goes east
+    f = repulsion(Gains(), (HEMI,), -25.0, 0.0, -2.0, 100.0, 10.0, 0.0)
+    assert f[1] > 0.0
+    f = repulsion(Gains(), (HEMI,), -25.0, 0.0, -2.0, 100.0, -10.0, 0.0)
+    assert f[1] < 0.0
+
+
+@given(
+    st.floats(-500, 500), st.floats(-500, 500), st.floats(-300, 50),
+    st.floats(-500, 500), st.floats(-500, 500), st.floats(-math.pi, math.pi),
+)  # fmt: skip
+def test_resultant_is_finite_everywhere(n, e, d, gn, ge, psi):
+    r, att = resultant(Gains(), (SPHERE, HEMI, TOWER), n, e, d, (gn, ge, -20.0), psi)
+    assert all(math.isfinite(x) for x in r + att)

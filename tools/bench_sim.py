@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""Benchmark: the offline loop and the guidance step, against a baseline measured in the same run.
+
+    python tools/bench_sim.py [--repeat N]
+
+Reports, best of N runs on one core:
+* the offline closed loop of ``apf-mav sim paper-figure8`` (guidance + RK4 plant + row logging, no file
+  output) as simulated seconds per wall second (target >= 1000x real time);
+* one guidance step with 10 obstacles in range (target < 20 us);
+* both also as ratios to a fixed pure-Python reference loop timed in the same run (the machines are
+  shared and noisy; the ratio moves less than the absolute numbers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from apf_mav.field import Obstacle  # noqa: E402
+from apf_mav.guidance import Guidance  # noqa: E402
+from apf_mav.law import VehicleEstimate  # noqa: E402
+from apf_mav.scenario import load_scenario  # noqa: E402
+from apf_mav.sim import fly  # noqa: E402
+
+
+def best_of(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def baseline_loop() -> float:
+    """A fixed scalar workload like the guidance's own (trig, sqrt, tuples): 100,000 iterations."""
+    acc = 0.0
+    x = 0.1
+    for _ in range(100_000):
+        x = math.sin(x) + math.sqrt(x * x + 1.0) * 0.5
+        acc += x
+    return acc
+
+
+def ten_obstacles() -> tuple[Obstacle, ...]:
+    obs = []
+    for i in range(10):
+        ang = 2 * math.pi * i / 10
+        n, e = 45.0 * math.cos(ang), 45.0 * math.sin(ang)
+        shape = ("sphere", "hemisphere", "cylinder")[i % 3]
+        obs.append(Obstacle(shape, n, e, -20.0 if shape == "sphere" else 0.0, 8.0, 40.0 if shape == "cylinder" else 0.0))
+    return tuple(obs)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+    base_s = best_of(baseline_loop, args.repeat)
+
+    sc = load_scenario("paper-figure8")
+    rows = fly(sc)
+    sim_time = rows[-1][0]
+    loop_s = best_of(lambda: fly(sc), args.repeat)
+    rt_factor = sim_time / loop_s
+
+    sc_h = load_scenario("paper-figure8-hemisphere")
+    rows_h = fly(sc_h)
+    loop_h = best_of(lambda: fly(sc_h), args.repeat)
+
+    g = Guidance(sc.airframe, sc.gains, sc.mission, ten_obstacles())
+    gs = g.initial_state()
+    # a point in range of every obstacle (all within influence distance of the origin)
+    est = VehicleEstimate(0.0, 0.0, 0.0, -10.0, 0.3, 14.0, 0.02, 0.1)
+    n_steps = 20_000
+
+    def steps() -> None:
+        for _ in range(n_steps):
+            g.step(gs, est)
+
+    step_s = best_of(steps, args.repeat) / n_steps
+    in_range = sum(1 for ob in g.obstacles if ob.surface(0.0, 0.0, -10.0)[0] <= sc.gains.influence_m)
+
+    print(f"baseline loop (100k scalar iterations): {base_s * 1e3:.2f} ms")
+    print(f"paper-figure8 offline loop: {sim_time:.1f} s simulated in {loop_s * 1e3:.1f} ms "
+          f"= {rt_factor:.0f}x real time (target >= 1000x); {len(rows)} steps; "
+          f"loop / baseline = {loop_s / base_s:.2f}")  # fmt: skip
+    print(f"paper-figure8-hemisphere offline loop: {rows_h[-1][0]:.1f} s simulated in {loop_h * 1e3:.1f} ms "
+          f"= {rows_h[-1][0] / loop_h:.0f}x real time; loop / baseline = {loop_h / base_s:.2f}")  # fmt: skip
+    print(f"guidance step, 10 obstacles ({in_range} in range): {step_s * 1e6:.2f} us (target < 20 us); "
+          f"step / baseline = {step_s / base_s:.2e}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
