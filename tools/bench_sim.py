@@ -54,7 +54,8 @@ def ten_obstacles() -> tuple[Obstacle, ...]:
         ang = 2 * math.pi * i / 10
         n, e = 45.0 * math.cos(ang), 45.0 * math.sin(ang)
         shape = ("sphere", "hemisphere", "cylinder")[i % 3]
-        obs.append(Obstacle(shape, n, e, -20.0 if shape == "sphere" else 0.0, 8.0, 40.0 if shape == "cylinder" else 0.0))
+        down = -20.0 if shape == "sphere" else 0.0
+        obs.append(Obstacle(shape, n, e, down, 8.0, 40.0 if shape == "cylinder" else 0.0))
     return tuple(obs)
 
 
