@@ -1,0 +1,467 @@
+"""The live driver: the guidance core flying a MAVLink autopilot through SET_ATTITUDE_TARGET.
+
+Sequence (each step announced on the status stream):
+
+1. open the link (any pymavlink URL) and send HEARTBEAT at 1 Hz as an onboard controller
+   (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, component 191, the vehicle's system id);
+2. wait for the vehicle's heartbeat (``--wait-s``), then request the telemetry the core needs
+   with MAV_CMD_SET_MESSAGE_INTERVAL (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD
+   at ``--rate``) and the EKF origin and home with MAV_CMD_REQUEST_MESSAGE, repeating until they come;
+3. load the mission (a file, converted about the EKF origin, or ``vehicle``: downloaded with the
+   mission protocol) and the obstacles;
+4. wait for the pilot to select GUIDED (PX4: OFFBOARD), or with ``--engage`` switch to it (PX4
+   first streams setpoints, as OFFBOARD requires);
+5. on each new position (vehicle time), at most ``--rate`` times per vehicle second: estimate ->
+   :meth:`Guidance.step` -> SET_ATTITUDE_TARGET (roll = bank, pitch = gamma + pitch offset, yaw
+   left to the autopilot, thrust = thrust / maximum thrust);
+6. the moment the vehicle leaves GUIDED, stop commanding and say so (the pilot's choice wins);
+   ``--resume`` waits for GUIDED again, otherwise the bridge exits leaving the mode alone;
+7. at mission end, on Ctrl-C or on a failure (stale telemetry, lost heartbeat) switch to
+   ``--on-exit`` (LOITER or RTL) and exit.
+
+Exit status: 0 mission complete, 1 failure (the on-exit mode was set), 2 bad input, 3 link
+failure before flight (no vehicle, no position), 4 the pilot took over, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from .airframe import Airframe
+from .errors import InputError
+from .field import Obstacle
+from .gains import Gains
+from .guidance import Guidance, GuidanceState
+from .law import Command, VehicleEstimate
+from .link import (
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MSG_ATTITUDE,
+    MSG_GLOBAL_POSITION_INT,
+    MSG_GPS_GLOBAL_ORIGIN,
+    MSG_HOME_POSITION,
+    MSG_LOCAL_POSITION_NED,
+    MSG_VFR_HUD,
+    Telemetry,
+    Tlog,
+    attitude_target,
+    mavlink,
+    record_outgoing,
+)
+from .mission import Mission
+from .modes import Autopilot, guided_mode, mode_number
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_LINK = 3
+EXIT_TAKEOVER = 4
+EXIT_INTERRUPTED = 130
+
+
+class LinkFailure(RuntimeError):
+    """The vehicle could not be reached or stopped answering before flight."""
+
+
+@dataclass
+class BridgeConfig:
+    url: str
+    mission: str  # a file path or "vehicle"
+    airframe: Airframe
+    gains: Gains = field(default_factory=Gains)
+    obstacles_path: str | None = None
+    obstacles: tuple[Obstacle, ...] = ()  # used as given when obstacles_path is None
+    local_mission: Mission | None = None  # a mission already in local NED (apf-mav sitl)
+    autopilot: Autopilot | None = None  # None: from the vehicle's heartbeat
+    engage: bool = False
+    resume: bool = False
+    rate_hz: float = 25.0
+    on_exit: str = "LOITER"
+    tlog_path: Path | None = None
+    sysid: int | None = None  # None: the vehicle's
+    compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
+    wait_s: float = 30.0  # for the vehicle heartbeat and the first position
+    telemetry_timeout_s: float = 2.0  # position older than this (wall time) while flying -> failsafe
+    heartbeat_timeout_s: float = 5.0
+    max_flight_s: float | None = None  # vehicle time limit for the guided flight
+    status: bool = True
+
+
+@dataclass
+class BridgeResult:
+    exit_code: int
+    reason: str
+    commands_sent: int = 0
+    waypoints_reached: int = 0
+    latencies_s: list[float] = field(default_factory=list)
+
+
+class Bridge:
+    """One session against one vehicle. :meth:`run` blocks until the flight ends."""
+
+    def __init__(self, cfg: BridgeConfig, out: TextIO = sys.stderr) -> None:
+        if not (0.5 <= cfg.rate_hz <= 200.0):
+            raise InputError("--rate", f"must be within 0.5..200 Hz, got {cfg.rate_hz!r}")
+        cfg.on_exit = cfg.on_exit.upper()
+        if cfg.on_exit not in ("LOITER", "RTL"):
+            raise InputError("--on-exit", f"must be LOITER or RTL, got {cfg.on_exit!r}")
+        self.cfg = cfg
+        self.out = out
+        self.tel = Telemetry()
+        self.master: Any = None
+        self.tlog: Tlog | None = None
+        self.guidance: Guidance | None = None
+        self.gstate: GuidanceState | None = None
+        self.commands_sent = 0
+        self.latencies_s: list[float] = []
+        self._last_hb_sent = -math.inf
+        self._last_cmd_vehicle_t = -math.inf
+        self._last_status = -math.inf
+        self._last_local_t: float | None = None
+        self._last_cmd: Command | None = None
+        self._mavlink: Any = None
+
+    # ------------------------------------------------------------------ plumbing
+    def say(self, text: str) -> None:
+        if self.cfg.status:
+            print(f"apf-mav: {text}", file=self.out, flush=True)
+
+    def _open(self) -> None:
+        mavutil = mavlink()
+        self._mavlink = mavutil.mavlink
+        try:
+            self.master = mavutil.mavlink_connection(
+                self.cfg.url,
+                source_system=self.cfg.sysid or 1,
+                source_component=self.cfg.compid,
+                dialect="ardupilotmega",
+                autoreconnect=True,
+            )
+        except Exception as exc:  # pymavlink raises many kinds for a bad URL or device
+            raise InputError("--connect", f"cannot open {self.cfg.url!r}: {exc}") from None
+        if self.cfg.tlog_path is not None:
+            self.tlog = Tlog(self.cfg.tlog_path)
+            record_outgoing(self.master, self.tlog)
+
+    def close(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
+            self.tlog = None
+        if self.master is not None:
+            self.master.close()
+            self.master = None
+
+    def _heartbeat(self, now: float) -> None:
+        if now - self._last_hb_sent >= 1.0:
+            self._last_hb_sent = now
+            m = self._mavlink
+            self.master.mav.heartbeat_send(m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0,
+                                           m.MAV_STATE_ACTIVE)  # fmt: skip
+
+    def _pump(self, timeout_s: float) -> list[Any]:
+        """Wait up to ``timeout_s`` for traffic, then read everything pending. Heartbeat kept up."""
+        self._heartbeat(time.monotonic())
+        fd = getattr(self.master, "fd", None)
+        if fd is not None:
+            select.select([fd], [], [], max(0.0, timeout_s))
+        else:
+            time.sleep(min(timeout_s, 0.01))
+        msgs = []
+        while True:
+            try:
+                msg = self.master.recv_msg()
+            except (OSError, ValueError):  # a broken datagram or a closed port: count and go on
+                self.tel.rejected += 1
+                continue
+            if msg is None:
+                break
+            now = time.monotonic()
+            if self.tlog is not None and msg.get_type() != "BAD_DATA":
+                self.tlog.write(bytes(msg.get_msgbuf()))
+            self.tel.update(msg, now)
+            msgs.append(msg)
+        return msgs
+
+    def _target(self) -> tuple[int, int]:
+        return self.tel.target_system or 1, 1
+
+    def _command_long(self, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        ts, tc = self._target()
+        self.master.mav.command_long_send(ts, tc, command, 0, *p)
+
+    def _request_streams(self) -> None:
+        interval_us = 1e6 / self.cfg.rate_hz
+        for msg_id in (MSG_ATTITUDE, MSG_LOCAL_POSITION_NED, MSG_GLOBAL_POSITION_INT, MSG_VFR_HUD):
+            self._command_long(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+        if self.tel.origin is None:
+            self._command_long(MAV_CMD_REQUEST_MESSAGE, MSG_GPS_GLOBAL_ORIGIN)
+        if self.tel.home is None:
+            self._command_long(MAV_CMD_REQUEST_MESSAGE, MSG_HOME_POSITION)
+
+    def set_mode(self, name: str) -> None:
+        number = mode_number(self.autopilot, name)
+        ts, _ = self._target()
+        self.master.mav.set_mode_send(ts, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+        if self.autopilot == "px4":
+            main, sub = (number >> 16) & 0xFF, (number >> 24) & 0xFF
+            self._command_long(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        else:
+            self._command_long(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+
+    @property
+    def autopilot(self) -> Autopilot:
+        return self.cfg.autopilot or self.tel.autopilot or "ardupilot"
+
+    # ------------------------------------------------------------------ phases
+    def _wait_vehicle(self) -> None:
+        self.say(f"connecting to {self.cfg.url}; waiting for a vehicle heartbeat (up to {self.cfg.wait_s:g} s)")
+        deadline = time.monotonic() + self.cfg.wait_s
+        while self.tel.heartbeat_rx_s is None:
+            if time.monotonic() > deadline:
+                raise LinkFailure(f"no vehicle heartbeat on {self.cfg.url} within {self.cfg.wait_s:g} s")
+            self._pump(0.1)
+        if self.cfg.sysid is None:
+            self.master.mav.srcSystem = self.tel.target_system
+        if self.cfg.autopilot and self.tel.autopilot and self.cfg.autopilot != self.tel.autopilot:
+            self.say(f"warning: --autopilot {self.cfg.autopilot} but the vehicle says {self.tel.autopilot}")
+        self.say(f"vehicle {self.tel.target_system} ({self.tel.autopilot or 'unknown autopilot'}), mode "
+                 f"{self.tel.mode}")  # fmt: skip
+
+    def _wait_position(self) -> None:
+        deadline = time.monotonic() + self.cfg.wait_s
+        last_request = -math.inf
+        need_origin = self.cfg.local_mission is None or self.cfg.obstacles_path is not None
+        while True:
+            now = time.monotonic()
+            have_origin = self.tel.origin is not None or self.tel.home is not None
+            if self.tel.estimate() is not None and (have_origin or not need_origin):
+                return
+            if now > deadline:
+                missing = [n for n, ok in (("LOCAL_POSITION_NED", self.tel.local), ("ATTITUDE", self.tel.attitude),
+                           ("VFR_HUD", self.tel.airspeed_mps), ("GPS_GLOBAL_ORIGIN or HOME_POSITION",
+                           self.tel.origin or self.tel.home)) if ok is None]  # fmt: skip
+                raise LinkFailure(f"no {', '.join(missing)} from the vehicle within {self.cfg.wait_s:g} s")
+            if now - last_request >= 1.0:
+                last_request = now
+                self._request_streams()
+            self._pump(0.05)
+
+    def _load_mission(self) -> None:
+        from .geo import GeoOrigin
+
+        origin_t = self.tel.origin or self.tel.home
+        origin = GeoOrigin(*origin_t) if origin_t is not None else None
+        home = GeoOrigin(*self.tel.home) if self.tel.home is not None else origin
+        if self.cfg.local_mission is not None:
+            mission = self.cfg.local_mission
+        elif self.cfg.mission == "vehicle":
+            mission = self._download_mission(origin, home)
+        else:
+            from .missionfiles import read_mission
+
+            mission = read_mission(self.cfg.mission).to_mission(origin)
+        obstacles = self.cfg.obstacles
+        if self.cfg.obstacles_path is not None:
+            from .missionfiles import read_obstacles
+
+            obstacles = read_obstacles(self.cfg.obstacles_path, origin, home)
+        self.guidance = Guidance(self.cfg.airframe, self.cfg.gains, mission, obstacles)
+        self.gstate = self.guidance.initial_state()
+        self.say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
+
+    def _download_mission(self, origin: Any, home: Any) -> Mission:
+        from .missionfiles import mission_from_items
+
+        items = download_mission_items(self, timeout_s=self.cfg.wait_s)
+        return mission_from_items(items, origin, home=home, first_is_home=self.autopilot == "ardupilot",
+                                  source="vehicle mission")  # fmt: skip
+
+    # ------------------------------------------------------------------ flight
+    def _send_command(self, est: VehicleEstimate, rx_s: float | None) -> None:
+        assert self.guidance is not None and self.gstate is not None
+        cmd, self.gstate = self.guidance.step(self.gstate, est)
+        try:
+            mask, q, thrust = attitude_target(cmd, self.cfg.airframe, self.autopilot, est.heading_rad)
+        except ValueError as exc:  # never reached with the saturated law; kept as the last guard
+            self.say(f"refused a command: {exc}")
+            return
+        ts, tc = self._target()
+        t_ms = int(round(est.t_s * 1000.0)) & 0xFFFFFFFF
+        self.master.mav.set_attitude_target_send(t_ms, ts, tc, mask, q, 0.0, 0.0, 0.0, thrust)
+        if rx_s is not None:
+            self.latencies_s.append(time.monotonic() - rx_s)
+        self.commands_sent += 1
+        self._last_cmd = cmd
+        self._last_cmd_vehicle_t = est.t_s
+
+    def _status(self, now: float, force: bool = False) -> None:
+        if not self.cfg.status or (not force and now - self._last_status < 1.0):
+            return
+        self._last_status = now
+        g = self.guidance
+        est = self.tel.estimate()
+        parts = [f"mode {self.tel.mode}"]
+        if g is not None and self.gstate is not None and est is not None:
+            k = min(self.gstate.wp_index, len(g.mission) - 1)
+            wp = g.mission.waypoints_ned[k]
+            dist = math.dist((est.north_m, est.east_m, est.down_m), wp)
+            parts.append(f"wp {min(self.gstate.wp_index + 1, len(g.mission))}/{len(g.mission)} {dist:.0f} m")
+            parts.append(f"speed {est.airspeed_mps:.1f} m/s")
+        if self._last_cmd is not None:
+            parts.append(f"bank {math.degrees(self._last_cmd.bank_rad):+.0f} deg")
+            parts.append(f"thrust {self._last_cmd.thrust_n / self.cfg.airframe.thrust_max_n:.2f}")
+        loss = self.master.packet_loss() if self.master is not None else 0.0
+        parts.append(f"link {100.0 - loss:.0f}% ({self.tel.rejected} bad)")
+        print("apf-mav: " + " | ".join(parts), file=self.out, flush=True)
+
+    def _fly(self) -> BridgeResult:
+        assert self.guidance is not None
+        guided = guided_mode(self.autopilot)
+        period = 1.0 / self.cfg.rate_hz
+        n_wp = len(self.guidance.mission)
+        if self.cfg.engage:
+            self._engage(guided)
+        else:
+            self.say(f"waiting for the pilot to switch to {guided}")
+        commanding = False
+        start_vehicle_t: float | None = None
+        while True:
+            msgs = self._pump(0.02)
+            now = time.monotonic()
+            mode_ok = self.tel.mode == guided
+            if commanding and not mode_ok:
+                self.say(f"the vehicle left {guided} (mode {self.tel.mode}): the pilot has control; commands stopped")
+                commanding = False
+                if not self.cfg.resume:
+                    return self._result(EXIT_TAKEOVER, f"pilot took over (mode {self.tel.mode})")
+                self.say(f"--resume: waiting for {guided} again")
+            elif not commanding and mode_ok:
+                self.say(f"{guided}: flying the mission")
+                commanding = True
+            if self.tel.heartbeat_rx_s is not None and now - self.tel.heartbeat_rx_s > self.cfg.heartbeat_timeout_s:
+                return self._failsafe(f"vehicle heartbeat lost for {now - self.tel.heartbeat_rx_s:.1f} s")
+            if (
+                commanding
+                and self.tel.local_rx_s is not None
+                and now - self.tel.local_rx_s > self.cfg.telemetry_timeout_s
+            ):
+                return self._failsafe(f"no position for {now - self.tel.local_rx_s:.1f} s")
+            new_position = any(m.get_type() == "LOCAL_POSITION_NED" for m in msgs)
+            if commanding and new_position:
+                est = self.tel.estimate()
+                if (
+                    est is not None
+                    and est.t_s != self._last_local_t
+                    and est.t_s - self._last_cmd_vehicle_t >= period - 1e-3
+                ):
+                    self._last_local_t = est.t_s
+                    if start_vehicle_t is None:
+                        start_vehicle_t = est.t_s
+                    self._send_command(est, self.tel.local_rx_s)
+                    assert self.gstate is not None
+                    if self.gstate.wp_index >= n_wp:
+                        self._status(now, force=True)
+                        self._exit_mode()
+                        return self._result(EXIT_OK, "mission complete")
+                    if self.cfg.max_flight_s is not None and est.t_s - start_vehicle_t > self.cfg.max_flight_s:
+                        self._exit_mode()
+                        return self._result(EXIT_FAILED, f"flight time limit {self.cfg.max_flight_s:g} s reached")
+            self._status(now)
+
+    def _engage(self, guided: str) -> None:
+        self.say(f"--engage: switching to {guided}")
+        if self.autopilot == "px4":  # OFFBOARD needs a setpoint stream first (proof of life)
+            t_end = time.monotonic() + 1.0
+            while time.monotonic() < t_end:
+                est = self.tel.estimate()
+                if est is not None:
+                    self._send_hold(est)
+                self._pump(0.05)
+        self.set_mode(guided)
+
+    def _send_hold(self, est: VehicleEstimate) -> None:
+        """A wings-level, level-flight setpoint (PX4's proof of life before OFFBOARD)."""
+        from .law import safe_command
+
+        cmd = safe_command(self.cfg.airframe, self.cfg.gains, est)
+        mask, q, thrust = attitude_target(cmd, self.cfg.airframe, self.autopilot, est.heading_rad)
+        ts, tc = self._target()
+        self.master.mav.set_attitude_target_send(int(est.t_s * 1000) & 0xFFFFFFFF, ts, tc, mask, q, 0, 0, 0, thrust)
+
+    def _exit_mode(self) -> None:
+        self.say(f"switching to {self.cfg.on_exit}")
+        for _ in range(3):
+            self.set_mode(self.cfg.on_exit)
+            self._pump(0.05)
+            if self.tel.mode == self.cfg.on_exit:
+                break
+
+    def _failsafe(self, reason: str) -> BridgeResult:
+        self.say(f"failsafe: {reason}")
+        self._exit_mode()
+        return self._result(EXIT_FAILED, reason)
+
+    def _result(self, code: int, reason: str) -> BridgeResult:
+        assert self.gstate is not None
+        self.say(f"{reason}; {self.commands_sent} commands sent")
+        return BridgeResult(code, reason, self.commands_sent, self.gstate.wp_index, self.latencies_s)
+
+    def run(self) -> BridgeResult:
+        """Connect, prepare and fly; always leaves the link closed."""
+        self._open()
+        try:
+            try:
+                self._wait_vehicle()
+                self._wait_position()
+            except LinkFailure as exc:
+                self.say(f"error: {exc}")
+                return BridgeResult(EXIT_LINK, str(exc))
+            self._load_mission()
+            try:
+                return self._fly()
+            except KeyboardInterrupt:
+                self.say("interrupted")
+                self._exit_mode()
+                return self._result(EXIT_INTERRUPTED, "interrupted")
+        finally:
+            self.close()
+
+
+def download_mission_items(bridge: Bridge, timeout_s: float = 10.0) -> list[Any]:
+    """The vehicle's mission with the mission protocol (MISSION_REQUEST_LIST / COUNT / REQUEST_INT / ITEM_INT / ACK)."""
+    master = bridge.master
+    ts, tc = bridge._target()
+    deadline = time.monotonic() + timeout_s
+    count: int | None = None
+    last_ask = -math.inf
+    while count is None:
+        if time.monotonic() > deadline:
+            raise LinkFailure("the vehicle did not answer MISSION_REQUEST_LIST")
+        if time.monotonic() - last_ask > 1.0:
+            last_ask = time.monotonic()
+            master.mav.mission_request_list_send(ts, tc, 0)
+        for m in bridge._pump(0.05):
+            if m.get_type() == "MISSION_COUNT" and m.get_srcSystem() == ts:
+                count = m.count
+    items: dict[int, Any] = {}
+    while len(items) < count:
+        seq = next(i for i in range(count) if i not in items)
+        if time.monotonic() > deadline:
+            raise LinkFailure(f"mission download stalled at item {seq} of {count}")
+        master.mav.mission_request_int_send(ts, tc, seq, 0)
+        t_ask = time.monotonic()
+        while seq not in items and time.monotonic() - t_ask < 0.5:
+            for m in bridge._pump(0.05):
+                if m.get_type() == "MISSION_ITEM_INT" and m.get_srcSystem() == ts and m.seq < count:
+                    items[m.seq] = m
+    master.mav.mission_ack_send(ts, tc, 0, 0)
+    return [items[i] for i in range(count)]

@@ -1,0 +1,188 @@
+"""The MAVLink edge of the bridge: messages in -> typed vehicle state, commands out -> SET_ATTITUDE_TARGET.
+
+Only this module (and the plant's vehicle) imports pymavlink; it is imported lazily so that
+``apf-mav --help`` and ``apf-mav sim`` start fast. MAVLink 2 and the ardupilotmega dialect
+(a superset of common) are selected before pymavlink is first imported.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from .airframe import Airframe
+from .frames import euler_to_quaternion, thrust_fraction
+from .law import Command, VehicleEstimate
+from .modes import Autopilot, autopilot_of_heartbeat, mode_name
+
+# SET_ATTITUDE_TARGET type_mask bits (set = ignore)
+IGNORE_ROLL_RATE = 1
+IGNORE_PITCH_RATE = 2
+IGNORE_YAW_RATE = 4
+IGNORE_THROTTLE = 64
+IGNORE_ATTITUDE = 128
+# ArduPlane: bit 128 set, roll/pitch rate bits clear -> roll and pitch from q; yaw-rate bit set -> yaw left
+# to ArduPlane (no rudder demand). PX4: use the attitude, ignore all body rates.
+TYPE_MASK = {
+    "ardupilot": IGNORE_ATTITUDE | IGNORE_YAW_RATE,
+    "px4": IGNORE_ROLL_RATE | IGNORE_PITCH_RATE | IGNORE_YAW_RATE,
+}
+
+MAV_TYPE_GCS = 6
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+NOT_A_VEHICLE = {MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER, 26, 27, 30}  # GCS, onboard, gimbal, ADSB, camera...
+
+MSG_ATTITUDE = 30
+MSG_LOCAL_POSITION_NED = 32
+MSG_GLOBAL_POSITION_INT = 33
+MSG_VFR_HUD = 74
+MSG_GPS_GLOBAL_ORIGIN = 49
+MSG_HOME_POSITION = 242
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_DO_SET_MODE = 176
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+def mavlink() -> Any:
+    """pymavlink's mavutil, with MAVLink 2 and the ardupilotmega dialect selected."""
+    os.environ.setdefault("MAVLINK20", "1")
+    os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
+    from pymavlink import mavutil
+
+    mavutil.set_dialect("ardupilotmega")
+    return mavutil
+
+
+def attitude_target(
+    cmd: Command, airframe: Airframe, autopilot: Autopilot, heading_rad: float
+) -> tuple[int, tuple[float, float, float, float], float]:  # noqa: E501
+    """(type_mask, q, thrust) for a guidance command.
+
+    roll = bank command, pitch = flight-path command + the airframe's pitch offset, thrust =
+    thrust / maximum thrust. ArduPlane: yaw is masked out, q carries yaw 0 (unused). PX4: yaw is
+    the current heading (fixed-wing attitude control coordinates the turn itself).
+    Refuses (ValueError) anything non-finite: nothing non-finite ever leaves the program.
+    """
+    roll = cmd.bank_rad
+    pitch = cmd.gamma_rad + airframe.pitch_offset_rad
+    yaw = heading_rad if autopilot == "px4" else 0.0
+    values = (roll, pitch, yaw, cmd.thrust_n)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"refusing a non-finite command {values!r}")
+    if abs(roll) > math.pi / 2 or abs(pitch) > math.pi / 2:
+        raise ValueError(f"refusing an out-of-range attitude roll={roll!r} pitch={pitch!r}")
+    q = euler_to_quaternion(roll, pitch, yaw)
+    return TYPE_MASK[autopilot], q, thrust_fraction(cmd.thrust_n, airframe.thrust_max_n)
+
+
+@dataclass
+class Telemetry:
+    """What the bridge knows of the vehicle, from its messages. Times: vehicle ``time_boot_ms`` in s,
+    and the local monotonic receive time of each kind."""
+
+    target_system: int | None = None
+    autopilot: Autopilot | None = None
+    mode: str = "UNKNOWN"
+    custom_mode: int | None = None
+    armed: bool = False
+    heartbeat_rx_s: float | None = None
+    attitude: tuple[float, float, float, float] | None = None  # t_s, roll, pitch, yaw
+    local: tuple[float, float, float, float, float, float, float] | None = None  # t_s, x, y, z, vx, vy, vz
+    local_rx_s: float | None = None
+    airspeed_mps: float | None = None
+    origin: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m (EKF origin)
+    home: tuple[float, float, float] | None = None
+    counts: dict[str, int] = field(default_factory=dict)
+    rejected: int = 0
+
+    def update(self, msg: Any, now_s: float | None = None) -> str:
+        """Take one message; returns its type. Messages from other systems are counted and ignored."""
+        now = time.monotonic() if now_s is None else now_s
+        kind = msg.get_type()
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        if kind == "BAD_DATA":
+            self.rejected += 1
+            return kind
+        src = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if msg.type in NOT_A_VEHICLE or msg.autopilot == MAV_AUTOPILOT_INVALID:
+                return kind
+            if self.target_system is None:
+                self.target_system = src
+            if src != self.target_system or msg.get_srcComponent() != 1:
+                return kind
+            self.autopilot = self.autopilot or autopilot_of_heartbeat(msg.autopilot)
+            self.custom_mode = msg.custom_mode
+            self.mode = mode_name(self.autopilot or "ardupilot", msg.custom_mode)
+            self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            self.heartbeat_rx_s = now
+            return kind
+        if self.target_system is None or src != self.target_system:
+            return kind
+        if kind == "ATTITUDE":
+            self.attitude = (msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw)
+        elif kind == "LOCAL_POSITION_NED":
+            self.local = (msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            self.local_rx_s = now
+        elif kind == "VFR_HUD":
+            self.airspeed_mps = msg.airspeed
+        elif kind == "GPS_GLOBAL_ORIGIN":
+            self.origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        elif kind == "HOME_POSITION":
+            self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        return kind
+
+    def estimate(self) -> VehicleEstimate | None:
+        """The state the guidance consumes, once position, attitude and airspeed have arrived.
+
+        Position and velocity from LOCAL_POSITION_NED (about the EKF origin), heading and bank from
+        ATTITUDE, airspeed from VFR_HUD, flight-path angle from the NED velocity. Time is the
+        vehicle's time of the position.
+        """
+        if self.local is None or self.attitude is None or self.airspeed_mps is None:
+            return None
+        t, x, y, z, vx, vy, vz = self.local
+        _, roll, _, yaw = self.attitude
+        gamma = math.atan2(-vz, math.hypot(vx, vy))
+        return VehicleEstimate(t, x, y, z, yaw, self.airspeed_mps, gamma, roll)
+
+
+class Tlog:
+    """A telemetry log: each record an 8-byte big-endian microsecond Unix time, then the raw packet."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._fh: BinaryIO = open(path, "wb")  # noqa: SIM115
+
+    def write(self, packet: bytes, t_unix_s: float | None = None) -> None:
+        usec = int((time.time() if t_unix_s is None else t_unix_s) * 1e6)
+        self._fh.write(struct.pack(">Q", usec) + packet)
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+class _TeeFile:
+    """Stands in for the connection as pymavlink's output file: writes to the link and the tlog."""
+
+    def __init__(self, link: Any, tlog: Tlog) -> None:
+        self._link = link
+        self._tlog = tlog
+
+    def write(self, buf: bytes) -> None:
+        self._link.write(buf)
+        self._tlog.write(bytes(buf))
+
+
+def record_outgoing(master: Any, tlog: Tlog) -> None:
+    """Make every packet sent on ``master`` also land in ``tlog``."""
+    master.mav.file = _TeeFile(master, tlog)

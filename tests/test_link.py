@@ -1,0 +1,99 @@
+"""The MAVLink edge with real pymavlink encoding: commands out, telemetry in."""
+
+import math
+
+import pytest
+
+from apf_mav.airframe import builtin_airframe
+from apf_mav.frames import quaternion_to_euler
+from apf_mav.law import Command
+from apf_mav.link import Telemetry, attitude_target, mavlink
+
+AF = builtin_airframe()
+mavutil = mavlink()
+ml = mavutil.mavlink
+
+
+def codec(srcsys: int = 1, srccomp: int = 1):  # a real MAVLink 2 encoder/decoder pair
+    enc = ml.MAVLink(None, srcSystem=srcsys, srcComponent=srccomp)
+    enc.robust_parsing = True
+    dec = ml.MAVLink(None)
+    dec.robust_parsing = True
+    return enc, dec
+
+
+def roundtrip(msg, srcsys: int = 1, srccomp: int = 1):
+    enc, dec = codec(srcsys, srccomp)
+    buf = msg.pack(enc)
+    out = dec.parse_buffer(buf)
+    assert out and len(out) == 1
+    return out[0]
+
+
+CMD = Command(thrust_n=100.0, bank_rad=math.radians(25.0), gamma_rad=math.radians(3.0), heading_rad=1.0,
+              speed_mps=15.0, load_factor=1.1)  # fmt: skip
+
+
+def test_ardupilot_attitude_target_mask_and_quaternion():
+    mask, q, thrust = attitude_target(CMD, AF, "ardupilot", heading_rad=2.0)
+    assert mask == 132  # roll and pitch from q, yaw left to ArduPlane (no rudder)
+    assert thrust == pytest.approx(0.5)
+    msg = roundtrip(ml.MAVLink_set_attitude_target_message(1000, 1, 1, mask, q, 0, 0, 0, thrust))
+    roll, pitch, yaw = quaternion_to_euler(tuple(msg.q))
+    assert math.degrees(roll) == pytest.approx(25.0, abs=1e-4)
+    assert math.degrees(pitch) == pytest.approx(3.0, abs=1e-4)
+    assert yaw == pytest.approx(0.0, abs=1e-6)
+    assert msg.thrust == pytest.approx(0.5)
+
+
+def test_px4_attitude_target_uses_attitude_and_heading():
+    mask, q, _ = attitude_target(CMD, AF, "px4", heading_rad=2.0)
+    assert mask == 7
+    assert quaternion_to_euler(q)[2] == pytest.approx(2.0)
+
+
+def test_pitch_offset_is_added():
+    from dataclasses import replace
+
+    af = replace(AF, pitch_offset_rad=math.radians(4.0))
+    _, q, _ = attitude_target(CMD, af, "ardupilot", 0.0)
+    assert math.degrees(quaternion_to_euler(q)[1]) == pytest.approx(7.0)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_commands_never_leave(bad):
+    with pytest.raises(ValueError, match="non-finite"):
+        attitude_target(CMD._replace(bank_rad=bad), AF, "ardupilot", 0.0)
+    with pytest.raises(ValueError, match="non-finite"):
+        attitude_target(CMD._replace(thrust_n=bad), AF, "ardupilot", 0.0)
+
+
+def test_telemetry_from_real_messages():
+    tel = Telemetry()
+    hb = roundtrip(ml.MAVLink_heartbeat_message(ml.MAV_TYPE_FIXED_WING, ml.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128, 15, 4, 3))  # fmt: skip
+    tel.update(hb, 0.0)
+    assert (tel.target_system, tel.autopilot, tel.mode, tel.armed) == (1, "ardupilot", "GUIDED", True)
+    assert tel.estimate() is None
+    tel.update(roundtrip(ml.MAVLink_attitude_message(2000, 0.3, 0.05, 1.2, 0, 0, 0)), 0.1)
+    tel.update(roundtrip(ml.MAVLink_local_position_ned_message(2000, 10.0, -20.0, -30.0, 12.0, 5.0, -1.0)), 0.1)
+    tel.update(roundtrip(ml.MAVLink_vfr_hud_message(14.0, 13.0, 70, 50, 1.0, 30.0)), 0.1)
+    est = tel.estimate()
+    assert est is not None
+    assert (est.t_s, est.north_m, est.east_m, est.down_m) == pytest.approx((2.0, 10.0, -20.0, -30.0))
+    assert est.heading_rad == pytest.approx(1.2)
+    assert est.bank_rad == pytest.approx(0.3)
+    assert est.airspeed_mps == pytest.approx(14.0)
+    assert est.gamma_rad == pytest.approx(math.atan2(1.0, 13.0))
+
+
+def test_telemetry_ignores_other_systems_and_ground_stations():
+    tel = Telemetry()
+    gcs = roundtrip(ml.MAVLink_heartbeat_message(ml.MAV_TYPE_GCS, ml.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3), srcsys=255)
+    tel.update(gcs, 0.0)
+    assert tel.target_system is None
+    tel.update(roundtrip(ml.MAVLink_heartbeat_message(1, 3, 1, 12, 4, 3)), 0.0)
+    other = roundtrip(ml.MAVLink_local_position_ned_message(5, 1.0, 1.0, 1.0, 0, 0, 0), srcsys=7)
+    tel.update(other, 0.1)
+    assert tel.local is None
+    assert tel.mode == "LOITER"
