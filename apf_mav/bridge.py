@@ -128,6 +128,7 @@ class Bridge:
         self._last_local_t: float | None = None
         self._last_cmd: Command | None = None
         self._mavlink: Any = None
+        self.origin: Any = None  # GeoOrigin of the local frame once known (EKF origin, else home)
 
     # ------------------------------------------------------------------ plumbing
     def say(self, text: str) -> None:
@@ -240,11 +241,19 @@ class Bridge:
         deadline = time.monotonic() + self.cfg.wait_s
         last_request = -math.inf
         need_origin = self.cfg.local_mission is None or self.cfg.obstacles_path is not None
+        ready_since: float | None = None  # when all but the EKF origin had arrived
         while True:
             now = time.monotonic()
-            have_origin = self.tel.origin is not None or self.tel.home is not None
-            if self.tel.estimate() is not None and (have_origin or not need_origin):
-                return
+            if self.tel.estimate() is not None:
+                if self.tel.origin is not None:
+                    return
+                ready_since = now if ready_since is None else ready_since
+                if self.tel.home is not None and now - ready_since > 3.0:
+                    self.say("no GPS_GLOBAL_ORIGIN from the vehicle: using HOME_POSITION as the local origin")
+                    return
+                if not need_origin and now - ready_since > 3.0:
+                    self.say("no EKF origin or home: flying in LOCAL_POSITION_NED")
+                    return
             if now > deadline:
                 missing = [n for n, ok in (("LOCAL_POSITION_NED", self.tel.local), ("ATTITUDE", self.tel.attitude),
                            ("VFR_HUD", self.tel.airspeed_mps), ("GPS_GLOBAL_ORIGIN or HOME_POSITION",
@@ -261,6 +270,7 @@ class Bridge:
         origin_t = self.tel.origin or self.tel.home
         origin = GeoOrigin(*origin_t) if origin_t is not None else None
         home = GeoOrigin(*self.tel.home) if self.tel.home is not None else origin
+        self.origin = origin
         if self.cfg.local_mission is not None:
             mission = self.cfg.local_mission
         elif self.cfg.mission == "vehicle":
@@ -268,7 +278,10 @@ class Bridge:
         else:
             from .missionfiles import read_mission
 
-            mission = read_mission(self.cfg.mission).to_mission(origin)
+            read = read_mission(self.cfg.mission)
+            for note in read.notes:
+                self.say(f"mission note: {note}")
+            mission = read.to_mission(origin)
         obstacles = self.cfg.obstacles
         if self.cfg.obstacles_path is not None:
             from .missionfiles import read_obstacles
@@ -308,7 +321,7 @@ class Bridge:
             return
         self._last_status = now
         g = self.guidance
-        est = self.tel.estimate()
+        est = self.tel.estimate(self.origin)
         parts = [f"mode {self.tel.mode}"]
         if g is not None and self.gstate is not None and est is not None:
             k = min(self.gstate.wp_index, len(g.mission) - 1)
@@ -349,15 +362,13 @@ class Bridge:
                 commanding = True
             if self.tel.heartbeat_rx_s is not None and now - self.tel.heartbeat_rx_s > self.cfg.heartbeat_timeout_s:
                 return self._failsafe(f"vehicle heartbeat lost for {now - self.tel.heartbeat_rx_s:.1f} s")
-            if (
-                commanding
-                and self.tel.local_rx_s is not None
-                and now - self.tel.local_rx_s > self.cfg.telemetry_timeout_s
-            ):
-                return self._failsafe(f"no position for {now - self.tel.local_rx_s:.1f} s")
-            new_position = any(m.get_type() == "LOCAL_POSITION_NED" for m in msgs)
+            pos_kind = self.tel.position_message(self.origin)
+            pos_rx = self.tel.position_rx_s(self.origin)
+            if commanding and pos_rx is not None and now - pos_rx > self.cfg.telemetry_timeout_s:
+                return self._failsafe(f"no position for {now - pos_rx:.1f} s")
+            new_position = any(m.get_type() == pos_kind for m in msgs)
             if commanding and new_position:
-                est = self.tel.estimate()
+                est = self.tel.estimate(self.origin)
                 if (
                     est is not None
                     and est.t_s != self._last_local_t
@@ -366,7 +377,7 @@ class Bridge:
                     self._last_local_t = est.t_s
                     if start_vehicle_t is None:
                         start_vehicle_t = est.t_s
-                    self._send_command(est, self.tel.local_rx_s)
+                    self._send_command(est, pos_rx)
                     assert self.gstate is not None
                     if self.gstate.wp_index >= n_wp:
                         self._status(now, force=True)
@@ -382,7 +393,7 @@ class Bridge:
         if self.autopilot == "px4":  # OFFBOARD needs a setpoint stream first (proof of life)
             t_end = time.monotonic() + 1.0
             while time.monotonic() < t_end:
-                est = self.tel.estimate()
+                est = self.tel.estimate(self.origin)
                 if est is not None:
                     self._send_hold(est)
                 self._pump(0.05)

@@ -35,6 +35,53 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (or built-in name)")
     sim.add_argument("--plot", action="store_true", help="also write the paper's figures as PNG (needs matplotlib)")
     sim.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+    fly = sub.add_parser(
+        "fly",
+        help="fly a mission on a MAVLink autopilot (ArduPlane GUIDED, PX4 OFFBOARD)",
+        description="Connect to an autopilot and fly the APF guidance through SET_ATTITUDE_TARGET with thrust.",
+    )
+    fly.add_argument(
+        "--connect",
+        required=True,
+        metavar="URL",
+        help="pymavlink connection: udpin:0.0.0.0:14550, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyUSB0,57600",
+    )
+    fly.add_argument(
+        "--mission",
+        required=True,
+        metavar="FILE",
+        help="QGC .plan, QGC WPL 110 .waypoints, a scenario TOML or built-in scenario name, or 'vehicle'",
+    )
+    fly.add_argument("--obstacles", default=None, metavar="FILE", help="obstacles TOML or GeoJSON")
+    fly.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (default aerosonde)")
+    fly.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default=None,
+        help="autopilot conventions (default: from the vehicle's heartbeat)",
+    )
+    fly.add_argument("--engage", action="store_true", help="switch to GUIDED/OFFBOARD instead of waiting for the pilot")
+    fly.add_argument("--resume", action="store_true", help="after a pilot takeover, resume when GUIDED returns")
+    fly.add_argument("--rate", type=float, default=25.0, metavar="HZ", help="command rate (default 25)")
+    fly.add_argument(
+        "--on-exit",
+        default="loiter",
+        choices=("loiter", "rtl", "LOITER", "RTL"),
+        help="mode to leave the vehicle in at the end, on Ctrl-C or on a failure (default loiter)",
+    )
+    fly.add_argument(
+        "--tlog",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="telemetry log of the session (default: apf-mav-YYYYmmdd-HHMMSS.tlog here)",
+    )
+    fly.add_argument("--sysid", type=int, default=None, help="our system id (default: the vehicle's)")
+    fly.add_argument("--compid", type=int, default=191, help="our component id (default 191, onboard computer)")
+    fly.add_argument("--wait-s", type=float, default=30.0, help="how long to wait for the vehicle and its position")
+    fly.add_argument("--max-flight-s", type=float, default=None, help="give up (on-exit mode) after this long")
+    fly.add_argument("--quiet", action="store_true", help="no status lines")
     return p
 
 
@@ -77,11 +124,36 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return 0 if result.summary["success"] else 1
 
 
+def _cmd_fly(args: argparse.Namespace) -> int:
+    import time
+
+    from .airframe import builtin_airframe, load_airframe
+    from .bridge import Bridge, BridgeConfig
+    from .gains import Gains
+    from .scenario import BUILTIN_SCENARIOS, load_scenario
+
+    airframe = load_airframe(args.airframe) if args.airframe else builtin_airframe()
+    cfg = BridgeConfig(url=args.connect, mission=args.mission, airframe=airframe, gains=Gains(),
+                       obstacles_path=args.obstacles, autopilot=args.autopilot, engage=args.engage,
+                       resume=args.resume, rate_hz=args.rate, on_exit=args.on_exit, sysid=args.sysid,
+                       compid=args.compid, wait_s=args.wait_s, max_flight_s=args.max_flight_s,
+                       status=not args.quiet)  # fmt: skip
+    if args.mission in BUILTIN_SCENARIOS or args.mission.endswith(".toml"):
+        # a scenario file: its local waypoints, obstacles, gains (and airframe unless --airframe)
+        sc = load_scenario(args.mission, airframe=args.airframe)
+        cfg.local_mission, cfg.obstacles, cfg.gains, cfg.airframe = sc.mission, sc.obstacles, sc.gains, sc.airframe
+    cfg.tlog_path = args.tlog if args.tlog is not None else Path(time.strftime("apf-mav-%Y%m%d-%H%M%S.tlog"))
+    result = Bridge(cfg).run()
+    return result.exit_code
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "sim":
             return _cmd_sim(args)
+        if args.command == "fly":
+            return _cmd_fly(args)
     except InputError as exc:
         print(f"apf-mav: error: {exc}", file=sys.stderr)
         return 2

@@ -17,6 +17,7 @@ from typing import Any, BinaryIO
 
 from .airframe import Airframe
 from .frames import euler_to_quaternion, thrust_fraction
+from .geo import GeoOrigin, geodetic_to_ned
 from .law import Command, VehicleEstimate
 from .modes import Autopilot, autopilot_of_heartbeat, mode_name
 
@@ -98,6 +99,8 @@ class Telemetry:
     attitude: tuple[float, float, float, float] | None = None  # t_s, roll, pitch, yaw
     local: tuple[float, float, float, float, float, float, float] | None = None  # t_s, x, y, z, vx, vy, vz
     local_rx_s: float | None = None
+    global_pos: tuple[float, float, float, float, float, float, float] | None = None  # t_s, lat, lon, alt, vn, ve, vd
+    global_rx_s: float | None = None
     airspeed_mps: float | None = None
     origin: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m (EKF origin)
     home: tuple[float, float, float] | None = None
@@ -133,6 +136,10 @@ class Telemetry:
         elif kind == "LOCAL_POSITION_NED":
             self.local = (msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
             self.local_rx_s = now
+        elif kind == "GLOBAL_POSITION_INT":
+            self.global_pos = (msg.time_boot_ms / 1000.0, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                               msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)  # fmt: skip
+            self.global_rx_s = now
         elif kind == "VFR_HUD":
             self.airspeed_mps = msg.airspeed
         elif kind == "GPS_GLOBAL_ORIGIN":
@@ -141,16 +148,32 @@ class Telemetry:
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         return kind
 
-    def estimate(self) -> VehicleEstimate | None:
+    def position_message(self, origin: GeoOrigin | None) -> str:
+        """The message the position comes from: GLOBAL_POSITION_INT once an origin is known."""
+        return "GLOBAL_POSITION_INT" if origin is not None and self.global_pos is not None else "LOCAL_POSITION_NED"
+
+    def position_rx_s(self, origin: GeoOrigin | None) -> float | None:
+        return self.global_rx_s if self.position_message(origin) == "GLOBAL_POSITION_INT" else self.local_rx_s
+
+    def estimate(self, origin: GeoOrigin | None = None) -> VehicleEstimate | None:
         """The state the guidance consumes, once position, attitude and airspeed have arrived.
 
-        Position and velocity from LOCAL_POSITION_NED (about the EKF origin), heading and bank from
-        ATTITUDE, airspeed from VFR_HUD, flight-path angle from the NED velocity. Time is the
-        vehicle's time of the position.
+        Position: with an ``origin``, GLOBAL_POSITION_INT converted by :func:`apf_mav.geo.geodetic_to_ned`,
+        the very conversion the mission files go through, so waypoints and aircraft share one frame
+        (ArduPilot's own LOCAL_POSITION_NED uses a spherical earth and differs by ~0.3 % of the
+        distance from the origin); without one, LOCAL_POSITION_NED. Heading and bank from ATTITUDE,
+        airspeed from VFR_HUD, flight-path angle from the NED velocity. Time: the position's.
         """
-        if self.local is None or self.attitude is None or self.airspeed_mps is None:
+        if self.attitude is None or self.airspeed_mps is None:
             return None
-        t, x, y, z, vx, vy, vz = self.local
+        if self.position_message(origin) == "GLOBAL_POSITION_INT":
+            assert self.global_pos is not None and origin is not None
+            t, lat, lon, alt, vx, vy, vz = self.global_pos
+            x, y, z = geodetic_to_ned(lat, lon, alt, origin)
+        elif self.local is not None:
+            t, x, y, z, vx, vy, vz = self.local
+        else:
+            return None
         _, roll, _, yaw = self.attitude
         gamma = math.atan2(-vz, math.hypot(vx, vy))
         return VehicleEstimate(t, x, y, z, yaw, self.airspeed_mps, gamma, roll)
