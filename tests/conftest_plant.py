@@ -1,0 +1,56 @@
+"""Helpers shared by the plant's end-to-end tests: start ``sitl-plant`` as a real subprocess, bounded in time.
+
+Imported by ``tests/test_plant_*.py`` (pytest puts ``tests/`` on ``sys.path``); not a conftest.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def plant_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+@contextlib.contextmanager
+def plant(*args: str, port: int) -> Iterator[subprocess.Popen[bytes]]:
+    """``python -m sitl_plant.cli --master udpout:127.0.0.1:PORT --quiet ARGS``, killed on exit."""
+    cmd = [sys.executable, "-m", "sitl_plant.cli", "--master", f"udpout:127.0.0.1:{port}", "--quiet", *args]
+    proc = subprocess.Popen(cmd, env=plant_env(), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+        for stream in (proc.stdout, proc.stderr):
+            if stream is not None:
+                stream.close()
+
+
+def mavutil_link(port: int):  # type: ignore[no-untyped-def]
+    """A pymavlink ``udpin:127.0.0.1:PORT`` connection as a ground station (255/190), MAVLink 2."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
