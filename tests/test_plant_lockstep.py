@@ -16,12 +16,15 @@ Controller = Callable[[LockstepClient, Step, int], None]
 GUIDED, LOITER = 15, 12
 
 
+AIRBORNE = ("--airborne", "80")
+
+
 def fly(tmp_path: Path, name: str, controller: Controller, *extra: str, duration_s: float = 20.0,
-        observe: Callable[[Step], None] | None = None) -> Path:  # fmt: skip
+        observe: Callable[[Step], None] | None = None, start: tuple[str, ...] = AIRBORNE) -> Path:  # fmt: skip
     """Run the plant in lockstep for ``duration_s`` with ``controller(client, step, k)`` answering every step."""
     truth = tmp_path / f"{name}.csv"
     port = free_udp_port()
-    with LockstepClient(port) as ctl, plant("--lockstep", "--airborne", "80", "--duration", str(duration_s),
+    with LockstepClient(port) as ctl, plant("--lockstep", *start, "--duration", str(duration_s),
                                               "--truth", str(truth), *extra, port=port) as proc:  # fmt: skip
         for k in range(round(duration_s * 50)):
             step = ctl.next_step(timeout_s=10.0)
@@ -127,3 +130,17 @@ def test_px4_offboard_needs_a_stream_and_fails_safe(tmp_path: Path) -> None:
     assert 6 << 16 in modes and modes[-1] == (4 << 16) | (3 << 24)  # OFFBOARD, then AUTO.LOITER
     failsafe = [t for t, text in texts if text.startswith("Failsafe")]
     assert failsafe and 3_000_000 <= failsafe[0] <= 3_100_000  # COM_OF_LOSS_T = 1 s after the last setpoint
+
+
+def test_ground_start_sits_until_armed_in_takeoff_then_climbs(tmp_path: Path) -> None:
+    def controller(ctl: LockstepClient, step: Step, k: int) -> None:
+        if k == 50:
+            ctl.arm()
+        if k == 100:
+            ctl.set_mode(13)  # TAKEOFF
+        ctl.reply_idle(step)
+
+    rows = read_csv(fly(tmp_path, "ground", controller, duration_s=30.0, start=()))
+    assert all(r[INDEX["speed_mps"]] == 0.0 and r[INDEX["alt_m"]] == 0.0 for r in rows[:101])
+    assert rows[-1][INDEX["alt_m"]] == pytest.approx(30.0, abs=2.0)
+    assert rows[-1][INDEX["speed_mps"]] == pytest.approx(15.0, abs=1.0)
