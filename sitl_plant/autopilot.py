@@ -148,15 +148,14 @@ def euler_from_quaternion(q: tuple[float, float, float, float]) -> tuple[float, 
 def arduplane_axes(type_mask: int) -> tuple[bool, bool, bool, bool]:
     """(roll, pitch, yaw, throttle) that ArduPlane takes from a SET_ATTITUDE_TARGET with ``type_mask``.
 
-    ArduPlane inverts the mask; an angle is used when its rate bit is clear, and all
-    three when every rate bit is set but the attitude bit is clear (mask 7, MAVSDK's).
-    So mask 0 and 7 use roll, pitch and yaw; 132 roll and pitch; 128 + 7 none.
+    As ArduPlane's ``handle_set_attitude_target`` (ArduPlane/GCS_Mavlink.cpp) does it: the mask is
+    inverted (1 = use); an axis is forced when the attitude is used (bit 128 clear) OR its own rate
+    bit is clear. So with bit 128 clear (masks 0, 4, 7) all three angles are taken, yaw included
+    (straight to the rudder); 132 (128 + yaw rate) takes roll and pitch only; 135 none.
     """
     inv = (type_mask ^ 0xFF) & 0xFF
     att = inv & 0b10000111
-    all_angles = att == 0b10000000
-    return (bool(att & 1) or all_angles, bool(att & 2) or all_angles, bool(att & 4) or all_angles,
-            bool(inv & MASK_THROTTLE))  # fmt: skip
+    return bool(att & 0b10000001), bool(att & 0b10000010), bool(att & 0b10000100), bool(inv & MASK_THROTTLE)
 
 
 def ground_contact(s: PlantState) -> PlantState:

@@ -52,6 +52,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
     p.add_argument(
+        "--start",
+        metavar="N,E,ALT,HDG,V",
+        help="start flying level at north N, east E (m from home), ALT m above home, heading HDG deg, airspeed V m/s",
+    )
+    p.add_argument("--start-mode", choices=("LOITER", "GUIDED", "AUTO", "RTL", "MANUAL"), default=None,
+                   help="the mode of an airborne start (default LOITER; GUIDED waits for SET_ATTITUDE_TARGET)")
+    p.add_argument(
         "--airborne",
         default=None,
         metavar="ALT",
@@ -130,6 +137,19 @@ def main(argv: list[str] | None = None) -> int:
             airborne = _number(args.airborne, "--airborne")
             if airborne <= 0:
                 raise InputError("--airborne", f"must be a positive altitude in metres, got {args.airborne!r}")
+        start = None
+        if args.start is not None:
+            parts = args.start.split(",")
+            if len(parts) != 5:
+                raise InputError("--start", f"expected N,E,ALT,HEADING_DEG,SPEED, got {args.start!r}")
+            n, e, a, hdg, v = (_number(x, "--start") for x in parts)
+            if v <= 0:
+                raise InputError("--start", f"airspeed must be positive, got {v!r}")
+            start = (n, e, a, math.radians(hdg), v)
+            if airborne is not None:
+                raise InputError("--start", "give --start or --airborne, not both")
+        if args.start_mode is not None and start is None and airborne is None:
+            raise InputError("--start-mode", "needs --start or --airborne")
         if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
             raise InputError("--duration", f"must be a positive number of seconds, got {args.duration!r}")
         if not 1 <= args.sysid <= 255:
@@ -152,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
             speedup=args.speedup,
             lockstep=args.lockstep,
             airborne_alt_m=airborne,
+            start=start,
+            start_mode=args.start_mode,
             home=_home(args.home),
             system_id=args.sysid,
             bind_host=args.bind,

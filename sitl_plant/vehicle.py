@@ -200,6 +200,8 @@ class VehicleConfig:
     speedup: float = 1.0
     lockstep: bool = False
     airborne_alt_m: float | None = None
+    start: tuple[float, float, float, float, float] | None = None  # north, east, alt, heading_rad, speed (airborne)
+    start_mode: str | None = None  # the mode of an airborne start (default LOITER)
     home: Home = field(default_factory=Home)
     system_id: int = 1
     component_id: int = 1
@@ -269,14 +271,22 @@ class Vehicle:
         self.k = 0
         self.t_us = 0
         alt = config.airborne_alt_m
-        if alt is None:
+        from .dynamics import Dynamics
+
+        if config.start is not None:  # airborne at a given state, level, with level-flight thrust
+            n, e, a, psi, v = config.start
+            self.state = PlantState(n, e, -a, psi, v, 0.0, 0.0, Dynamics(airframe).trim_thrust_n(v))
+        elif alt is None:
             self.state = PlantState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         else:
             v = autopilot.cruise_speed_mps
-            from .dynamics import Dynamics
-
             self.state = PlantState(0.0, 0.0, -alt, 0.0, v, 0.0, 0.0, Dynamics(airframe).trim_thrust_n(v))
-        self.ap = Autopilot(airframe, autopilot, self.state, airborne=alt is not None)
+        airborne = alt is not None or config.start is not None
+        self.ap = Autopilot(airframe, autopilot, self.state, airborne=airborne)
+        if airborne and config.start_mode is not None:
+            refused = self.ap.set_mode(Mode[config.start_mode], self.state, 0.0)
+            if refused:
+                raise InputError("--start-mode", refused)
         self.demand: Demand = self.ap.update(self.state, 0.0)
         self.counters = Counters()
         self.mav = M.MAVLink(None, config.system_id, config.component_id)
@@ -425,6 +435,10 @@ class Vehicle:
     # ---- output ------------------------------------------------------------------------------
     def _send(self, msg: Any) -> None:
         buf = msg.pack(self.mav)
+        # pack() alone leaves the sequence number alone (MAVLink.send() advances it): peers count
+        # link loss from the sequence, so advance it here as every autopilot does
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.mav.total_packets_sent += 1
         self._outbox.append(buf)
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + buf)

@@ -52,7 +52,8 @@ def test_quaternion_round_trip() -> None:
         (0, (True, True, True, True)),
         (7, (True, True, True, True)),  # MAVSDK's mask: all angles
         (132, (True, True, False, True)),  # roll and pitch, yaw left to ArduPlane
-        (4, (True, True, False, True)),
+        (4, (True, True, True, True)),  # bit 128 clear: all three angles, yaw to the rudder
+        (128 + 4 + 1, (False, True, False, True)),  # attitude bit set: only the clear rate bit (pitch)
         (128 + 7, (False, False, False, True)),
         (64 + 7, (True, True, True, False)),
     ],
