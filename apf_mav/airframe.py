@@ -77,6 +77,22 @@ class Airframe:
         q_s = 0.5 * self.air_density_kgpm3 * speed_mps * speed_mps * self.wing_area_m2
         return q_s * self.cd0 + self.induced_drag_k * (load_factor * self.weight_n) ** 2 / q_s
 
+    def to_toml(self) -> str:
+        """This airframe as an airframe TOML file (angles in degrees), which :func:`load_airframe` reads back."""
+        lines = [f"name = {self.name!r}".replace("'", '"')]
+        for f in fields(self):
+            if not f.init or f.name == "name":
+                continue
+            value = getattr(self, f.name)
+            if f.name == "induced_drag_k_override":
+                if value is not None:
+                    lines.append(f"induced_drag_k = {value!r}")
+            elif f.name.endswith("_rad"):
+                lines.append(f"{f.name[:-4]}_deg = {math.degrees(value)!r}")
+            else:
+                lines.append(f"{f.name} = {float(value)!r}")
+        return "\n".join(lines) + "\n"
+
     def to_dict(self) -> dict[str, Any]:
         """All values, derived ones included, for summaries (radians, SI)."""
         d = asdict(self)

@@ -29,6 +29,7 @@ import math
 import select
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -92,6 +93,7 @@ class BridgeConfig:
     telemetry_timeout_s: float = 2.0  # position older than this (wall time) while flying -> failsafe
     heartbeat_timeout_s: float = 5.0
     max_flight_s: float | None = None  # vehicle time limit for the guided flight
+    lockstep: bool = False  # answer the plant's lockstep markers (sitl-plant --lockstep)
     status: bool = True
 
 
@@ -128,14 +130,20 @@ class Bridge:
         self._last_local_t: float | None = None
         self._last_cmd: Command | None = None
         self._mavlink: Any = None
-        self.origin: Any = None  # GeoOrigin of the local frame once known (EKF origin, else home)
+        self.origin: Any = None  # GeoOrigin for positions from GLOBAL_POSITION_INT; None: LOCAL_POSITION_NED
+        self._start_vehicle_t: float | None = None
+        self._lockstep_ts1: int | None = None
+        self._lockstep_answer: Any = None
+        self.abort_if: Callable[[], str | None] | None = None  # polled: a reason ends the session (e.g. peer died)
+        self.history: list[tuple[float, int]] = []  # (vehicle time, waypoint index) of every command sent
 
     # ------------------------------------------------------------------ plumbing
     def say(self, text: str) -> None:
         if self.cfg.status:
             print(f"apf-mav: {text}", file=self.out, flush=True)
 
-    def _open(self) -> None:
+    def open(self) -> None:
+        """Open the link (binds a udpin port at once) and the tlog."""
         mavutil = mavlink()
         self._mavlink = mavutil.mavlink
         try:
@@ -169,6 +177,8 @@ class Bridge:
 
     def _pump(self, timeout_s: float) -> list[Any]:
         """Wait up to ``timeout_s`` for traffic, then read everything pending. Heartbeat kept up."""
+        if self.abort_if is not None and (reason := self.abort_if()) is not None:
+            raise LinkFailure(reason)
         self._heartbeat(time.monotonic())
         fd = getattr(self.master, "fd", None)
         if fd is not None:
@@ -270,7 +280,8 @@ class Bridge:
         origin_t = self.tel.origin or self.tel.home
         origin = GeoOrigin(*origin_t) if origin_t is not None else None
         home = GeoOrigin(*self.tel.home) if self.tel.home is not None else origin
-        self.origin = origin
+        # a geodetic mission flies in GLOBAL_POSITION_INT about the origin, a local one in LOCAL_POSITION_NED
+        self.origin = origin if self.cfg.local_mission is None else None
         if self.cfg.local_mission is not None:
             mission = self.cfg.local_mission
         elif self.cfg.mission == "vehicle":
@@ -309,7 +320,10 @@ class Bridge:
             return
         ts, tc = self._target()
         t_ms = int(round(est.t_s * 1000.0)) & 0xFFFFFFFF
-        self.master.mav.set_attitude_target_send(t_ms, ts, tc, mask, q, 0.0, 0.0, 0.0, thrust)
+        msg = self.master.mav.set_attitude_target_encode(t_ms, ts, tc, mask, q, 0.0, 0.0, 0.0, thrust)
+        self.master.mav.send(msg)
+        self._lockstep_answer = msg
+        self.history.append((est.t_s, self.gstate.wp_index))
         if rx_s is not None:
             self.latencies_s.append(time.monotonic() - rx_s)
         self.commands_sent += 1
@@ -339,14 +353,11 @@ class Bridge:
     def _fly(self) -> BridgeResult:
         assert self.guidance is not None
         guided = guided_mode(self.autopilot)
-        period = 1.0 / self.cfg.rate_hz
-        n_wp = len(self.guidance.mission)
         if self.cfg.engage:
             self._engage(guided)
         else:
             self.say(f"waiting for the pilot to switch to {guided}")
         commanding = False
-        start_vehicle_t: float | None = None
         while True:
             msgs = self._pump(0.02)
             now = time.monotonic()
@@ -362,31 +373,69 @@ class Bridge:
                 commanding = True
             if self.tel.heartbeat_rx_s is not None and now - self.tel.heartbeat_rx_s > self.cfg.heartbeat_timeout_s:
                 return self._failsafe(f"vehicle heartbeat lost for {now - self.tel.heartbeat_rx_s:.1f} s")
-            pos_kind = self.tel.position_message(self.origin)
             pos_rx = self.tel.position_rx_s(self.origin)
             if commanding and pos_rx is not None and now - pos_rx > self.cfg.telemetry_timeout_s:
                 return self._failsafe(f"no position for {now - pos_rx:.1f} s")
-            new_position = any(m.get_type() == pos_kind for m in msgs)
-            if commanding and new_position:
-                est = self.tel.estimate(self.origin)
-                if (
-                    est is not None
-                    and est.t_s != self._last_local_t
-                    and est.t_s - self._last_cmd_vehicle_t >= period - 1e-3
-                ):
-                    self._last_local_t = est.t_s
-                    if start_vehicle_t is None:
-                        start_vehicle_t = est.t_s
-                    self._send_command(est, pos_rx)
-                    assert self.gstate is not None
-                    if self.gstate.wp_index >= n_wp:
-                        self._status(now, force=True)
-                        self._exit_mode()
-                        return self._result(EXIT_OK, "mission complete")
-                    if self.cfg.max_flight_s is not None and est.t_s - start_vehicle_t > self.cfg.max_flight_s:
-                        self._exit_mode()
-                        return self._result(EXIT_FAILED, f"flight time limit {self.cfg.max_flight_s:g} s reached")
+            if self.cfg.lockstep:
+                done = self._lockstep_reply(msgs, commanding)
+            else:
+                pos_kind = self.tel.position_message(self.origin)
+                new_position = any(m.get_type() == pos_kind for m in msgs)
+                done = self._maybe_command(pos_rx) if commanding and new_position else None
+            if done is not None:
+                return done
             self._status(now)
+
+    def _maybe_command(self, rx_s: float | None) -> BridgeResult | None:
+        """Command from the newest estimate if it is new and a period (vehicle time) has passed.
+
+        Returns the end of the flight (mission complete, time limit) or None to go on.
+        """
+        assert self.guidance is not None and self.gstate is not None
+        est = self.tel.estimate(self.origin)
+        if est is None or est.t_s == self._last_local_t:
+            return None
+        if est.t_s - self._last_cmd_vehicle_t < 1.0 / self.cfg.rate_hz - 1e-3:
+            return None
+        self._last_local_t = est.t_s
+        if self._start_vehicle_t is None:
+            self._start_vehicle_t = est.t_s
+        self._send_command(est, rx_s)
+        if self.gstate.wp_index >= len(self.guidance.mission):
+            self._status(time.monotonic(), force=True)
+            self._exit_mode()
+            return self._result(EXIT_OK, "mission complete")
+        if self.cfg.max_flight_s is not None and est.t_s - self._start_vehicle_t > self.cfg.max_flight_s:
+            self._exit_mode()
+            return self._result(EXIT_FAILED, f"flight time limit {self.cfg.max_flight_s:g} s reached")
+        return None
+
+    def _lockstep_reply(self, msgs: list[Any], commanding: bool) -> BridgeResult | None:
+        """Answer the plant's step marker (see ``sitl_plant/lockstep.py``) exactly once per step.
+
+        The marker TIMESYNC(tc1=0, ts1=t_k ns) ends the step's telemetry burst. The answer is the
+        SET_ATTITUDE_TARGET computed from that burst (its time_boot_ms is t_k) or, with nothing to
+        command, TIMESYNC(tc1 != 0, ts1 echoed). A repeated marker gets the same answer again.
+        """
+        ts = self.tel.target_system
+        markers = [m for m in msgs if m.get_type() == "TIMESYNC" and m.tc1 == 0 and m.get_srcSystem() == ts]
+        if not markers:
+            return None
+        ts1 = markers[-1].ts1
+        if ts1 == self._lockstep_ts1:  # the plant did not see our answer: repeat it
+            if self._lockstep_answer is not None:
+                self.master.mav.send(self._lockstep_answer)
+            return None
+        self._lockstep_ts1 = ts1
+        sent_before = self.commands_sent
+        done = None
+        est = self.tel.estimate(self.origin)
+        if commanding and est is not None and round(est.t_s * 1e3) == ts1 // 1_000_000:
+            done = self._maybe_command(self.tel.position_rx_s(self.origin))
+        if self.commands_sent == sent_before and done is None:
+            self._lockstep_answer = self.master.mav.timesync_encode(1, ts1)
+            self.master.mav.send(self._lockstep_answer)
+        return done
 
     def _engage(self, guided: str) -> None:
         self.say(f"--engage: switching to {guided}")
@@ -427,8 +476,9 @@ class Bridge:
         return BridgeResult(code, reason, self.commands_sent, self.gstate.wp_index, self.latencies_s)
 
     def run(self) -> BridgeResult:
-        """Connect, prepare and fly; always leaves the link closed."""
-        self._open()
+        """Connect (unless :meth:`open` was called), prepare and fly; always leaves the link closed."""
+        if self.master is None:
+            self.open()
         try:
             try:
                 self._wait_vehicle()
@@ -439,6 +489,9 @@ class Bridge:
             self._load_mission()
             try:
                 return self._fly()
+            except LinkFailure as exc:
+                self.say(f"error: {exc}")
+                return self._result(EXIT_LINK, str(exc))
             except KeyboardInterrupt:
                 self.say("interrupted")
                 self._exit_mode()

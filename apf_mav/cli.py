@@ -82,6 +82,33 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--wait-s", type=float, default=30.0, help="how long to wait for the vehicle and its position")
     fly.add_argument("--max-flight-s", type=float, default=None, help="give up (on-exit mode) after this long")
     fly.add_argument("--quiet", action="store_true", help="no status lines")
+
+    sitl = sub.add_parser(
+        "sitl",
+        help="fly a scenario through MAVLink against the bundled SITL plant (one command)",
+        description="Start sitl-plant on a free loopback port, fly the scenario with the live bridge, stop both, "
+        "and write trajectory.csv, summary.json, flight.tlog (and the figures with --plot).",
+    )
+    sitl.add_argument("scenario", metavar="SCENARIO", help="a built-in name or a scenario TOML file")
+    pace = sitl.add_mutually_exclusive_group()
+    pace.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="simulated time advances as the bridge answers: fast and reproducible (the default)",
+    )
+    pace.add_argument("--speedup", type=float, default=None, metavar="N", help="run unsynchronised, N x real time")
+    sitl.add_argument(
+        "--out", type=Path, default=None, metavar="DIR", help="output directory (default runs/<name>-sitl)"
+    )
+    sitl.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (or built-in name)")
+    sitl.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="the plant's wire conventions (default ardupilot)",
+    )
+    sitl.add_argument("--plot", action="store_true", help="also write the paper's figures as PNG (needs matplotlib)")
+    sitl.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return p
 
 
@@ -147,6 +174,25 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return result.exit_code
 
 
+def _cmd_sitl(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario
+    from .sitl import run_sitl
+
+    sc = load_scenario(args.scenario, airframe=args.airframe)
+    out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
+    lockstep = args.speedup is None
+    result = run_sitl(sc, out_dir, lockstep=lockstep, speedup=args.speedup or 1.0, autopilot=args.autopilot,
+                      status=not args.quiet)  # fmt: skip
+    if args.plot:
+        from .plots import plot_trajectory
+
+        plot_trajectory(result.rows, out_dir, airframe=sc.airframe, mission=sc.mission, obstacles=sc.obstacles,
+                        title=f"{sc.name} (SITL)")  # fmt: skip
+    if not args.quiet:
+        _print_summary(result.summary, out_dir)
+    return 0 if result.summary["success"] else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -154,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_sim(args)
         if args.command == "fly":
             return _cmd_fly(args)
+        if args.command == "sitl":
+            return _cmd_sitl(args)
     except InputError as exc:
         print(f"apf-mav: error: {exc}", file=sys.stderr)
         return 2

@@ -158,10 +158,11 @@ class Telemetry:
     def estimate(self, origin: GeoOrigin | None = None) -> VehicleEstimate | None:
         """The state the guidance consumes, once position, attitude and airspeed have arrived.
 
-        Position: with an ``origin``, GLOBAL_POSITION_INT converted by :func:`apf_mav.geo.geodetic_to_ned`,
-        the very conversion the mission files go through, so waypoints and aircraft share one frame
-        (ArduPilot's own LOCAL_POSITION_NED uses a spherical earth and differs by ~0.3 % of the
-        distance from the origin); without one, LOCAL_POSITION_NED. Heading and bank from ATTITUDE,
+        Position: with an ``origin`` (a geodetic mission), GLOBAL_POSITION_INT converted by
+        :func:`apf_mav.geo.geodetic_to_ned`, the very conversion the mission files go through, so
+        waypoints and aircraft share one frame (ArduPilot's own LOCAL_POSITION_NED uses a spherical
+        earth and differs by ~0.3 % of the distance from the origin); without one (a mission in
+        local metres), LOCAL_POSITION_NED. Heading and bank from ATTITUDE,
         airspeed from VFR_HUD, flight-path angle from the NED velocity. Time: the position's.
         """
         if self.attitude is None or self.airspeed_mps is None:
@@ -170,6 +171,8 @@ class Telemetry:
             assert self.global_pos is not None and origin is not None
             t, lat, lon, alt, vx, vy, vz = self.global_pos
             x, y, z = geodetic_to_ned(lat, lon, alt, origin)
+            if self.local is not None and abs(self.local[0] - t) < 0.1:
+                vx, vy, vz = self.local[4:7]  # float velocities beat GLOBAL_POSITION_INT's cm/s
         elif self.local is not None:
             t, x, y, z, vx, vy, vz = self.local
         else:

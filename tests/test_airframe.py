@@ -74,3 +74,16 @@ def test_bad_airframe_files(tmp_path: Path, text: str, needle: str):
 def test_missing_airframe_file(tmp_path: Path):
     with pytest.raises(InputError, match="no such file"):
         load_airframe(tmp_path / "nope.toml")
+
+
+def test_to_toml_round_trip(tmp_path: Path):
+    from dataclasses import replace
+
+    a = replace(builtin_airframe(), mass_kg=17.25, pitch_offset_rad=math.radians(2.5), induced_drag_k_override=0.05)
+    f = tmp_path / "dumped.toml"
+    f.write_text(a.to_toml())
+    b = load_airframe(f)
+    for key in ("mass_kg", "cd0", "thrust_max_n", "tau_bank_s", "induced_drag_k", "stall_speed_mps"):
+        assert getattr(b, key) == getattr(a, key)
+    assert b.bank_max_rad == pytest.approx(a.bank_max_rad, abs=1e-15)
+    assert b.pitch_offset_rad == pytest.approx(a.pitch_offset_rad, abs=1e-15)

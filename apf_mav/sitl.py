@@ -1,0 +1,189 @@
+"""``apf-mav sitl``: the local SITL loop in one command.
+
+Starts ``sitl-plant`` as a subprocess on a free loopback port (flying level at the scenario's
+start state, in GUIDED), runs the live bridge (:mod:`apf_mav.bridge`) against it over real
+MAVLink/UDP until the mission ends, stops the plant, and writes what ``apf-mav sim`` writes --
+``trajectory.csv`` (the plant's true state, from its truth file), ``summary.json``, the figures
+-- plus ``flight.tlog`` (the bridge's session) and ``plant.log`` (the plant's messages).
+
+``--lockstep`` uses the plant's lockstep handshake (simulated time advances as the bridge
+answers), which runs as fast as the two processes can talk and reproduces ``apf-mav sim`` to
+within float32 rounding of the telemetry; ``--speedup N`` runs unsynchronised, N times real time.
+Whatever ends the run (the mission, a failure, Ctrl-C) the plant process is stopped.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .bridge import Bridge, BridgeConfig, BridgeResult
+from .errors import InputError
+from .scenario import Scenario
+from .trajectory import INDEX, Row, read_csv, summarize, write_csv
+
+
+@dataclass
+class SitlResult:
+    bridge: BridgeResult
+    rows: list[Row]
+    summary: dict[str, Any]
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def plant_command(
+    sc: Scenario, port: int, out_dir: Path, *, lockstep: bool, speedup: float, autopilot: str
+) -> list[str]:
+    s = sc.start
+    if any(w != 0.0 for w in sc.wind_ned_mps):
+        raise InputError("wind", "the SITL plant has no wind yet: fly this scenario with apf-mav sim")
+    if s.gamma_rad != 0.0 or s.bank_rad != 0.0 or s.thrust_n is not None:
+        raise InputError(
+            "start", "the SITL plant starts level with level-flight thrust: drop gamma_deg, bank_deg, thrust_n"
+        )
+    airframe_file = out_dir / "airframe.toml"
+    airframe_file.write_text(sc.airframe.to_toml(), encoding="utf-8")
+    start = f"{s.north_m!r},{s.east_m!r},{-s.down_m!r},{math.degrees(s.heading_rad)!r},{s.airspeed_mps!r}"
+    cmd = [
+        sys.executable, "-m", "sitl_plant.cli",
+        "--master", f"udpout:127.0.0.1:{port}",
+        f"--start={start}", "--start-mode", "GUIDED",
+        "--airframe", str(airframe_file),
+        "--rate", repr(sc.control_rate_hz),
+        "--autopilot", autopilot,
+        "--truth", str(out_dir / "truth.csv"),
+        "--duration", repr(sc.duration_s + 30.0),
+    ]  # fmt: skip
+    cmd += ["--lockstep"] if lockstep else ["--speedup", repr(speedup)]
+    return cmd
+
+
+def run_sitl(
+    sc: Scenario,
+    out_dir: Path,
+    *,
+    lockstep: bool = True,
+    speedup: float = 1.0,
+    autopilot: str = "ardupilot",
+    status: bool = True,
+    wall_timeout_s: float | None = None,
+) -> SitlResult:
+    """Fly ``sc`` through MAVLink against the plant subprocess; returns the bridge result and the summary."""
+    if not lockstep and not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
+        raise InputError("--speedup", f"must be within 0.1..100, got {speedup!r}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    port = free_udp_port()
+    cfg = BridgeConfig(
+        url=f"udpin:127.0.0.1:{port}",
+        mission="scenario",
+        airframe=sc.airframe,
+        gains=sc.gains,
+        obstacles=sc.obstacles,
+        local_mission=sc.mission,
+        autopilot="px4" if autopilot == "px4" else "ardupilot",
+        rate_hz=sc.control_rate_hz,
+        tlog_path=out_dir / "flight.tlog",
+        wait_s=20.0,
+        max_flight_s=sc.duration_s,
+        lockstep=lockstep,
+        status=status,
+        telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
+    )
+    bridge = Bridge(cfg)
+    bridge.open()  # bind the port before the plant starts sending to it
+    log_path = out_dir / "plant.log"
+    with open(log_path, "w", encoding="utf-8") as log:
+        plant = subprocess.Popen(
+            plant_command(sc, port, out_dir, lockstep=lockstep, speedup=speedup, autopilot=autopilot),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+        )
+        bridge.abort_if = lambda: None if plant.poll() is None else f"the plant exited with status {plant.returncode}"
+        try:
+            result = bridge.run()
+        finally:
+            bridge.close()
+            stop_process(plant)
+    if plant.returncode not in (0, -15) and result.exit_code != 0:
+        tail = log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()[-3:]
+        result.reason += f" (plant exited {plant.returncode}: {' / '.join(tail)})"
+    rows = _flown_rows(out_dir / "truth.csv", bridge.history)
+    if not rows:
+        raise InputError("sitl", f"the plant wrote no trajectory ({result.reason}); see {log_path}")
+    su = sc.success
+    summary = summarize(
+        rows,
+        scenario_name=sc.name,
+        airframe=sc.airframe,
+        gains=sc.gains,
+        mission=sc.mission,
+        obstacles=sc.obstacles,
+        min_clearance_m=su.min_clearance_m,
+        min_speed_mps=su.min_speed_mps if su.min_speed_mps is not None else sc.airframe.speed_min_mps,
+        speed_check_after_s=su.speed_check_after_s,
+        extra={
+            "driver": "sitl-lockstep" if lockstep else f"sitl-speedup-{speedup:g}",
+            "bridge_exit": result.exit_code,
+            "bridge_reason": result.reason,
+            "commands_sent": result.commands_sent,
+            "control_rate_hz": sc.control_rate_hz,
+            "load_factor_model": "coordinated: n = cos(gamma) / cos(bank)",
+        },
+    )
+    if result.exit_code != 0:
+        summary["success"] = False
+        summary["failures"].append(f"bridge: {result.reason}")
+    write_csv(out_dir / "trajectory.csv", rows)
+    import json
+
+    with open(out_dir / "summary.json", "w", encoding="utf-8") as fh:
+        json.dump(summary, fh, indent=2)
+        fh.write("\n")
+    return SitlResult(result, rows, summary)
+
+
+def stop_process(proc: subprocess.Popen[Any], timeout_s: float = 5.0) -> None:
+    """SIGTERM, then SIGKILL: no plant is ever left behind."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=timeout_s)
+
+
+def _flown_rows(truth: Path, history: list[tuple[float, int]]) -> list[Row]:
+    """The truth rows of the guided flight, with the bridge's waypoint index merged in by time.
+
+    The plant knows nothing of the bridge's mission; each row gets the waypoint of the last
+    command sent at or before it. Rows end with the bridge's last command.
+    """
+    if not truth.exists() or not history:
+        return []
+    rows = read_csv(truth)
+    t0, t_end = history[0][0], history[-1][0]
+    wp_col = INDEX["wp_index"]
+    out: list[Row] = []
+    k = 0
+    for r in rows:
+        t = r[0]
+        if t < t0 - 1e-9 or t > t_end + 1e-9:
+            continue
+        while k + 1 < len(history) and history[k + 1][0] <= t + 1e-9:
+            k += 1
+        row = list(r)
+        row[wp_col] = float(history[k][1])
+        out.append(tuple(row))
+    return out

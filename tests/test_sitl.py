@@ -1,0 +1,100 @@
+"""`apf-mav sitl` end to end: real subprocesses, real MAVLink over UDP on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from apf_mav.trajectory import read_csv
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ["paper-figure8", "paper-figure8-hemisphere"]
+
+
+def apf(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "apf_mav.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)  # fmt: skip
+
+
+def check_bars(summary: dict, radius_m: float) -> None:
+    assert summary["success"], summary["failures"]
+    for w in summary["waypoints"]:
+        assert w["reached"] and w["closest_approach_m"] <= radius_m, w
+    times = [w["time_s"] for w in summary["waypoints"]]
+    assert times == sorted(times)
+    assert summary["within_limits"]
+    assert summary["speed_mps"]["min_after_check"] >= 12.0
+    for o in summary["obstacles"]:
+        assert o["min_clearance_m"] >= 5.0
+
+
+@pytest.fixture(scope="module", params=SCENARIOS)
+def lockstep_and_sim(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(request.param)
+    p = apf("sitl", request.param, "--lockstep", "--out", str(out / "sitl"), "--quiet")
+    assert p.returncode == 0, p.stderr + (out / "sitl" / "plant.log").read_text()
+    q = apf("sim", request.param, "--out", str(out / "sim"), "--quiet")
+    assert q.returncode == 0, q.stderr
+    return request.param, out
+
+
+def test_lockstep_meets_the_paper_bars(lockstep_and_sim):
+    _, out = lockstep_and_sim
+    summary = json.loads((out / "sitl" / "summary.json").read_text())
+    check_bars(summary, 5.0)
+    assert summary["driver"] == "sitl-lockstep"
+    assert (out / "sitl" / "flight.tlog").stat().st_size > 10_000
+
+
+def test_lockstep_matches_sim_within_half_a_metre(lockstep_and_sim):
+    _, out = lockstep_and_sim
+    sim = read_csv(out / "sim" / "trajectory.csv")
+    sitl = {round(r[0], 3): r for r in read_csv(out / "sitl" / "trajectory.csv")}
+    assert abs(len(sitl) - len(sim)) <= 2
+    worst = 0.0
+    for r in sim:
+        q = sitl.get(round(r[0], 3))
+        if q is not None:
+            worst = max(worst, math.dist(r[1:4], q[1:4]))
+    assert worst < 0.5
+
+
+def test_the_tlog_reads_back_with_our_commands(lockstep_and_sim):
+    from apf_mav.link import mavlink
+
+    _, out = lockstep_and_sim
+    mlog = mavlink().mavlink_connection(str(out / "sitl" / "flight.tlog"))
+    n_cmd = n_pos = 0
+    while (m := mlog.recv_match(type=["SET_ATTITUDE_TARGET", "LOCAL_POSITION_NED"])) is not None:
+        if m.get_type() == "SET_ATTITUDE_TARGET":
+            n_cmd += 1
+            assert m.type_mask == 132 and m.get_srcComponent() == 191
+            assert math.isclose(sum(x * x for x in m.q), 1.0, rel_tol=1e-5)
+        else:
+            n_pos += 1
+    summary = json.loads((out / "sitl" / "summary.json").read_text())
+    assert n_cmd == summary["commands_sent"] > 1000
+    assert n_pos >= n_cmd
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_unsynchronised_at_speedup_5(name, tmp_path):
+    p = apf("sitl", name, "--speedup", "5", "--out", str(tmp_path), "--quiet", timeout=90)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert p.returncode == 0, summary["failures"]
+    check_bars(summary, 5.0)
+    assert summary["driver"] == "sitl-speedup-5"
+
+
+def test_bad_scenario_is_one_line_and_no_plant_left(tmp_path):
+    p = apf("sitl", "no-such-scenario")
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+    windy = tmp_path / "windy.toml"
+    windy.write_text((ROOT / "apf_mav" / "scenarios" / "paper-figure8.toml").read_text() + "\n[wind]\nnorth_mps = 3.0\n")
+    p = apf("sitl", str(windy), "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "wind" in p.stderr
