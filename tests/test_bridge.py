@@ -1,0 +1,143 @@
+"""The live bridge against the plant subprocess: pilot takeover, --resume, --mission vehicle."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest_plant import free_udp_port, mavutil_link, plant
+
+from apf_mav.airframe import builtin_airframe
+from apf_mav.bridge import EXIT_TAKEOVER, Bridge, BridgeConfig
+from apf_mav.geo import GeoOrigin
+from apf_mav.link import mavlink
+from apf_mav.mission import Mission
+from apf_mav.missionfiles import read_plan, read_waypoints
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures" / "missions"
+FAR = Mission(((2000.0, 0.0, -50.0), (2000.0, 2000.0, -50.0)))  # never reached in these tests
+ml = mavlink().mavlink
+
+
+def start_bridge(cfg: BridgeConfig) -> tuple[Bridge, threading.Thread, list[Any]]:
+    bridge = Bridge(cfg)
+    out: list[Any] = []
+    th = threading.Thread(target=lambda: out.append(bridge.run()), daemon=True)
+    th.start()
+    return bridge, th, out
+
+
+def wait_until(cond, wall_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + wall_s
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def set_mode(gcs: Any, number: int) -> None:
+    gcs.mav.set_mode_send(1, ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+
+
+def commands_after_mode(tlog: Path, mode: int) -> tuple[int, int]:
+    """(commands before, commands after) the first logged heartbeat of the vehicle in ``mode``."""
+    log = mavlink().mavlink_connection(str(tlog))
+    before = after = 0
+    seen = False
+    while (m := log.recv_match(type=["HEARTBEAT", "SET_ATTITUDE_TARGET"])) is not None:
+        if m.get_type() == "HEARTBEAT":
+            seen = seen or (m.get_srcComponent() == 1 and m.custom_mode == mode)
+        elif seen:
+            after += 1
+        else:
+            before += 1
+    return before, after
+
+
+@pytest.mark.parametrize("resume", [False, True])
+def test_pilot_takeover_stops_commands_at_once_and_resume_only_if_asked(tmp_path: Path, resume: bool) -> None:
+    pb, pg = free_udp_port(), free_udp_port()
+    gcs = mavutil_link(pg)
+    args = ("--out", f"udpout:127.0.0.1:{pg}", "--start=0,0,60,0,15", "--start-mode", "GUIDED", "--speedup", "4")
+    with plant(*args, port=pb):
+        cfg = BridgeConfig(url=f"udpin:127.0.0.1:{pb}", mission="scenario", airframe=builtin_airframe(),
+                           local_mission=FAR, resume=resume, tlog_path=tmp_path / "s.tlog", wait_s=10.0,
+                           max_flight_s=25.0, status=False)  # fmt: skip
+        bridge, th, out = start_bridge(cfg)
+        assert gcs.wait_heartbeat(timeout=10) is not None
+        wait_until(lambda: bridge.commands_sent > 25, 10.0, "the bridge to command")
+        set_mode(gcs, 12)  # the pilot selects LOITER
+        if not resume:
+            th.join(timeout=10.0)
+            assert out and out[0].exit_code == EXIT_TAKEOVER
+            before, after = commands_after_mode(tmp_path / "s.tlog", 12)
+            assert before > 25 and after == 0  # not one command once the vehicle said LOITER
+            return
+        wait_until(lambda: bridge.tel.mode == "LOITER", 5.0, "the bridge to see LOITER")
+        n = bridge.commands_sent
+        time.sleep(1.0)  # 4 s of vehicle time in LOITER: nothing sent
+        assert bridge.commands_sent == n
+        set_mode(gcs, 15)  # back to GUIDED: --resume continues
+        wait_until(lambda: bridge.commands_sent > n + 20, 10.0, "the bridge to resume")
+        th.join(timeout=20.0)
+        assert out and out[0].reason.startswith("flight time limit")
+        before, after = commands_after_mode(tmp_path / "s.tlog", 12)
+        assert after > 20
+
+
+def upload(gcs: Any, items: list[tuple]) -> None:  # type: ignore[type-arg]
+    gcs.mav.mission_count_send(1, 1, len(items), 0)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        msg = gcs.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=1)
+        if msg is None:
+            continue
+        if msg.get_type() == "MISSION_ACK":
+            assert msg.type == ml.MAV_MISSION_ACCEPTED
+            return
+        gcs.mav.mission_item_int_send(1, 1, *items[msg.seq], 0)
+    raise AssertionError("mission upload did not finish")
+
+
+INT_FRAME = {0: 5, 3: 6}  # GLOBAL -> GLOBAL_INT, GLOBAL_RELATIVE_ALT -> its _INT twin, as MISSION_ITEM_INT carries them
+
+
+def waypoints_file_items(path: Path) -> list[tuple]:  # type: ignore[type-arg]
+    items = []
+    for line in path.read_text().splitlines()[1:]:
+        seq, cur, frame, cmd, p1, p2, p3, p4, lat, lon, alt, auto = line.split("\t")
+        position = (round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt))
+        params = (float(p1), float(p2), float(p3), float(p4))
+        items.append((int(seq), INT_FRAME.get(int(frame), int(frame)), int(cmd), 0, int(auto), *params, *position))
+    return items
+
+
+def test_mission_vehicle_gives_the_same_local_waypoints_as_the_files() -> None:
+    pb, pg = free_udp_port(), free_udp_port()
+    gcs = mavutil_link(pg)
+    with plant("--out", f"udpout:127.0.0.1:{pg}", "--airborne", "60", "--speedup", "4", port=pb):
+        assert gcs.wait_heartbeat(timeout=10) is not None
+        upload(gcs, waypoints_file_items(FIXTURES / "figure8.waypoints"))
+        cfg = BridgeConfig(url=f"udpin:127.0.0.1:{pb}", mission="vehicle", airframe=builtin_airframe(), wait_s=10.0,
+                           status=False)  # fmt: skip
+        bridge = Bridge(cfg)
+        bridge.open()
+        try:
+            bridge._wait_vehicle()
+            bridge._wait_position()
+            bridge._load_mission()
+        finally:
+            bridge.close()
+    assert bridge.guidance is not None
+    got = bridge.guidance.mission.waypoints_ned
+    origin = GeoOrigin(-35.363261, 149.165230, 584.0)  # the plant's home = its EKF origin
+    for reader, name in ((read_plan, "figure8.plan"), (read_waypoints, "figure8.waypoints")):
+        want = reader(FIXTURES / name).to_mission(origin).waypoints_ned
+        assert len(got) == len(want)
+        for a, b in zip(got, want, strict=True):
+            assert math.dist(a, b) < 0.02
