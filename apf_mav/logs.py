@@ -1,0 +1,480 @@
+"""Flight logs in: MAVLink telemetry logs (``.tlog``) and ArduPilot DataFlash logs (``.bin``).
+
+tlog reader
+    A tlog is a sequence of records, each an 8-byte big-endian microsecond Unix time and one
+    raw MAVLink 1 or 2 packet. :func:`read_tlog` walks the records itself: it reads the
+    message id from the packet header and decodes only the ids asked for, so a log is read
+    at the speed of its framing, not of pymavlink's full decode. The hot message types
+    (those without character fields) are decoded by :class:`FastDecoder` into small tuples
+    that answer ``get_type()``, ``get_srcSystem()``, ``get_srcComponent()`` and carry the
+    fields by name with exactly the values pymavlink gives (the same ``struct`` unpacking of
+    the same bytes, the same CRC check); the others go through pymavlink's own decoder.
+
+Damage
+    A record is accepted when its packet starts with a MAVLink magic byte, its length fits
+    the file, its time is within a day of the previous good record, and the record after it
+    looks like a record too (or the file ends there). Otherwise the reader moves on one byte
+    at a time until records line up again; the bytes passed over are counted
+    (``bytes_skipped``, ``resyncs``). A decoded packet with a bad CRC is dropped and counted
+    (``crc_errors``); a packet cut short by the end of the file is counted as ``truncated``.
+    Packets that are skipped by id are framed and counted but not checksummed.
+
+DataFlash
+    :func:`read_dataflash` wraps pymavlink's DFReader (its messages carry scaled fields:
+    degrees, metres), asking only for the types replay uses.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import namedtuple
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+
+MAGIC_V1 = 0xFE
+MAGIC_V2 = 0xFD
+DATAFLASH_HEAD = b"\xa3\x95"
+_MAX_STEP_US = 86_400 * 1_000_000  # a record more than a day away from the last good one is not a record
+_MIN_UNIX_US = 946_684_800 * 1_000_000  # 2000-01-01: the first record's time must look like a date
+_MAX_UNIX_US = 4_102_444_800 * 1_000_000  # 2100-01-01
+
+
+@dataclass
+class ReadStats:
+    """What a log reader saw: records by message id, and what it had to skip."""
+
+    path: str
+    bytes_total: int = 0
+    records: int = 0
+    decoded: int = 0
+    counts_by_id: dict[int, int] = field(default_factory=dict)
+    counts_by_name: dict[str, int] = field(default_factory=dict)  # DataFlash: by type name
+    bytes_skipped: int = 0
+    resyncs: int = 0
+    crc_errors: int = 0
+    truncated: bool = False
+    first_unix_s: float | None = None
+    last_unix_s: float | None = None
+
+    def message_counts(self) -> dict[str, int]:
+        """Counts by message name (tlog ids resolved with the ardupilotmega dialect)."""
+        if self.counts_by_name:
+            return dict(sorted(self.counts_by_name.items()))
+        names = _message_names()
+        out: dict[str, int] = {}
+        for mid, n in self.counts_by_id.items():
+            name = names.get(mid, f"UNKNOWN_{mid}")
+            out[name] = out.get(name, 0) + n
+        return dict(sorted(out.items()))
+
+    def skipped(self) -> dict[str, Any]:
+        return {"bytes_skipped": self.bytes_skipped, "resyncs": self.resyncs, "crc_errors": self.crc_errors,
+                "truncated_tail": self.truncated}  # fmt: skip
+
+
+def _dialect() -> Any:
+    from .link import mavlink
+
+    return mavlink().mavlink
+
+
+def _message_names() -> dict[int, str]:
+    return {mid: cls.msgname for mid, cls in _dialect().mavlink_map.items()}
+
+
+def message_id(name: str) -> int:
+    """The MAVLink id of a message name (ardupilotmega dialect)."""
+    for mid, cls in _dialect().mavlink_map.items():
+        if cls.msgname == name:
+            return int(mid)
+    raise KeyError(name)
+
+
+class _FastMessage(tuple):  # type: ignore[type-arg]
+    """Base of the tuples :class:`FastDecoder` makes: the pymavlink message methods replay uses."""
+
+    __slots__ = ()
+    msgname = ""
+
+    def get_type(self) -> str:
+        return self.msgname
+
+    def get_srcSystem(self) -> int:  # noqa: N802 (pymavlink's name)
+        return self[-2]  # type: ignore[no-any-return]
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self[-1]  # type: ignore[no-any-return]
+
+
+class FastDecoder:
+    """Decodes MAVLink packets of chosen ids into tuples with named fields, as pymavlink would.
+
+    ``decode(packet)`` returns the message, or None when the CRC is wrong or the id is not
+    one it decodes. Fields come in the packet's (wire) order; arrays as lists, like pymavlink.
+    Messages with character fields are left to pymavlink (``pymavlink_decode``).
+    """
+
+    def __init__(self, ids: Iterable[int]) -> None:
+        dialect = _dialect()
+        from pymavlink.dialects.v20.ardupilotmega import x25crc
+
+        self._x25 = x25crc
+        try:
+            import fastcrc
+
+            self._crc: Callable[[bytes], int] | None = fastcrc.crc16.mcrf4xx
+        except ImportError:  # pragma: no cover - fastcrc is a pymavlink dependency
+            self._crc = None
+        self._mav = dialect.MAVLink(None)
+        self._specs: dict[int, tuple[Any, ...]] = {}
+        self.slow_ids: set[int] = set()
+        for mid in ids:
+            cls = dialect.mavlink_map.get(mid)
+            if cls is None:
+                continue
+            if any(t == "char" for t in cls.fieldtypes):
+                self.slow_ids.add(mid)
+                continue
+            names = list(cls.ordered_fieldnames)
+            lengths = list(cls.lengths)
+            has_arrays = any(n != 1 for n in lengths)
+            tup = namedtuple(cls.msgname.title().replace("_", ""), [*names, "src_system_", "src_component_"])  # type: ignore[misc]  # noqa: PYI024
+            fast = type(tup.__name__, (_FastMessage, tup), {"__slots__": (), "msgname": cls.msgname})
+            self._specs[mid] = (fast, cls.unpacker, cls.unpacker.size, bytes([cls.crc_extra]), has_arrays, lengths)
+
+    def decode(self, pkt: bytes) -> Any:
+        """``pkt``: one whole packet (magic to checksum, signature included)."""
+        v2 = pkt[0] == MAGIC_V2
+        if v2:
+            hlen = 10
+            mid = pkt[7] | (pkt[8] << 8) | (pkt[9] << 16)
+            sig = 13 if pkt[2] & 1 else 0
+            sysid, compid = pkt[5], pkt[6]
+        else:
+            hlen = 6
+            mid = pkt[5]
+            sig = 0
+            sysid, compid = pkt[3], pkt[4]
+        spec = self._specs.get(mid)
+        if spec is None:
+            if mid in self.slow_ids:
+                return self.pymavlink_decode(pkt)
+            return None
+        fast, unpacker, size, crc_extra, has_arrays, lengths = spec
+        end = len(pkt) - 2 - sig
+        crc = pkt[end] | (pkt[end + 1] << 8)
+        body = pkt[1:end] + crc_extra
+        if (self._crc(body) if self._crc is not None else self._x25(body).crc) != crc:
+            return None
+        payload = pkt[hlen:end]
+        n = len(payload)
+        if n < size:
+            payload = payload + bytes(size - n)  # MAVLink 2 drops trailing zero bytes
+        elif n > size:
+            payload = payload[:size]
+        t = unpacker.unpack(payload)
+        if has_arrays:
+            vals: list[Any] = []
+            k = 0
+            for ln in lengths:
+                vals.append(t[k] if ln == 1 else list(t[k : k + ln]))
+                k += ln
+            return fast._make((*vals, sysid, compid))
+        return fast._make((*t, sysid, compid))
+
+    def pymavlink_decode(self, pkt: bytes) -> Any:
+        try:
+            return self._mav.decode(bytearray(pkt))
+        except Exception:  # pymavlink raises MAVError and struct errors for a damaged packet
+            return None
+
+
+def _packet_len(buf: bytes, p: int) -> int:
+    """Length of the packet at ``buf[p]`` (after the 8-byte time), or 0 if it is no packet start."""
+    magic = buf[p]
+    if magic == MAGIC_V2:
+        flags = buf[p + 2]
+        if flags & ~1:
+            return 0
+        return 12 + buf[p + 1] + (13 if flags & 1 else 0)
+    if magic == MAGIC_V1:
+        return 8 + buf[p + 1]
+    return 0
+
+
+@dataclass
+class TlogIndex:
+    """Where the records of some message ids are in a tlog's bytes (parallel lists, in log order)."""
+
+    buf: bytes
+    us: list[int]  # record time, Unix microseconds
+    start: list[int]  # packet start (after the time)
+    end: list[int]  # packet end
+    mid: list[int]  # message id
+
+
+def index_tlog(
+    path: str | Path,
+    ids: Iterable[int],
+    stats: ReadStats | None = None,
+    progress: Callable[[int], None] | None = None,
+    progress_every: int = 8192,
+) -> TlogIndex:
+    """Frame every record of a tlog (counted in ``stats``) and index those of the ids in ``ids``.
+
+    Raises :class:`InputError` for a file that is missing, empty or holds no tlog record.
+    """
+    path = Path(path)
+    buf = _read_bytes(path)
+    st = stats if stats is not None else ReadStats(str(path))
+    st.bytes_total = len(buf)
+    wanted = set(ids)
+    idx = TlogIndex(buf, [], [], [], [])
+    i_us, i_start, i_end, i_mid = idx.us.append, idx.start.append, idx.end.append, idx.mid.append
+    counts = st.counts_by_id
+    n = len(buf)
+    from_bytes = int.from_bytes
+    p = 0
+    last_us: int | None = None
+    first_us: int | None = None
+    next_progress = progress_every
+    records = 0
+    known: tuple[int, int] | None = None  # (us, plen) of the record at p, when the look-ahead already framed it
+    while p + 9 <= n:
+        # --- is there a record at p?
+        if known is not None:
+            us, plen = known
+            ok = True
+        else:
+            us = from_bytes(buf[p : p + 8], "big")
+            plen = _packet_len(buf, p + 8) if p + 10 <= n else 0
+            ok = plen > 0 and (
+                (last_us is None and _MIN_UNIX_US <= us <= _MAX_UNIX_US)
+                or (last_us is not None and abs(us - last_us) <= _MAX_STEP_US)
+            )
+        known = None
+        end = p + 8 + plen
+        if ok and end > n:
+            if _resync(buf, p + 1, last_us) < 0:  # a packet cut by the end of the file
+                st.truncated = True
+                st.bytes_skipped += n - p
+                break
+            ok = False
+        if ok and end + 10 <= n:  # the next record must line up too (catches a damaged length byte)
+            nus = from_bytes(buf[end : end + 8], "big")
+            nplen = _packet_len(buf, end + 8)
+            if nplen > 0 and abs(nus - us) <= _MAX_STEP_US:
+                known = (nus, nplen)
+            else:
+                ok = False
+        if not ok:
+            q = _resync(buf, p + 1, last_us)
+            st.resyncs += 1
+            if q < 0:
+                st.bytes_skipped += n - p
+                if last_us is not None and n - p < 280:
+                    st.truncated = True
+                break
+            st.bytes_skipped += q - p
+            p = q
+            continue
+        # --- a record
+        last_us = us
+        records += 1
+        if first_us is None:
+            first_us = us
+        s8 = p + 8
+        mid = buf[s8 + 7] | (buf[s8 + 8] << 8) | (buf[s8 + 9] << 16) if buf[s8] == MAGIC_V2 else buf[s8 + 5]
+        counts[mid] = counts.get(mid, 0) + 1
+        if mid in wanted:
+            i_us(us)
+            i_start(s8)
+            i_end(end)
+            i_mid(mid)
+        p = end
+        if progress is not None and records >= next_progress:
+            next_progress += progress_every
+            progress(p)
+    st.records += records
+    if first_us is not None:
+        st.first_unix_s = first_us * 1e-6
+    if last_us is not None:
+        st.last_unix_s = last_us * 1e-6
+    if progress is not None:
+        progress(n)
+    if records == 0:
+        raise InputError(str(path), f"not a MAVLink telemetry log: no tlog record in its {n} bytes")
+    return idx
+
+
+def iter_index(idx: TlogIndex, ids: Iterable[int], stats: ReadStats | None = None) -> Iterator[tuple[float, Any]]:
+    """Yield ``(unix_time_s, message)`` for the indexed records of ``ids``; bad CRCs are counted and dropped."""
+    wanted = set(ids)
+    decode = FastDecoder(wanted).decode
+    buf = idx.buf
+    for us, a, b, mid in zip(idx.us, idx.start, idx.end, idx.mid):
+        if mid not in wanted:
+            continue
+        msg = decode(buf[a:b])
+        if msg is None:
+            if stats is not None:
+                stats.crc_errors += 1
+            continue
+        if stats is not None:
+            stats.decoded += 1
+        yield us * 1e-6, msg
+
+
+def read_tlog(
+    path: str | Path,
+    ids: Iterable[int],
+    stats: ReadStats | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Iterator[tuple[float, Any]]:
+    """Yield ``(unix_time_s, message)`` for the records of the ids in ``ids``, in log order.
+
+    Every record is counted in ``stats``. Raises :class:`InputError` for a file that is missing,
+    empty or holds no tlog record.
+    """
+    st = stats if stats is not None else ReadStats(str(path))
+    ids = set(ids)
+    idx = index_tlog(path, ids, st, progress)
+    yield from iter_index(idx, ids, st)
+
+
+def _resync(buf: bytes, start: int, last_us: int | None) -> int:
+    """The next offset >= ``start`` where two records line up (or one that ends the file); -1 if none."""
+    n = len(buf)
+    from_bytes = int.from_bytes
+    p = start
+    while True:
+        # candidates: a magic byte 8 bytes on
+        i2 = buf.find(b"\xfd", p + 8)
+        i1 = buf.find(b"\xfe", p + 8)
+        cands = [i for i in (i1, i2) if i >= 0]
+        if not cands:
+            return -1
+        m = min(cands)
+        q = m - 8
+        p = q + 1
+        if m + 2 >= n:
+            return -1
+        us = from_bytes(buf[q : q + 8], "big")
+        if last_us is not None and abs(us - last_us) > _MAX_STEP_US:
+            continue
+        if last_us is None and not _MIN_UNIX_US <= us <= _MAX_UNIX_US:
+            continue
+        plen = _packet_len(buf, m)
+        end = m + plen
+        if plen == 0 or end > n:
+            continue
+        if end == n:
+            return q
+        if end + 10 > n:
+            continue
+        nus = from_bytes(buf[end : end + 8], "big")
+        if _packet_len(buf, end + 8) > 0 and abs(nus - us) <= _MAX_STEP_US:
+            return q
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(str(path), "no such file") from None
+    except IsADirectoryError:
+        raise InputError(str(path), "is a directory, not a log file") from None
+    except OSError as exc:
+        raise InputError(str(path), f"cannot read: {exc.strerror}") from None
+    if not data:
+        raise InputError(str(path), "empty file: nothing to replay")
+    return data
+
+
+def log_format(path: str | Path) -> str:
+    """``"tlog"`` or ``"dataflash"``, from the file's first bytes (not its name)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except FileNotFoundError:
+        raise InputError(str(path), "no such file") from None
+    except IsADirectoryError:
+        raise InputError(str(path), "is a directory, not a log file") from None
+    except OSError as exc:
+        raise InputError(str(path), f"cannot read: {exc.strerror}") from None
+    if not head:
+        raise InputError(str(path), "empty file: nothing to replay")
+    if head.startswith(DATAFLASH_HEAD):
+        return "dataflash"
+    if head.startswith(b"FMT,") or head.startswith(b"FMT, "):
+        raise InputError(str(path), "a DataFlash text log (.log): convert it to .bin, or replay the .bin")
+    return "tlog"
+
+
+# ---------------------------------------------------------------------------------------- DataFlash
+
+
+def read_dataflash(
+    path: str | Path,
+    types: Iterable[str],
+    stats: ReadStats | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Iterator[Any]:
+    """Yield the DataFlash messages of ``types`` in log order (pymavlink DFReader, scaled fields).
+
+    Damage is DFReader's to skip; whatever it cannot read ends the log there (counted as truncated).
+    """
+    path = Path(path)
+    st = stats if stats is not None else ReadStats(str(path))
+    try:
+        st.bytes_total = path.stat().st_size
+    except OSError:
+        raise InputError(str(path), "no such file") from None
+    from pymavlink import DFReader
+
+    try:
+        reader = DFReader.DFReader_binary(str(path), zero_time_base=True)
+    except Exception as exc:  # DFReader raises many kinds for a file that is not DataFlash
+        raise InputError(str(path), f"not a readable DataFlash log ({type(exc).__name__}: {exc})") from None
+    wanted = list(types)
+    counts = st.counts_by_name
+    k = 0
+    while True:
+        try:
+            msg = reader.recv_msg()
+        except Exception:  # a damaged block DFReader cannot step over
+            st.truncated = True
+            break
+        if msg is None:
+            break
+        kind = msg.get_type()
+        counts[kind] = counts.get(kind, 0) + 1
+        st.records += 1
+        k += 1
+        if progress is not None and k % 4096 == 0:
+            progress(int(getattr(reader, "offset", 0)))
+        if kind in wanted:
+            st.decoded += 1
+            yield msg
+    remaining = getattr(reader, "remaining", 0)
+    if isinstance(remaining, int) and remaining > 0:
+        st.bytes_skipped += remaining
+    if progress is not None:
+        progress(st.bytes_total)
+    if st.records == 0:
+        raise InputError(str(path), "not a DataFlash log: no message could be read")
+
+
+def finite(*values: float) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+
+
+def pack_f32(x: float) -> float:
+    """``x`` rounded to float32, as it travels in a MAVLink float field."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]  # type: ignore[no-any-return]
