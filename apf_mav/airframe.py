@@ -150,6 +150,22 @@ def airframe_from_mapping(data: dict[str, Any], where: str, base: Airframe | Non
     """Build an airframe from TOML-style keys (angles in ``*_deg``), over ``base`` if given."""
     known = {f.name for f in fields(Airframe) if f.init}
     values: dict[str, Any] = {}
+    data = dict(data)
+    if "stall_speed_mps" in data:  # people know their stall speed better than their C_L max: invert eq. (8)
+        if "cl_max" in data:
+            raise InputError(where, "give cl_max or stall_speed_mps, not both")
+        vs = data.pop("stall_speed_mps")
+        if not isinstance(vs, (int, float)) or isinstance(vs, bool) or not math.isfinite(vs) or vs <= 0:
+            raise InputError(where, f"stall_speed_mps must be a positive number, got {vs!r}")
+        ref = base or builtin_airframe()
+        mass = data.get("mass_kg", ref.mass_kg)
+        area = data.get("wing_area_m2", ref.wing_area_m2)
+        rho = data.get("air_density_kgpm3", ref.air_density_kgpm3)
+        g = data.get("gravity_mps2", ref.gravity_mps2)
+        try:
+            data["cl_max"] = 2.0 * mass * g / (rho * area * vs * vs)
+        except TypeError:
+            raise InputError(where, "mass_kg, wing_area_m2 and air_density_kgpm3 must be numbers") from None
     for key, value in data.items():
         if key == "base":
             continue

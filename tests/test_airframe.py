@@ -87,3 +87,24 @@ def test_to_toml_round_trip(tmp_path: Path):
         assert getattr(b, key) == getattr(a, key)
     assert b.bank_max_rad == pytest.approx(a.bank_max_rad, abs=1e-15)
     assert b.pitch_offset_rad == pytest.approx(a.pitch_offset_rad, abs=1e-15)
+
+
+def test_stall_speed_can_be_given_instead_of_cl_max(tmp_path: Path):
+    f = tmp_path / "mine.toml"
+    f.write_text('base = "aerosonde"\nmass_kg = 4.0\nwing_area_m2 = 0.6\nstall_speed_mps = 11.0\nspeed_min_mps = 13.0\n')
+    a = load_airframe(f)
+    assert a.stall_speed_mps == pytest.approx(11.0)
+    f.write_text('base = "aerosonde"\nstall_speed_mps = 11.0\ncl_max = 1.2\n')
+    with pytest.raises(InputError, match="not both"):
+        load_airframe(f)
+
+
+def test_the_readme_airframe_example_loads(tmp_path: Path):
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split("### Airframes", 1)[1].split("```toml", 1)[1].split("```", 1)[0]
+    f = tmp_path / "my-plane.toml"
+    f.write_text(block)
+    a = load_airframe(f)
+    assert a.name == "my-plane"
+    assert a.stall_speed_mps == pytest.approx(11.0)
+    assert math.degrees(a.pitch_offset_rad) == pytest.approx(3.0)
