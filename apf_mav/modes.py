@@ -68,7 +68,8 @@ def guided_mode(autopilot: Autopilot) -> str:
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:
-    return (main << 16) | (sub << 24)
+    """PX4's packed custom_mode: main mode in bits 16-23, sub mode in bits 24-31."""
+    return (main & 0xFF) << 16 | (sub & 0xFF) << 24
 
 
 def mode_number(autopilot: Autopilot, name: str) -> int:

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from apf_mav.airframe import Airframe
-from apf_mav.frames import wrap_pi
+from apf_mav.frames import quaternion_to_euler, wrap_pi
 
 from .dynamics import Dynamics, PlantState, clamp
 from .modes import FLAVOURS, Mode, mode_name
@@ -121,28 +121,6 @@ class NavTarget(NamedTuple):
 class AttitudeResult(NamedTuple):
     status: str  # "applied", "ignored" (mode), "invalid" (NaN, non-unit quaternion)
     reason: str
-
-
-def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of the 3-2-1 (yaw, pitch, roll) rotation from NED to body FRD."""
-    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
-    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
-    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-
-
-def euler_from_quaternion(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) in radians of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(clamp(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 def arduplane_axes(type_mask: int) -> tuple[bool, bool, bool, bool]:
@@ -249,7 +227,7 @@ class Autopilot:
         uses_q = (type_mask & 0b10000111) != 0b10000111
         if uses_q and abs(norm - 1.0) > self.config.quaternion_tolerance:
             return AttitudeResult("invalid", f"SET_ATTITUDE_TARGET dropped: |q| = {norm:.4g}")
-        roll, pitch, _ = euler_from_quaternion(q)
+        roll, pitch, _ = quaternion_to_euler(q)
         thrust_n = clamp(thrust, 0.0, 1.0) * self.airframe.thrust_max_n
         if self.config.flavour == "px4":
             return self._offboard_setpoint(t_s, type_mask, roll, pitch, thrust_n)

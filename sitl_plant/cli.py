@@ -56,8 +56,12 @@ def _parser() -> argparse.ArgumentParser:
         metavar="N,E,ALT,HDG,V",
         help="start flying level at north N, east E (m from home), ALT m above home, heading HDG deg, airspeed V m/s",
     )
-    p.add_argument("--start-mode", choices=("LOITER", "GUIDED", "AUTO", "RTL", "MANUAL"), default=None,
-                   help="the mode of an airborne start (default LOITER; GUIDED waits for SET_ATTITUDE_TARGET)")
+    p.add_argument(
+        "--start-mode",
+        choices=("LOITER", "GUIDED", "AUTO", "RTL", "MANUAL"),
+        default=None,
+        help="the mode of an airborne start (default LOITER; GUIDED waits for SET_ATTITUDE_TARGET)",
+    )
     p.add_argument(
         "--airborne",
         default=None,
@@ -105,17 +109,19 @@ def _number(text: str, where: str) -> float:
 
 
 def _home(text: str | None):  # type: ignore[no-untyped-def]
-    from .geo import Home
+    from apf_mav.geo import GeoOrigin
+
+    from .vehicle import DEFAULT_HOME
 
     if text is None:
-        return Home()
+        return DEFAULT_HOME
     parts = text.split(",")
     if len(parts) != 3:
         raise InputError("--home", f"expected LAT,LON,ALT, got {text!r}")
     lat, lon, alt = (_number(x, "--home") for x in parts)
     if not (-90 < lat < 90 and -180 <= lon <= 180):
         raise InputError("--home", f"latitude must be in (-90, 90) and longitude in [-180, 180], got {text!r}")
-    return Home(lat, lon, alt)
+    return GeoOrigin(lat, lon, alt)
 
 
 def _stop(signum: int, frame: FrameType | None) -> None:

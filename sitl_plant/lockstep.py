@@ -31,7 +31,7 @@ from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .autopilot import quaternion_from_euler
+from apf_mav.frames import euler_to_quaternion
 
 ROLL_PITCH_THRUST_MASK = 132  # ArduPlane: roll and pitch from q, yaw left to the autopilot, thrust used
 
@@ -121,7 +121,7 @@ class LockstepClient:
         """Answer ``step`` with a SET_ATTITUDE_TARGET (echoing its time) and let the plant advance."""
         if not all(math.isfinite(x) for x in (roll_rad, pitch_rad, yaw_rad, thrust)):
             raise ValueError("refusing to send a non-finite attitude target")
-        q = quaternion_from_euler(roll_rad, pitch_rad, yaw_rad)
+        q = euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)
         msg = self.mav.set_attitude_target_encode(step.t_us // 1000, *self.target, type_mask, q, 0.0, 0.0, 0.0,
                                                   thrust)  # fmt: skip
         self._reply(msg.pack(self.mav))

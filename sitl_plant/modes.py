@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import enum
 
+from apf_mav.modes import ARDUPLANE_MODES, PX4_AUTO_SUB, PX4_MAIN, px4_custom_mode
+
+__all__ = ["Mode", "px4_custom_mode", "encode_custom_mode", "decode_custom_mode", "decode_px4", "mode_name"]
+
 
 class Mode(enum.Enum):
     MANUAL = "MANUAL"
@@ -28,35 +32,25 @@ class Mode(enum.Enum):
 
 FLAVOURS = ("ardupilot", "px4")
 
-ARDUPLANE_NUMBERS: dict[Mode, int] = {
-    Mode.MANUAL: 0,
-    Mode.CIRCLE: 1,
-    Mode.STABILIZE: 2,
-    Mode.FBWA: 5,
-    Mode.AUTO: 10,
-    Mode.RTL: 11,
-    Mode.LOITER: 12,
-    Mode.TAKEOFF: 13,
-    Mode.GUIDED: 15,
-}
+# the numbers come from apf_mav.modes, the one table of them that the bridge reads too
+ARDUPLANE_NUMBERS: dict[Mode, int] = {mode: ARDUPLANE_MODES[mode.value] for mode in Mode}
 
-# (main mode, sub mode, PX4's name)
+# (main mode, sub mode, PX4's name); the plant's GUIDED is PX4's OFFBOARD, its FBWA ALTCTL, its CIRCLE POSCTL
+_PX4_OF = {
+    Mode.MANUAL: ("MANUAL", None),
+    Mode.FBWA: ("ALTCTL", None),
+    Mode.CIRCLE: ("POSCTL", None),
+    Mode.STABILIZE: ("STABILIZED", None),
+    Mode.TAKEOFF: ("AUTO", "TAKEOFF"),
+    Mode.LOITER: ("AUTO", "LOITER"),
+    Mode.AUTO: ("AUTO", "MISSION"),
+    Mode.RTL: ("AUTO", "RTL"),
+    Mode.GUIDED: ("OFFBOARD", None),
+}
 PX4_MODES: dict[Mode, tuple[int, int, str]] = {
-    Mode.MANUAL: (1, 0, "MANUAL"),
-    Mode.FBWA: (2, 0, "ALTCTL"),
-    Mode.CIRCLE: (3, 0, "POSCTL"),
-    Mode.STABILIZE: (7, 0, "STABILIZED"),
-    Mode.TAKEOFF: (4, 2, "AUTO.TAKEOFF"),
-    Mode.LOITER: (4, 3, "AUTO.LOITER"),
-    Mode.AUTO: (4, 4, "AUTO.MISSION"),
-    Mode.RTL: (4, 5, "AUTO.RTL"),
-    Mode.GUIDED: (6, 0, "OFFBOARD"),
+    mode: (PX4_MAIN[main], PX4_AUTO_SUB[sub] if sub else 0, f"{main}.{sub}" if sub else main)
+    for mode, (main, sub) in _PX4_OF.items()
 }
-
-
-def px4_custom_mode(main: int, sub: int) -> int:
-    """PX4's packed custom_mode: main mode in bits 16-23, sub mode in bits 24-31."""
-    return (main & 0xFF) << 16 | (sub & 0xFF) << 24
 
 
 def encode_custom_mode(flavour: str, mode: Mode) -> int:

@@ -64,7 +64,7 @@ import struct
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
@@ -72,11 +72,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from apf_mav.airframe import Airframe
 from apf_mav.errors import InputError
+from apf_mav.frames import euler_to_quaternion
+from apf_mav.geo import GeoOrigin, geodetic_to_ned, ned_to_geodetic
 from apf_mav.trajectory import COLUMNS
 
 from .autopilot import Autopilot, AutopilotConfig, Demand, NavTarget
 from .dynamics import PlantState
-from .geo import Home, ned_to_geodetic
 from .modes import Mode, decode_custom_mode, decode_px4, encode_custom_mode, mode_name
 
 M = mavlink
@@ -189,6 +190,9 @@ class Link:
         self.sock.close()
 
 
+DEFAULT_HOME = GeoOrigin(-35.363261, 149.165230, 584.0)  # ArduPilot SITL's test field (CMAC)
+
+
 # ---- configuration -------------------------------------------------------------------------
 @dataclass(frozen=True, slots=True)
 class VehicleConfig:
@@ -202,7 +206,7 @@ class VehicleConfig:
     airborne_alt_m: float | None = None
     start: tuple[float, float, float, float, float] | None = None  # north, east, alt, heading_rad, speed (airborne)
     start_mode: str | None = None  # the mode of an airborne start (default LOITER)
-    home: Home = field(default_factory=Home)
+    home: GeoOrigin = DEFAULT_HOME
     system_id: int = 1
     component_id: int = 1
     bind_host: str | None = None
@@ -543,7 +547,7 @@ class Vehicle:
 
     def _geodetic_e7(self) -> tuple[int, int, float]:
         s = self.state
-        lat, lon, alt = ned_to_geodetic(self.cfg.home, s.north_m, s.east_m, s.down_m)
+        lat, lon, alt = ned_to_geodetic(s.north_m, s.east_m, s.down_m, self.cfg.home)
         return round(lat * 1e7), round(lon * 1e7), alt
 
     def _build_heartbeat(self) -> Any:
@@ -602,10 +606,9 @@ class Vehicle:
         return self.mav.attitude_encode(self._t_ms, roll, pitch, yaw, p, q, r)
 
     def _build_attitude_quaternion(self) -> Any:
-        from .autopilot import quaternion_from_euler
 
         roll, pitch, yaw, p, q, r = self._attitude()
-        w, x, y, z = quaternion_from_euler(roll, pitch, yaw)
+        w, x, y, z = euler_to_quaternion(roll, pitch, yaw)
         return self.mav.attitude_quaternion_encode(self._t_ms, w, x, y, z, p, q, r)
 
     def _build_global_position_int(self) -> Any:
@@ -842,14 +845,13 @@ class Vehicle:
         self._send(self._build_mission_current())
 
     def _nav_target(self, item: MissionItem) -> NavTarget:
-        from .geo import geodetic_to_ned
 
         home = self.cfg.home
         if item.frame in GLOBAL_FRAMES:
             if item.x == 0 and item.y == 0:
                 north = east = 0.0
             else:
-                north, east, _ = geodetic_to_ned(home, item.x / 1e7, item.y / 1e7, home.alt_m)
+                north, east, _ = geodetic_to_ned(item.x / 1e7, item.y / 1e7, home.alt_m, home)
             alt = item.z - home.alt_m if item.frame in AMSL_FRAMES else item.z
         elif item.frame == M.MAV_FRAME_LOCAL_NED:
             north, east, alt = item.x, item.y, -item.z

@@ -7,14 +7,13 @@ import math
 import pytest
 
 from apf_mav.airframe import builtin_airframe
+from apf_mav.frames import euler_to_quaternion
 from sitl_plant.autopilot import (
     NAV_WAYPOINT,
     Autopilot,
     AutopilotConfig,
     NavTarget,
     arduplane_axes,
-    euler_from_quaternion,
-    quaternion_from_euler,
 )
 from sitl_plant.dynamics import Dynamics, PlantState
 from sitl_plant.modes import Mode, decode_custom_mode, encode_custom_mode, mode_name, px4_custom_mode
@@ -36,14 +35,7 @@ def fly(ap: Autopilot, s: PlantState, t0: float, seconds: float) -> tuple[PlantS
 
 
 def q(roll_deg: float, pitch_deg: float, yaw_deg: float = 0.0) -> tuple[float, float, float, float]:
-    return quaternion_from_euler(math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg))
-
-
-def test_quaternion_round_trip() -> None:
-    r, p, y = euler_from_quaternion(q(25.0, 3.0, -120.0))
-    assert math.degrees(r) == pytest.approx(25.0) and math.degrees(p) == pytest.approx(3.0)
-    assert math.degrees(y) == pytest.approx(-120.0)
-    assert math.fsum(c * c for c in q(10, 20, 30)) == pytest.approx(1.0)
+    return euler_to_quaternion(math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg))
 
 
 @pytest.mark.parametrize(
