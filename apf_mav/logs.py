@@ -78,9 +78,13 @@ class ReadStats:
 
 
 def _dialect() -> Any:
-    from .link import mavlink
+    """pymavlink's ardupilotmega dialect module, MAVLink 2 (without mavutil, which pulls in numpy)."""
+    import os
 
-    return mavlink().mavlink
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    return ardupilotmega
 
 
 def _message_names() -> dict[int, str]:
@@ -312,12 +316,26 @@ def index_tlog(
     return idx
 
 
-def iter_index(idx: TlogIndex, ids: Iterable[int], stats: ReadStats | None = None) -> Iterator[tuple[float, Any]]:
-    """Yield ``(unix_time_s, message)`` for the indexed records of ``ids``; bad CRCs are counted and dropped."""
+def iter_index(
+    idx: TlogIndex,
+    ids: Iterable[int],
+    stats: ReadStats | None = None,
+    progress: Callable[[int], None] | None = None,
+    progress_every: int = 4096,
+) -> Iterator[tuple[float, Any]]:
+    """Yield ``(unix_time_s, message)`` for the indexed records of ``ids``; bad CRCs are counted and dropped.
+
+    ``progress(byte_offset)`` is called every ``progress_every`` records.
+    """
     wanted = set(ids)
     decode = FastDecoder(wanted).decode
     buf = idx.buf
+    k = 0
     for us, a, b, mid in zip(idx.us, idx.start, idx.end, idx.mid):
+        if progress is not None:
+            k += 1
+            if k % progress_every == 0:
+                progress(b)
         if mid not in wanted:
             continue
         msg = decode(buf[a:b])

@@ -298,7 +298,8 @@ def _progress_bar(opts: ReplayOptions, total: int) -> tuple[Callable[[int], None
         from tqdm import tqdm
     except ImportError:
         return None, None
-    bar = tqdm(total=total, unit="B", unit_scale=True, desc="replay", leave=False, file=sys.stderr)
+    fmt = "{l_bar}{bar}| {elapsed}<{remaining}"
+    bar = tqdm(total=total, desc="replay", leave=False, file=sys.stderr, bar_format=fmt)
     done = [0]
 
     def update(pos: int) -> None:
@@ -413,19 +414,28 @@ def _euler_of_q(q: Sequence[float]) -> tuple[float, float]:
 
 def replay_tlog(opts: ReplayOptions) -> ReplayResult:
     """Replay a tlog (see the module docstring); raises InputError for a log that cannot be replayed."""
-    from .geo import GeoOrigin
-    from .link import Telemetry, attitude_target
-    from .logs import ReadStats, index_tlog, iter_index, pack_f32
-    from .modes import guided_mode
+    from .logs import ReadStats
 
     wall0 = time.perf_counter()
     stats = ReadStats(str(opts.log))
-    progress, bar = _progress_bar(opts, opts.log.stat().st_size)
+    size = opts.log.stat().st_size
+    progress, bar = _progress_bar(opts, 2 * size)  # framing the log, then stepping through it
     try:
-        index = index_tlog(opts.log, SETUP_IDS | REPLAY_IDS, stats, progress)
+        return _replay_tlog(opts, stats, size, progress, wall0)
     finally:
         if bar is not None:
             bar.close()
+
+
+def _replay_tlog(
+    opts: ReplayOptions, stats: Any, size: int, progress: Callable[[int], None] | None, wall0: float
+) -> ReplayResult:
+    from .geo import GeoOrigin
+    from .link import Telemetry, attitude_target
+    from .logs import index_tlog, iter_index, pack_f32
+    from .modes import guided_mode
+
+    index = index_tlog(opts.log, SETUP_IDS | REPLAY_IDS, stats, progress)
     setup = scan_tlog_setup(opts, index)
     gsetup = build_guidance(opts, setup)
     af = gsetup.airframe
@@ -447,7 +457,8 @@ def replay_tlog(opts: ReplayOptions) -> ReplayResult:
     compid = opts.compid
     start: VehicleEstimate | None = None
     last_att_t = -math.inf
-    for t, msg in iter_index(index, REPLAY_IDS, stats):
+    step_progress = (lambda pos: progress(size + pos)) if progress is not None else None  # noqa: E731
+    for t, msg in iter_index(index, REPLAY_IDS, stats, step_progress):
         kind = msg.get_type()
         if msg.get_srcComponent() == compid:
             if kind != "SET_ATTITUDE_TARGET":
@@ -769,10 +780,12 @@ def replay(opts: ReplayOptions) -> ReplayResult:
 
 def write_csv(path: Path, rows: Sequence[tuple[Any, ...]]) -> None:
     """``replay.csv``: :data:`COLUMNS`, floats in full precision, empty where there is no value."""
+    import csv
+
     with open(path, "w", newline="", encoding="utf-8") as fh:
-        fh.write(",".join(COLUMNS) + "\n")
-        for r in rows:
-            fh.write(",".join("" if v is None else v if isinstance(v, str) else repr(v) for v in r) + "\n")
+        w = csv.writer(fh, lineterminator="\n")  # floats as repr (round-trip), None as empty
+        w.writerow(COLUMNS)
+        w.writerows(rows)
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
