@@ -65,10 +65,10 @@ def fly(sc: Scenario) -> list[Row]:
     return rows
 
 
-def run(sc: Scenario) -> SimResult:
-    rows = fly(sc)
+def scenario_summary(sc: Scenario, rows: list[Row], extra: dict[str, Any]) -> dict[str, Any]:
+    """The summary of a flight of ``sc`` (any driver), judged by the scenario's success criteria."""
     su = sc.success
-    summary = summarize(
+    return summarize(
         rows,
         scenario_name=sc.name,
         airframe=sc.airframe,
@@ -79,14 +79,17 @@ def run(sc: Scenario) -> SimResult:
         min_speed_mps=su.min_speed_mps if su.min_speed_mps is not None else sc.airframe.speed_min_mps,
         speed_check_after_s=su.speed_check_after_s,
         extra={
-            "driver": "sim",
             "control_rate_hz": sc.control_rate_hz,
-            "plant_substeps": sc.plant_substeps,
             "wind_ned_mps": list(sc.wind_ned_mps),
             "load_factor_model": "coordinated: n = cos(gamma) / cos(bank)",
+            **extra,
         },
     )
-    return SimResult(sc, rows, summary)
+
+
+def run(sc: Scenario) -> SimResult:
+    rows = fly(sc)
+    return SimResult(sc, rows, scenario_summary(sc, rows, {"driver": "sim", "plant_substeps": sc.plant_substeps}))
 
 
 def write_outputs(result: SimResult, out_dir: Path) -> None:

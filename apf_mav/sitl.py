@@ -25,7 +25,8 @@ from typing import Any
 from .bridge import Bridge, BridgeConfig, BridgeResult
 from .errors import InputError
 from .scenario import Scenario
-from .trajectory import INDEX, Row, read_csv, summarize, write_csv
+from .sim import SimResult, scenario_summary, write_outputs
+from .trajectory import INDEX, Row, read_csv
 
 
 @dataclass
@@ -121,35 +122,20 @@ def run_sitl(
     rows = _flown_rows(out_dir / "truth.csv", bridge.history)
     if not rows:
         raise InputError("sitl", f"the plant wrote no trajectory ({result.reason}); see {log_path}")
-    su = sc.success
-    summary = summarize(
+    summary = scenario_summary(
+        sc,
         rows,
-        scenario_name=sc.name,
-        airframe=sc.airframe,
-        gains=sc.gains,
-        mission=sc.mission,
-        obstacles=sc.obstacles,
-        min_clearance_m=su.min_clearance_m,
-        min_speed_mps=su.min_speed_mps if su.min_speed_mps is not None else sc.airframe.speed_min_mps,
-        speed_check_after_s=su.speed_check_after_s,
-        extra={
+        {
             "driver": "sitl-lockstep" if lockstep else f"sitl-speedup-{speedup:g}",
             "bridge_exit": result.exit_code,
             "bridge_reason": result.reason,
             "commands_sent": result.commands_sent,
-            "control_rate_hz": sc.control_rate_hz,
-            "load_factor_model": "coordinated: n = cos(gamma) / cos(bank)",
         },
     )
     if result.exit_code != 0:
         summary["success"] = False
         summary["failures"].append(f"bridge: {result.reason}")
-    write_csv(out_dir / "trajectory.csv", rows)
-    import json
-
-    with open(out_dir / "summary.json", "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=2)
-        fh.write("\n")
+    write_outputs(SimResult(sc, rows, summary), out_dir)
     return SitlResult(result, rows, summary)
 
 
