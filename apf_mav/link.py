@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from .airframe import Airframe
+from .errors import InputError
 from .frames import euler_to_quaternion, thrust_fraction
 from .geo import GeoOrigin, geodetic_to_ned
 from .law import Command, VehicleEstimate
@@ -180,6 +181,38 @@ class Telemetry:
         _, roll, _, yaw = self.attitude
         gamma = math.atan2(-vz, math.hypot(vx, vy))
         return VehicleEstimate(t, x, y, z, yaw, self.airspeed_mps, gamma, roll)
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A MAVLink 2 signing secret (32 bytes) from a file.
+
+    The file holds the 32 raw bytes, or 64 hex digits, or a passphrase (any other text, stripped),
+    which is hashed with SHA-256 to 32 bytes as MAVProxy's ``signing setup`` and QGroundControl do.
+    The key never appears in messages, logs or output.
+    """
+    import hashlib
+
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError("--signing-key", f"no such file: {p}") from None
+    except OSError as exc:
+        raise InputError("--signing-key", f"cannot read {p}: {exc.strerror}") from None
+    if len(raw) == 32:
+        return raw
+    try:
+        text = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise InputError("--signing-key", f"{p}: not 32 raw bytes, hex or a text passphrase") from None
+    if not text:
+        raise InputError("--signing-key", f"{p} is empty")
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 class Tlog:

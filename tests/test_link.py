@@ -97,3 +97,23 @@ def test_telemetry_ignores_other_systems_and_ground_stations():
     tel.update(other, 0.1)
     assert tel.local is None
     assert tel.mode == "LOITER"
+
+
+def test_signing_key_forms(tmp_path):
+    import hashlib
+
+    from apf_mav.errors import InputError
+    from apf_mav.link import load_signing_key
+
+    raw = bytes(range(32))
+    (tmp_path / "raw.key").write_bytes(raw)
+    (tmp_path / "hex.key").write_text(raw.hex() + "\n")
+    (tmp_path / "pass.key").write_text("correct horse battery staple\n")
+    assert load_signing_key(tmp_path / "raw.key") == raw
+    assert load_signing_key(tmp_path / "hex.key") == raw
+    assert load_signing_key(tmp_path / "pass.key") == hashlib.sha256(b"correct horse battery staple").digest()
+    (tmp_path / "empty.key").write_text("  \n")
+    with pytest.raises(InputError, match="empty"):
+        load_signing_key(tmp_path / "empty.key")
+    with pytest.raises(InputError, match="no such file"):
+        load_signing_key(tmp_path / "missing.key")
