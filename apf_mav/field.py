@@ -140,23 +140,71 @@ def repulsion(
     gn: float,
     ge: float,
     heading_rad: float,
+    gd: float | None = None,
+    senses: tuple[int, ...] | None = None,
 ) -> tuple[float, float, float]:
-    """Eq. (14) summed over the obstacles (the repulsive part of eq. 15)."""
+    """Eq. (14) summed over the obstacles (the repulsive part of eq. 15); see :func:`repulsion_and_senses`."""
+    return repulsion_and_senses(gains, obstacles, n, e, d, gn, ge, heading_rad, gd, senses)[0]
+
+
+def goal_scale(gains: Gains, dist_to_goal_m: float) -> float:
+    """GNRON factor (Ge & Cui, IEEE T-RA 16(5), 2000): min(1, rho_goal / goal_repulsion_m)^n.
+
+    Ge & Cui multiply the repulsive potential by the distance to the goal to the power
+    n, so that the goal is the field's minimum even beside an obstacle (the "goal
+    non-reachable with obstacles nearby" problem). Here the factor is bounded by 1 and
+    acts within ``Gains.goal_repulsion_m`` of the goal (0 switches it off). A fixed-wing
+    aircraft needs a wide, clean final approach: 60 m and n = 2 measured best (issue 7).
+    """
+    rho = gains.goal_repulsion_m
+    if rho <= 0.0 or dist_to_goal_m >= rho:
+        return 1.0
+    return (dist_to_goal_m / rho) ** gains.goal_repulsion_power
+
+
+def repulsion_and_senses(
+    gains: Gains,
+    obstacles: tuple[Obstacle, ...],
+    n: float,
+    e: float,
+    d: float,
+    gn: float,
+    ge: float,
+    heading_rad: float,
+    gd: float | None = None,
+    senses: tuple[int, ...] | None = None,
+) -> tuple[tuple[float, float, float], tuple[int, ...]]:
+    """Eq. (14) summed over the obstacles, and the rotation sense used for each (+1, -1; 0 out of range).
+
+    ``senses`` (one per obstacle, 0 = not chosen yet) fixes the swirl's rotation sense
+    for the obstacles in range; for the others it is chosen here: toward the side on
+    which the goal lies (on a dead head-on approach, the side the heading favours, else
+    right). With ``gd`` given the GNRON factor of :func:`goal_scale` applies.
+    """
     fn = fe = fd = 0.0
     d0 = gains.influence_m
     kr = gains.repulsion_decay_per_m
     k_rep = gains.repulsion_n
+    d_goal = math.sqrt((gn - n) ** 2 + (ge - e) ** 2 + (gd - d) ** 2) if gd is not None else math.inf
     paper = gains.repulsion == "paper"
     floor = 0.0 if paper else math.exp(-kr * d0)
     scale = 1.0 if paper else 1.0 / (1.0 - floor)
-    for ob in obstacles:
+    used = [0] * len(obstacles)
+    near: list[tuple[float, int, float, float, float]] = []
+    for i, ob in enumerate(obstacles):
         dist, nn, ne, nd = _surface(ob.shape, ob.north_m, ob.east_m, ob.down_m, ob.radius_m, ob.height_m, n, e, d)
-        if dist > d0:
-            continue
+        if dist <= d0:
+            near.append((dist, i, nn, ne, nd))
+    if len(near) > 1:
+        near.sort()
+    cluster = 0  # the sense of the nearest obstacle in range, which the cluster shares (Gains.rotation_latch)
+    for dist, i, nn, ne, nd in near:
         x = dist if dist > 0.0 else 0.0
         mag = k_rep * (math.exp(-kr * x) - floor) * scale
+        if gd is not None:
+            mag *= goal_scale(gains, d_goal)
         if paper:
-            qn, qe, qd = ob.reference_point(n, e, d)
+            qn, qe, qd = obstacles[i].reference_point(n, e, d)
             rn, re, rd = n - qn, e - qe, d - qd
             rr = math.sqrt(rn * rn + re * re + rd * rd)
             if rr > 1e-9:
@@ -171,14 +219,24 @@ def repulsion(
         if h < 1e-6:
             continue
         tn, te = -ne / h, nn / h  # horizontal tangent (normal turned 90 deg)
-        side = tn * (gn - n) + te * (ge - e)
-        if abs(side) < 1e-6:
-            side = tn * math.cos(heading_rad) + te * math.sin(heading_rad)
-        sense = -1.0 if side < 0.0 else 1.0
+        sense = senses[i] if senses is not None and i < len(senses) else 0
+        if sense == 0 and gains.rotation_latch:
+            sense = cluster
+        if sense == 0:
+            side = tn * (gn - n) + te * (ge - e)
+            if abs(side) < 1e-6:
+                side = tn * math.cos(heading_rad) + te * math.sin(heading_rad)
+            sense = -1 if side < 0.0 else 1
+        if cluster == 0:
+            cluster = sense
+        used[i] = sense
         m_t = sense * gains.swirl * mag * h
+        if gains.swirl_head_on:  # only as much as the heading points into the obstacle
+            closing = -(nn * math.cos(heading_rad) + ne * math.sin(heading_rad)) / h
+            m_t *= closing if closing > 0.0 else 0.0
         fn += m_t * tn
         fe += m_t * te
-    return fn, fe, fd
+    return (fn, fe, fd), tuple(used)
 
 
 def resultant(
@@ -195,7 +253,7 @@ def resultant(
     att = attraction(gains, n, e, d, gn, ge, gd)
     if not obstacles:
         return att, att
-    rn, re, rd = repulsion(gains, obstacles, n, e, d, gn, ge, heading_rad)
+    rn, re, rd = repulsion(gains, obstacles, n, e, d, gn, ge, heading_rad, gd)
     return (att[0] + rn, att[1] + re, att[2] + rd), att
 
 

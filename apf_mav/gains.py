@@ -25,7 +25,7 @@ class Gains:
     repulsion_decay_per_m: float = 0.05  # k_rep: exponential decay with surface distance
     influence_m: float = 40.0  # d0: no repulsion beyond this surface distance
     repulsion: Literal["swirl", "paper"] = "swirl"  # see apf_mav.field
-    swirl: float = 1.0  # tangential / radial ratio of the "swirl" form
+    swirl: float = 0.2  # tangential / radial ratio of the "swirl" form
     # eq. (16): R - lambda V = m dV/dt
     damping_n_s_per_m: float = 2.0  # lambda; |U| = |R| / lambda at equilibrium
     velocity_tau_s: float = 0.0  # m / lambda of eq. (16); 0 uses the equilibrium U = R / lambda directly
@@ -36,12 +36,23 @@ class Gains:
     omega_gamma_per_s: float = 1.0  # flight-path loop bandwidth
     omega_psi_per_s: float = 0.8  # heading loop bandwidth
     speed_margin_mps: float = 1.0  # the speed command never goes below V_min + this margin
+    # issue 7: guidance that does not get stuck (each switchable; apf_mav.guidance documents them)
+    goal_repulsion_m: float = 60.0  # GNRON: repulsion times min(1, d_goal / this)^power; 0 = off
+    goal_repulsion_power: float = 2.0  # n of Ge & Cui's rho_goal^n
+    rotation_latch: bool = True  # swirl sense chosen once per encounter, shared by a cluster of obstacles
+    ground_floor_m: float = 3.0  # altitude floor: descent limited to (alt - floor) / ground_tau_s; 0 = off
+    ground_tau_s: float = 2.0  # time constant of the approach to the floor
+    escape_after_s: float = 0.0  # no progress toward the goal for this long: escape (measured no gain); 0 = off
+    escape_progress_m: float = 5.0  # what counts as progress: a new closest approach by this much
+    swirl_head_on: bool = True  # the swirl scaled by how squarely the heading points into the obstacle
+    lookahead_s: float = 2.0  # repulsion taken where the aircraft will be in this time if nearer a surface; 0 = off
+    speed_protect_mps: float = 0.5  # band above V_min where climb and bank give way to airspeed; 0 = off
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-_BOOLEAN = {"speed_from_attraction", "turn_circle_hold"}
+_BOOLEAN = {"speed_from_attraction", "turn_circle_hold", "rotation_latch", "swirl_head_on"}
 _NON_NEGATIVE = {
     "attraction_cap_m",
     "repulsion_n",
@@ -50,6 +61,11 @@ _NON_NEGATIVE = {
     "swirl",
     "velocity_tau_s",
     "speed_margin_mps",
+    "goal_repulsion_m",
+    "ground_floor_m",
+    "escape_after_s",
+    "speed_protect_mps",
+    "lookahead_s",
 }
 
 
@@ -75,3 +91,25 @@ def gains_from_mapping(data: dict[str, Any], where: str, base: Gains | None = No
             raise InputError(where, f"{key} must be positive, got {value!r}")
         values[key] = value
     return Gains(**values)
+
+
+def paper_form() -> Gains:
+    """Plain paper APF: eq. (13) unbounded, eq. (14) radial from the centre, U = R / lambda, no additions.
+
+    Every addition of apf-mav that can be switched off is off: the attraction cap, the
+    swirl (``repulsion="paper"``), the speed cap from the attraction and the turn-circle
+    hold. What stays is what any flyable implementation needs: the command law's
+    saturations, the speed floor V_min + margin and the safe fallback (:mod:`apf_mav.law`).
+    """
+    return Gains(
+        attraction_cap_m=0.0,
+        repulsion="paper",
+        speed_from_attraction=False,
+        turn_circle_hold=False,
+        goal_repulsion_m=0.0,
+        rotation_latch=False,
+        ground_floor_m=0.0,
+        escape_after_s=0.0,
+        speed_protect_mps=0.0,
+        lookahead_s=0.0,
+    )

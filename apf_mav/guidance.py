@@ -13,9 +13,10 @@ import math
 from typing import NamedTuple
 
 from .airframe import Airframe
-from .field import Obstacle, resultant
+from .field import Obstacle, attraction, min_clearance_m, repulsion_and_senses
+from .frames import wrap_pi
 from .gains import Gains
-from .law import Command, VehicleEstimate, command_law, safe_command
+from .law import Command, VehicleEstimate, command_law, safe_command, turn_radius_m
 from .mission import Mission
 
 
@@ -24,6 +25,12 @@ class GuidanceState(NamedTuple):
     best_dist_m: float  # closest approach to the active waypoint so far
     desired_velocity_ned: tuple[float, float, float] | None  # U of eq. (16), None before the first step
     t_last_s: float | None  # time of the previous step
+    senses: tuple[int, ...] = ()  # swirl rotation sense latched per obstacle for this waypoint (0: none yet)
+    progress_best_m: float = math.inf  # distance to the goal at the last progress mark
+    progress_t_s: float | None = None  # time of the last progress mark (None: not started)
+    escape_wp_ned: tuple[float, float, float] | None = None  # temporary virtual waypoint of an orbit escape
+    escape_t_s: float | None = None  # when the current escape started
+    escapes: int = 0  # escapes so far for the active waypoint
 
 
 class Guidance:
@@ -36,6 +43,8 @@ class Guidance:
         self.gains = gains
         self.mission = mission
         self.obstacles = tuple(obstacles)
+        # the radius a level turn at the bank limit has at the speed floor: the scale of every escape manoeuvre
+        self.turn_radius_m = turn_radius_m(airframe, airframe.speed_min_mps + gains.speed_margin_mps)
 
     def initial_state(self) -> GuidanceState:
         return GuidanceState(0, math.inf, None, None)
@@ -53,11 +62,12 @@ class Guidance:
 
     def _step(self, gs: GuidanceState, est: VehicleEstimate) -> tuple[Command, GuidanceState]:
         wps = self.mission.waypoints_ned
-        idx, best, u_prev, t_prev = gs
+        idx, best, u_prev, t_prev, senses, p_best, p_t, esc_wp, esc_t, escapes = gs
         pos = (est.north_m, est.east_m, est.down_m)
-        if not all(math.isfinite(x) for x in pos):
+        if not all(math.isfinite(x) for x in pos) or not math.isfinite(est.t_s):
             return safe_command(self.airframe, self.gains, est), gs
         # waypoint sequencing: reached once inside the acceptance radius and no longer closing in
+        idx0 = idx
         while idx < len(wps):
             wp = wps[idx]
             dn, de, dd = pos[0] - wp[0], pos[1] - wp[1], pos[2] - wp[2]
@@ -70,8 +80,29 @@ class Guidance:
             break
         if idx >= len(wps):
             return safe_command(self.airframe, self.gains, est), GuidanceState(idx, best, u_prev, est.t_s)
+        if idx != idx0:  # a new leg: rotation senses, progress and escapes start afresh
+            senses, p_best, p_t, esc_wp, esc_t, escapes = (), math.inf, None, None, None, 0
         g = self.gains
-        r, att = resultant(g, self.obstacles, pos[0], pos[1], pos[2], wps[idx], est.heading_rad)  # eq. (15)
+        if g.escape_after_s > 0.0:
+            senses, p_best, p_t, esc_wp, esc_t, escapes = self._progress(
+                est, wps[idx], senses, p_best, p_t, esc_wp, esc_t, escapes
+            )
+        goal = esc_wp if esc_wp is not None else wps[idx]
+        gn, ge, gd = goal
+        att = attraction(g, pos[0], pos[1], pos[2], gn, ge, gd)  # eq. (13)
+        if self.obstacles:
+            q = pos
+            if g.lookahead_s > 0.0:
+                q = self._lookahead_point(est, pos)
+            rep, used = repulsion_and_senses(
+                g, self.obstacles, q[0], q[1], q[2], gn, ge, est.heading_rad, gd,
+                senses if g.rotation_latch else None,
+            )  # eq. (14)  # fmt: skip
+            if g.rotation_latch:
+                senses = _merge_senses(senses, used)
+            r = (att[0] + rep[0], att[1] + rep[1], att[2] + rep[2])  # eq. (15)
+        else:
+            r = att
         scale = 1.0 / g.damping_n_s_per_m
         if g.speed_from_attraction and self.obstacles:
             r_mag = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
@@ -85,5 +116,91 @@ class Guidance:
             u = tuple(ue + (up - ue) * w for ue, up in zip(u_eq, u_prev))
         else:
             u = u_eq
-        cmd = command_law(self.airframe, g, est, u, wps[idx] if g.turn_circle_hold else None)  # eqs. (17)-(24)
-        return cmd, GuidanceState(idx, best, u, est.t_s)
+        if g.ground_floor_m > 0.0:
+            # the altitude floor: descend no faster than (alt - floor) / tau, climb below the floor
+            max_down = (-pos[2] - g.ground_floor_m) / g.ground_tau_s
+            if u[2] > max_down:
+                u = (u[0], u[1], max_down)
+        cmd = command_law(self.airframe, g, est, u, goal if g.turn_circle_hold else None)  # eqs. (17)-(24)
+        return cmd, GuidanceState(idx, best, u, est.t_s, senses, p_best, p_t, esc_wp, esc_t, escapes)
+
+    def _lookahead_point(self, est: VehicleEstimate, pos: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Where the repulsion is taken: the point ``lookahead_s`` ahead on the velocity, if nearer a surface.
+
+        A fixed-wing aircraft cannot stop; it reacts to where it will be (the look-ahead of
+        pursuit guidance). Beside or past an obstacle the current point is the nearer one.
+        """
+        v = est.airspeed_mps if math.isfinite(est.airspeed_mps) else 0.0
+        v = min(max(v, 0.0), self.airframe.speed_max_mps)
+        f = v * self.gains.lookahead_s
+        ch = math.cos(est.gamma_rad) if math.isfinite(est.gamma_rad) else 1.0
+        sg = math.sin(est.gamma_rad) if math.isfinite(est.gamma_rad) else 0.0
+        psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
+        ahead = (pos[0] + f * ch * math.cos(psi), pos[1] + f * ch * math.sin(psi), pos[2] - f * sg)
+        if min_clearance_m(self.obstacles, *ahead) < min_clearance_m(self.obstacles, *pos):
+            return ahead
+        return pos
+
+    def _progress(
+        self,
+        est: VehicleEstimate,
+        wp: tuple[float, float, float],
+        senses: tuple[int, ...],
+        p_best: float,
+        p_t: float | None,
+        esc_wp: tuple[float, float, float] | None,
+        esc_t: float | None,
+        escapes: int,
+    ) -> tuple[tuple[int, ...], float, float | None, tuple[float, float, float] | None, float | None, int]:
+        """Orbit and local-minimum detection, and the escape (see the module docs)."""
+        g = self.gains
+        t = est.t_s
+        pos = (est.north_m, est.east_m, est.down_m)
+        r_turn = self.turn_radius_m
+        if esc_wp is not None and esc_t is not None:
+            if math.dist(pos, esc_wp) < 1.5 * r_turn or t - esc_t > g.escape_after_s:
+                return senses, math.inf, t, None, None, escapes  # escape over: back to the waypoint
+            return senses, p_best, p_t, esc_wp, esc_t, escapes
+        dist = math.dist(pos, wp)
+        if p_t is None or dist < p_best - g.escape_progress_m:
+            return senses, min(dist, p_best) if p_t is not None else dist, t, None, None, escapes
+        if t - p_t <= g.escape_after_s:
+            return senses, p_best, p_t, None, None, escapes
+        # stuck: switch the rotation sense of every obstacle met on this leg, and near the goal fly a run-up
+        senses = tuple(-s for s in senses)
+        if dist < 3.0 * r_turn:
+            esc_wp = self._run_up_point(est, wp)
+            return senses, math.inf, t, esc_wp, t, escapes + 1
+        return senses, dist, t, None, None, escapes + 1
+
+    def _run_up_point(self, est: VehicleEstimate, wp: tuple[float, float, float]) -> tuple[float, float, float]:
+        """A virtual waypoint 3 turn radii from ``wp`` with a clear straight line back to it.
+
+        Of twelve bearings about the waypoint, those whose line to the waypoint clears every
+        surface by the most are taken (at least half the influence distance when any do);
+        among them, the one nearest the aircraft's own bearing from the waypoint.
+        """
+        length = 3.0 * self.turn_radius_m
+        own = math.atan2(est.east_m - wp[1], est.north_m - wp[0])
+        best_key: tuple[float, float] | None = None
+        best_pt = wp
+        need = 0.5 * self.gains.influence_m
+        for k in range(12):
+            ang = own + k * math.pi / 6.0
+            cn, ce = math.cos(ang), math.sin(ang)
+            clear = math.inf
+            for j in range(1, 11):
+                f = length * j / 10.0
+                clear = min(clear, min_clearance_m(self.obstacles, wp[0] + f * cn, wp[1] + f * ce, wp[2]))
+            off = abs(wrap_pi(ang - own))
+            key = (0.0 if clear >= need else -clear, off)
+            if best_key is None or key < best_key:
+                best_key = key
+                best_pt = (wp[0] + length * cn, wp[1] + length * ce, wp[2])
+        return best_pt
+
+
+def _merge_senses(latched: tuple[int, ...], used: tuple[int, ...]) -> tuple[int, ...]:
+    if not latched:
+        return used
+    return tuple(a if a != 0 else b for a, b in zip(latched, used))

@@ -14,7 +14,11 @@ Decisions: v_c is held within [V_min + margin, V_max]; n_c is bounded by the loa
 the bank limit allows (1 / cos(phi_max)) before it enters the drag feed-forward of eq. (22)
 (unbounded, it asks for far too much thrust); a <= 0 (a push-over beyond -1 g) is taken
 as a small positive number so phi_c stays the bank of an upright aircraft. Every command
-is saturated to the airframe's limits, and a computation that is not finite for any reason
+is saturated to the airframe's limits. Speed protection (``Gains.speed_protect_mps``, issue 7):
+below V_min + that band (under the speed floor V_min + margin) the climb command is capped
+in proportion to the speed left above V_min (level at V_min) and the bank limit shrinks to
+half at V_min, which cuts the induced drag of eq. (6): height and turn rate are traded for
+airspeed before the stall margin is used up. A computation that is not finite for any reason
 falls back to wings level, level flight and trim thrust: no non-finite command leaves here.
 """
 
@@ -118,6 +122,14 @@ def _law(
     n_c = min(math.hypot(a, b), af.load_factor_max)
     phi_c = math.atan2(b, a if a > 1e-3 else 1e-3)  # eq. (24), upright
     phi_c = _clamp(phi_c, af.bank_min_rad, af.bank_max_rad)
+    if g.speed_protect_mps > 0.0:
+        # speed protection: within speed_protect_mps above V_min, climb and bank give way to airspeed
+        w = (v - af.speed_min_mps) / g.speed_protect_mps
+        if w < 1.0:
+            w = w if w > 0.0 else 0.0
+            gamma_c = min(gamma_c, af.gamma_max_rad * w)  # no climb at V_min: trade height for speed
+            phi_c = _clamp(phi_c, af.bank_min_rad * (0.5 + 0.5 * w), af.bank_max_rad * (0.5 + 0.5 * w))
+            n_c = min(n_c, 1.0 / math.cos(phi_c) if abs(phi_c) > 1e-9 else n_c)
     thrust = af.drag_n(v, n_c) + g.omega_v_per_s * af.mass_kg * (v_c - v) + af.weight_n * math.sin(gam)  # eq. (22)
     thrust = _clamp(thrust, af.thrust_min_n, af.thrust_max_n)
     return Command(thrust, phi_c, gamma_c, wrap_pi(psi_c), v_c, n_c)

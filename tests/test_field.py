@@ -81,7 +81,7 @@ def test_head_on_paper_form_has_no_sideways_push_and_swirl_does():
     # aircraft south of the dome flying north toward a goal straight behind it
     args = (-25.0, 0.0, -2.0, 100.0, 0.0, 0.0)
     paper = repulsion(Gains(repulsion="paper"), (HEMI,), *args)
-    swirl = repulsion(Gains(repulsion="swirl"), (HEMI,), *args)
+    swirl = repulsion(Gains(repulsion="swirl", swirl=1.0), (HEMI,), *args)
     assert paper[1] == pytest.approx(0.0, abs=1e-12)
     assert abs(swirl[1]) > 0.5 * abs(swirl[0])
 

@@ -106,3 +106,28 @@ def test_goal_inside_turn_circle_holds_heading():
     assert command_law(AF, Gains(), est, u, goal).bank_rad == 0.0
     far = (0.0, 3.0 * r, -20.0)
     assert command_law(AF, Gains(), est, u, far).bank_rad == pytest.approx(AF.bank_max_rad)
+
+
+def test_speed_protection_trades_climb_and_bank_for_airspeed():
+    slow = VehicleEstimate(0.0, 0.0, 0.0, -50.0, 0.0, AF.speed_min_mps + 0.1, 0.0, 0.0)
+    u = (0.0, 10.0, -10.0)  # hard right and climbing
+    on = command_law(AF, Gains(), slow, u)
+    off = command_law(AF, Gains(speed_protect_mps=0.0), slow, u)
+    assert off.gamma_rad > 0.1 and off.bank_rad == pytest.approx(AF.bank_max_rad)
+    assert on.gamma_rad <= 0.2 * AF.gamma_max_rad + 1e-12
+    assert on.bank_rad <= 0.6 * AF.bank_max_rad + 1e-12
+    fast = slow._replace(airspeed_mps=AF.speed_min_mps + 1.0)  # at the speed floor: no effect
+    assert command_law(AF, Gains(), fast, u) == command_law(AF, Gains(speed_protect_mps=0.0), fast, u)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.tuples(*[finite] * 7), st.lists(st.tuples(moderate, moderate, moderate), min_size=1, max_size=3),
+       st.floats(0.0, 30.0), st.integers(1, 60))  # fmt: skip
+def test_guidance_with_every_fix_on_stays_finite_over_many_steps(state, wps, escape_s, steps):
+    obstacles = (Obstacle("cylinder", 0.0, 0.0, 0.0, 5.0, height_m=60.0), Obstacle("sphere", 30.0, 0.0, -10.0, 8.0))
+    g = Guidance(AF, Gains(escape_after_s=escape_s, escape_progress_m=1.0), Mission(tuple(wps)), obstacles)
+    gs = g.initial_state()
+    est = VehicleEstimate(0.0, *state)
+    for k in range(steps):
+        cmd, gs = g.step(gs, est._replace(t_s=1.0 * k))
+        assert within_limits(cmd)

@@ -1,0 +1,95 @@
+"""The random-field generator of issue 7, the per-field score, and the 300-field bar."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+from apf_mav.fields import (
+    ALT_MAX_M,
+    ALT_MIN_M,
+    CLEARANCE_M,
+    HALF_SIDE_M,
+    LEG_MAX_M,
+    LEG_MIN_M,
+    random_field,
+    run_sets,
+    score,
+    straight_path_m,
+)
+from apf_mav.gains import Gains, paper_form
+from apf_mav.sim import fly
+
+ROOT = Path(__file__).resolve().parent.parent
+TEST_SEED = 11  # the benchmark's own default seed is 7; other seeds are for tools/bench_fields.py --seed
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_fields", ROOT / "tools" / "bench_fields.py")
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_fields_are_reproducible_and_follow_the_recipe():
+    assert random_field(3, 5) == random_field(3, 5)
+    assert random_field(3, 5) != random_field(3, 6)
+    on_leg = 0
+    for i in range(60):
+        sc = random_field(3, i)
+        wps = sc.mission.waypoints_ned
+        pts = [(sc.start.north_m, sc.start.east_m, sc.start.down_m), *wps]
+        assert 3 <= len(wps) <= 6 and 3 <= len(sc.obstacles) <= 12
+        for p, q in zip(pts, pts[1:]):
+            assert LEG_MIN_M <= math.hypot(q[0] - p[0], q[1] - p[1]) <= LEG_MAX_M + 1e-9 or \
+                LEG_MIN_M <= math.dist(p, q)  # fmt: skip
+        for n, e, d in pts:
+            assert abs(n) <= HALF_SIDE_M and abs(e) <= HALF_SIDE_M and ALT_MIN_M <= -d <= ALT_MAX_M
+            assert all(ob.surface(n, e, d)[0] >= CLEARANCE_M for ob in sc.obstacles)
+        top = max(-p[2] for p in pts)
+        assert all(ob.height_m > top for ob in sc.obstacles if ob.shape == "cylinder")
+        assert all(-ob.down_m - ob.radius_m >= 3.0 - 1e-9 for ob in sc.obstacles if ob.shape == "sphere")
+        assert sc.duration_s == 3.0 * straight_path_m(sc) / 12.5 + 30.0
+        on_leg += any(ob.name.startswith("on-leg") for ob in sc.obstacles)
+    assert on_leg == 20  # a third
+
+
+def test_an_on_leg_obstacle_sits_on_a_leg():
+    sc = random_field(3, 0)
+    (ob,) = [o for o in sc.obstacles if o.name.startswith("on-leg")]
+    wps = sc.mission.waypoints_ned
+    # some leg between waypoints passes through it: a point of the leg inside the obstacle
+    inside = any(ob.surface(*(a[k] + f / 50 * (b[k] - a[k]) for k in range(3)))[0] < 0.0
+                 for a, b in zip(wps, wps[1:]) for f in range(51))  # fmt: skip
+    assert inside
+
+
+def test_score_names_the_failure_classes():
+    sc = random_field(3, 1)
+    rows = fly(sc)
+    ok = score(sc, rows)
+    assert ok.success and ok.failures == ()
+    i = next(k for k, r in enumerate(rows) if r[13] == 1)
+    ob = sc.obstacles[0]
+    crash = list(rows)
+    r = list(crash[i])
+    r[1], r[2], r[3] = ob.north_m, ob.east_m, 1.0 if ob.shape != "sphere" else -ob.down_m
+    crash[i] = tuple(r)
+    assert "contact" in score(sc, crash).failures
+    r[3] = -2.0
+    crash[i] = tuple(r)
+    assert "ground" in score(sc, crash).failures
+    cut = rows[: len(rows) // 3]  # out of time on the way
+    assert score(sc, cut).failures[-1] in ("orbit", "trapped")
+
+
+def test_300_fields_default_beats_paper_form():
+    """Issue 7's bar: >= 90 % of 300 fields for the default guidance, and >= 4x the plain paper form."""
+    bench = _bench()
+    res = run_sets(TEST_SEED, 300, {"default": Gains(), "paper": paper_form()}, jobs=2)
+    ok = sum(s.success for s in res["default"])
+    ok_paper = sum(s.success for s in res["paper"])
+    assert ok >= 270, bench.report(res, set(), 1.0)
+    assert ok >= 4 * ok_paper, bench.report(res, set(), 1.0)

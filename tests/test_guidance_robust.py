@@ -1,0 +1,75 @@
+"""Issue 7: each named failure class of plain APF on a small hand-made scenario, flown to success."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from apf_mav.airframe import builtin_airframe
+from apf_mav.feasibility import check_scenario
+from apf_mav.field import Obstacle
+from apf_mav.fields import fly_and_score, straight_path_m, time_limit_s
+from apf_mav.gains import Gains, paper_form
+from apf_mav.mission import Mission
+from apf_mav.scenario import Scenario, StartState, SuccessCriteria
+
+AF = builtin_airframe()
+
+
+def scenario(name: str, start: tuple[float, float, float], wps: list[tuple[float, float, float]],
+             obstacles: tuple[Obstacle, ...], gains: Gains | None = None) -> Scenario:  # fmt: skip
+    """Positions as (north, east, altitude); the start heads for the first waypoint at 13 m/s."""
+    s = (start[0], start[1], -start[2])
+    heading = math.atan2(wps[0][1] - s[1], wps[0][0] - s[0])
+    sc = Scenario(
+        name=name, airframe=AF, gains=gains or Gains(),
+        mission=Mission(tuple((n, e, -a) for n, e, a in wps), 5.0), obstacles=obstacles,
+        start=StartState(s[0], s[1], s[2], heading, 13.0), duration_s=1.0,
+        success=SuccessCriteria(min_clearance_m=0.0),
+    )  # fmt: skip
+    return replace(sc, duration_s=time_limit_s(straight_path_m(sc)))
+
+
+# a waypoint 12 m from a tower face (Ge & Cui's goal non-reachable with obstacles nearby)
+TOWER_WP = scenario(
+    "waypoint-by-tower", (-150.0, 0.0, 20.0), [(0.0, 0.0, 20.0), (0.0, 150.0, 20.0), (-120.0, 100.0, 25.0)],
+    (Obstacle("cylinder", 0.0, -20.0, 0.0, 8.0, height_m=60.0, name="tower"),),
+)
+# a tower squarely on a leg: a dead head-on approach
+TOWER_ON_LEG = scenario(
+    "tower-on-leg", (-150.0, 0.0, 20.0), [(150.0, 0.0, 20.0), (150.0, 150.0, 20.0)],
+    (Obstacle("cylinder", 0.0, 0.0, 0.0, 10.0, height_m=70.0, name="tower"),),
+)
+# a sphere overhead a low waypoint: its push is downward, into the ground
+SPHERE_OVER_LOW_WP = scenario(
+    "sphere-over-low-waypoint", (-150.0, 0.0, 10.0), [(0.0, 0.0, 5.0), (120.0, 60.0, 15.0)],
+    (Obstacle("sphere", 0.0, 0.0, -27.0, 12.0, name="ball"),),
+)
+# two towers forming a trap: the goal straight behind the gap between them (a local minimum of plain APF)
+TRAP = scenario(
+    "two-tower-trap", (-150.0, 0.0, 25.0), [(80.0, 0.0, 25.0), (80.0, 150.0, 25.0)],
+    (Obstacle("cylinder", 0.0, -14.0, 0.0, 9.0, height_m=70.0, name="west tower"),
+     Obstacle("cylinder", 0.0, 14.0, 0.0, 9.0, height_m=70.0, name="east tower")),
+)  # fmt: skip
+CASES = [TOWER_WP, TOWER_ON_LEG, SPHERE_OVER_LOW_WP, TRAP]
+
+
+@pytest.mark.parametrize("sc", CASES, ids=lambda sc: sc.name)
+def test_failure_class_flown_to_success(sc: Scenario):
+    assert not check_scenario(sc), "the hand-made case must be flyable"
+    s = fly_and_score(sc)
+    assert s.success, (s.failures, s.waypoints_reached, s.min_clearance_m, s.min_alt_m)
+    assert s.min_clearance_m > 2.0 and s.min_alt_m > 1.0
+
+
+def test_plain_paper_apf_fails_the_hand_made_cases():
+    # the cases have teeth: plain paper APF fails most of them
+    failed = [sc.name for sc in CASES if not fly_and_score(replace(sc, gains=paper_form())).success]
+    assert len(failed) >= 3, failed
+
+
+def test_overhead_sphere_never_pushes_below_the_floor():
+    s = fly_and_score(replace(SPHERE_OVER_LOW_WP, gains=Gains()))
+    assert s.min_alt_m >= 0.5 * Gains().ground_floor_m
