@@ -19,6 +19,21 @@ Sequence (each step announced on the status stream):
 7. at mission end, on Ctrl-C or on a failure (stale telemetry, lost heartbeat) switch to
    ``--on-exit`` (LOITER or RTL) and exit.
 
+Failsafes, each announced: the vehicle's heartbeat older than ``--heartbeat-timeout`` or its
+position older than ``--telemetry-timeout`` (wall seconds) -> stop commanding and select the
+on-exit mode; without ``--resume`` the bridge then exits, with it the bridge waits for the link
+to come back (fresh telemetry for a second) and for GUIDED (re-selecting it itself with
+``--engage``) and flies on. A non-finite or out-of-range command is never sent
+(:func:`apf_mav.link.attitude_target` refuses it). The pilot's mode change always wins. Short gaps
+in the telemetry are bridged by the Kalman filter's prediction (:mod:`apf_mav.estimator`): while the
+position is late by more than 2.5 command periods but younger than the telemetry timeout, commands
+go on from the predicted state at the vehicle's estimated time.
+
+With ``--signing-key`` everything sent is signed (MAVLink 2) and unsigned or wrongly signed
+packets are refused and counted. Only the vehicle locked onto (``--target-system``, else the first
+vehicle heartbeat) is followed; a bounded amount of input is read per loop, so a flood of packets
+cannot stall the command stream.
+
 Exit status: 0 mission complete, 1 failure (the on-exit mode was set), 2 bad input, 3 link
 failure before flight (no vehicle, no position), 4 the pilot took over, 130 interrupted.
 """
@@ -52,6 +67,8 @@ from .link import (
     MSG_HOME_POSITION,
     MSG_LOCAL_POSITION_NED,
     MSG_VFR_HUD,
+    CommandClock,
+    Observer,
     Telemetry,
     Tlog,
     attitude_target,
@@ -91,7 +108,10 @@ class BridgeConfig:
     compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
     wait_s: float = 30.0  # for the vehicle heartbeat and the first position
     telemetry_timeout_s: float = 2.0  # position older than this (wall time) while flying -> failsafe
-    heartbeat_timeout_s: float = 5.0
+    heartbeat_timeout_s: float = 5.0  # peers count a component lost after 4-5 missed heartbeats
+    estimator: bool = True  # the Kalman filter (filterpy) between telemetry and guidance
+    signing_key: bytes | None = None  # MAVLink 2 signing secret (see apf_mav.link.load_signing_key)
+    target_system: int | None = None  # follow only this vehicle (default: the first vehicle heartbeat)
     max_flight_s: float | None = None  # vehicle time limit for the guided flight
     lockstep: bool = False  # answer the plant's lockstep markers (sitl-plant --lockstep)
     status: bool = True
@@ -109,6 +129,9 @@ class BridgeResult:
 class Bridge:
     """One session against one vehicle. :meth:`run` blocks until the flight ends."""
 
+    PUMP_MAX_MESSAGES = 2000
+    PUMP_BUDGET_S = 0.01
+
     def __init__(self, cfg: BridgeConfig, out: TextIO = sys.stderr) -> None:
         if not (0.5 <= cfg.rate_hz <= 200.0):
             raise InputError("--rate", f"must be within 0.5..200 Hz, got {cfg.rate_hz!r}")
@@ -117,7 +140,10 @@ class Bridge:
             raise InputError("--on-exit", f"must be LOITER or RTL, got {cfg.on_exit!r}")
         self.cfg = cfg
         self.out = out
-        self.tel = Telemetry()
+        self.obs = Observer(geodetic=cfg.local_mission is None, use_filter=cfg.estimator)
+        if cfg.target_system is not None:
+            self.obs.tel.target_system = cfg.target_system
+        self.clock = CommandClock(cfg.rate_hz)
         self.master: Any = None
         self.tlog: Tlog | None = None
         self.guidance: Guidance | None = None
@@ -125,17 +151,21 @@ class Bridge:
         self.commands_sent = 0
         self.latencies_s: list[float] = []
         self._last_hb_sent = -math.inf
-        self._last_cmd_vehicle_t = -math.inf
         self._last_status = -math.inf
-        self._last_local_t: float | None = None
         self._last_cmd: Command | None = None
         self._mavlink: Any = None
-        self.origin: Any = None  # GeoOrigin for positions from GLOBAL_POSITION_INT; None: LOCAL_POSITION_NED
+        self._last_cmd_wall = -math.inf
+        self._clock_ref: tuple[float, float] | None = None  # (vehicle time, wall time) of an early fix
+        self._clock_rate = 1.0  # vehicle seconds per wall second (sitl --speedup runs faster)
         self._start_vehicle_t: float | None = None
         self._lockstep_ts1: int | None = None
         self._lockstep_answer: Any = None
         self.abort_if: Callable[[], str | None] | None = None  # polled: a reason ends the session (e.g. peer died)
         self.history: list[tuple[float, int]] = []  # (vehicle time, waypoint index) of every command sent
+
+    @property
+    def tel(self) -> Telemetry:
+        return self.obs.tel
 
     # ------------------------------------------------------------------ plumbing
     def say(self, text: str) -> None:
@@ -156,6 +186,9 @@ class Bridge:
             )
         except Exception as exc:  # pymavlink raises many kinds for a bad URL or device
             raise InputError("--connect", f"cannot open {self.cfg.url!r}: {exc}") from None
+        if self.cfg.signing_key is not None:
+            # sign everything sent; refuse every unsigned or wrongly signed packet (pymavlink counts them)
+            self.master.setup_signing(self.cfg.signing_key, sign_outgoing=True, allow_unsigned_callback=None)
         if self.cfg.tlog_path is not None:
             self.tlog = Tlog(self.cfg.tlog_path)
             record_outgoing(self.master, self.tlog)
@@ -186,19 +219,28 @@ class Bridge:
         else:
             time.sleep(min(timeout_s, 0.01))
         msgs = []
-        while True:
+        budget_end = time.monotonic() + self.PUMP_BUDGET_S
+        for _ in range(self.PUMP_MAX_MESSAGES):  # bounded: a flood cannot hold the loop here
             try:
                 msg = self.master.recv_msg()
             except (OSError, ValueError):  # a broken datagram or a closed port: count and go on
                 self.tel.rejected += 1
-                continue
+                break
             if msg is None:
                 break
             now = time.monotonic()
-            if self.tlog is not None and msg.get_type() != "BAD_DATA":
-                self.tlog.write(bytes(msg.get_msgbuf()))
-            self.tel.update(msg, now)
-            msgs.append(msg)
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                self.tel.rejected += 1
+            else:
+                if self.tlog is not None:
+                    self.tlog.write(bytes(msg.get_msgbuf()))
+                self.obs.update(msg, now)
+                if kind == self.obs.position_kind and self._clock_ref is None and self.tel.local is not None:
+                    self._clock_ref = (self.tel.local[0], now)
+                msgs.append(msg)
+            if now > budget_end:
+                break
         return msgs
 
     def _target(self) -> tuple[int, int]:
@@ -260,6 +302,9 @@ class Bridge:
                 ready_since = now if ready_since is None else ready_since
                 if self.tel.home is not None and now - ready_since > 3.0:
                     self.say("no GPS_GLOBAL_ORIGIN from the vehicle: using HOME_POSITION as the local origin")
+                    from .geo import GeoOrigin
+
+                    self.obs.set_origin(GeoOrigin(*self.tel.home))
                     return
                 if not need_origin and now - ready_since > 3.0:
                     self.say("no EKF origin or home: flying in LOCAL_POSITION_NED")
@@ -280,8 +325,8 @@ class Bridge:
         origin_t = self.tel.origin or self.tel.home
         origin = GeoOrigin(*origin_t) if origin_t is not None else None
         home = GeoOrigin(*self.tel.home) if self.tel.home is not None else origin
-        # a geodetic mission flies in GLOBAL_POSITION_INT about the origin, a local one in LOCAL_POSITION_NED
-        self.origin = origin if self.cfg.local_mission is None else None
+        # a geodetic mission flies in GLOBAL_POSITION_INT about the origin (self.obs), a local one in
+        # LOCAL_POSITION_NED
         if self.cfg.local_mission is not None:
             mission = self.cfg.local_mission
         elif self.cfg.mission == "vehicle":
@@ -328,14 +373,14 @@ class Bridge:
             self.latencies_s.append(time.monotonic() - rx_s)
         self.commands_sent += 1
         self._last_cmd = cmd
-        self._last_cmd_vehicle_t = est.t_s
+        self._last_cmd_wall = time.monotonic()
 
     def _status(self, now: float, force: bool = False) -> None:
         if not self.cfg.status or (not force and now - self._last_status < 1.0):
             return
         self._last_status = now
         g = self.guidance
-        est = self.tel.estimate(self.origin)
+        est = self.obs.estimate()
         parts = [f"mode {self.tel.mode}"]
         if g is not None and self.gstate is not None and est is not None:
             k = min(self.gstate.wp_index, len(g.mission) - 1)
@@ -358,9 +403,36 @@ class Bridge:
         else:
             self.say(f"waiting for the pilot to switch to {guided}")
         commanding = False
+        link_lost: str | None = None  # the failsafe in force, while waiting for the link (with --resume)
+        link_back_since: float | None = None
         while True:
-            msgs = self._pump(0.02)
+            msgs = self._pump(0.005 if commanding else 0.02)
             now = time.monotonic()
+            hb_age = now - self.tel.heartbeat_rx_s if self.tel.heartbeat_rx_s is not None else 0.0
+            pos_rx = self.tel.position_rx_s(self.obs.origin)
+            pos_age = now - pos_rx if pos_rx is not None else 0.0
+            healthy = hb_age <= self.cfg.heartbeat_timeout_s and pos_age <= self.cfg.telemetry_timeout_s
+            if link_lost is None and not healthy and commanding:
+                link_lost = (f"vehicle heartbeat lost for {hb_age:.1f} s" if hb_age > self.cfg.heartbeat_timeout_s
+                             else f"no position for {pos_age:.1f} s")  # fmt: skip
+                self.say(f"failsafe: {link_lost}: commands stopped, selecting {self.cfg.on_exit}")
+                commanding = False
+                if not self.cfg.resume:
+                    self._exit_mode()
+                    return self._result(EXIT_FAILED, link_lost)
+                self.set_mode(self.cfg.on_exit)
+                continue
+            if link_lost is not None:
+                if not healthy:
+                    link_back_since = None
+                    continue
+                link_back_since = link_back_since or now
+                if now - link_back_since < 1.0:
+                    continue
+                self.say(f"link back after the failsafe ({link_lost}): --resume")
+                link_lost = None
+                if self.tel.mode != guided and self.cfg.engage:
+                    self._engage(guided)
             mode_ok = self.tel.mode == guided
             if commanding and not mode_ok:
                 self.say(f"the vehicle left {guided} (mode {self.tel.mode}): the pilot has control; commands stopped")
@@ -371,33 +443,48 @@ class Bridge:
             elif not commanding and mode_ok:
                 self.say(f"{guided}: flying the mission")
                 commanding = True
-            if self.tel.heartbeat_rx_s is not None and now - self.tel.heartbeat_rx_s > self.cfg.heartbeat_timeout_s:
-                return self._failsafe(f"vehicle heartbeat lost for {now - self.tel.heartbeat_rx_s:.1f} s")
-            pos_rx = self.tel.position_rx_s(self.origin)
-            if commanding and pos_rx is not None and now - pos_rx > self.cfg.telemetry_timeout_s:
-                return self._failsafe(f"no position for {now - pos_rx:.1f} s")
             if self.cfg.lockstep:
                 done = self._lockstep_reply(msgs, commanding)
+            elif commanding and any(m.get_type() == self.obs.position_kind for m in msgs):
+                done = self._maybe_command(pos_rx)
+            elif (
+                commanding
+                and pos_rx is not None
+                and now - self._last_cmd_wall > 2.5 * self.clock.period_s / self._rate()
+            ):
+                done = self._maybe_command(None, predict_to=self._vehicle_now(now))  # bridge a telemetry gap
             else:
-                pos_kind = self.tel.position_message(self.origin)
-                new_position = any(m.get_type() == pos_kind for m in msgs)
-                done = self._maybe_command(pos_rx) if commanding and new_position else None
+                done = None
             if done is not None:
                 return done
             self._status(now)
 
-    def _maybe_command(self, rx_s: float | None) -> BridgeResult | None:
-        """Command from the newest estimate if it is new and a period (vehicle time) has passed.
+    def _rate(self) -> float:
+        """Vehicle seconds per wall second, from the fixes so far (1 until there are 2 s of them)."""
+        if self._clock_ref is not None and self.tel.local is not None and self.tel.local_rx_s is not None:
+            dt_wall = self.tel.local_rx_s - self._clock_ref[1]
+            if dt_wall > 2.0:
+                self._clock_rate = max(0.1, min(100.0, (self.tel.local[0] - self._clock_ref[0]) / dt_wall))
+        return self._clock_rate
+
+    def _vehicle_now(self, now: float) -> float:
+        """The vehicle's time now, extrapolated from its newest fix."""
+        pos_rx = self.tel.position_rx_s(self.obs.origin)
+        est = self.obs.estimate()
+        assert est is not None and pos_rx is not None
+        return est.t_s + (now - pos_rx) * self._rate()
+
+    def _maybe_command(self, rx_s: float | None, predict_to: float | None = None) -> BridgeResult | None:
+        """Command from the newest estimate (or the one predicted to ``predict_to``) when the clock says so.
 
         Returns the end of the flight (mission complete, time limit) or None to go on.
         """
         assert self.guidance is not None and self.gstate is not None
-        est = self.tel.estimate(self.origin)
-        if est is None or est.t_s == self._last_local_t:
+        est = self.obs.estimate(predict_to)
+        if predict_to is None and not self.clock.due(est):
             return None
-        if est.t_s - self._last_cmd_vehicle_t < 1.0 / self.cfg.rate_hz - 1e-3:
-            return None
-        self._last_local_t = est.t_s
+        assert est is not None
+        self.clock.fired(est)
         if self._start_vehicle_t is None:
             self._start_vehicle_t = est.t_s
         self._send_command(est, rx_s)
@@ -429,9 +516,9 @@ class Bridge:
         self._lockstep_ts1 = ts1
         sent_before = self.commands_sent
         done = None
-        est = self.tel.estimate(self.origin)
+        est = self.obs.estimate()
         if commanding and est is not None and round(est.t_s * 1e3) == ts1 // 1_000_000:
-            done = self._maybe_command(self.tel.position_rx_s(self.origin))
+            done = self._maybe_command(self.tel.position_rx_s(self.obs.origin))
         if self.commands_sent == sent_before and done is None:
             self._lockstep_answer = self.master.mav.timesync_encode(1, ts1)
             self.master.mav.send(self._lockstep_answer)
@@ -442,7 +529,7 @@ class Bridge:
         if self.autopilot == "px4":  # OFFBOARD needs a setpoint stream first (proof of life)
             t_end = time.monotonic() + 1.0
             while time.monotonic() < t_end:
-                est = self.tel.estimate(self.origin)
+                est = self.obs.estimate()
                 if est is not None:
                     self._send_hold(est)
                 self._pump(0.05)
@@ -464,11 +551,6 @@ class Bridge:
             self._pump(0.05)
             if self.tel.mode == self.cfg.on_exit:
                 break
-
-    def _failsafe(self, reason: str) -> BridgeResult:
-        self.say(f"failsafe: {reason}")
-        self._exit_mode()
-        return self._result(EXIT_FAILED, reason)
 
     def _result(self, code: int, reason: str) -> BridgeResult:
         assert self.gstate is not None

@@ -109,6 +109,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     sitl.add_argument("--plot", action="store_true", help="also write the paper's figures as PNG (needs matplotlib)")
     sitl.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+    from .replay import add_replay_parser  # light: replay imports its heavy modules only when it runs
+
+    add_replay_parser(sub)
     return p
 
 
@@ -202,6 +206,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_fly(args)
         if args.command == "sitl":
             return _cmd_sitl(args)
+        if args.command == "replay":
+            from .replay import cmd_replay
+
+            return cmd_replay(args)
     except InputError as exc:
         print(f"apf-mav: error: {exc}", file=sys.stderr)
         return 2

@@ -156,31 +156,121 @@ class Telemetry:
     def position_rx_s(self, origin: GeoOrigin | None) -> float | None:
         return self.global_rx_s if self.position_message(origin) == "GLOBAL_POSITION_INT" else self.local_rx_s
 
-    def estimate(self, origin: GeoOrigin | None = None) -> VehicleEstimate | None:
-        """The state the guidance consumes, once position, attitude and airspeed have arrived.
+    def fix(
+        self, origin: GeoOrigin | None = None
+    ) -> tuple[float, tuple[float, float, float], tuple[float, float, float]] | None:  # noqa: E501
+        """(vehicle time, NED position, NED velocity) of the newest position message.
 
-        Position: with an ``origin`` (a geodetic mission), GLOBAL_POSITION_INT converted by
+        With an ``origin`` (a geodetic mission), GLOBAL_POSITION_INT converted by
         :func:`apf_mav.geo.geodetic_to_ned`, the very conversion the mission files go through, so
         waypoints and aircraft share one frame (ArduPilot's own LOCAL_POSITION_NED uses a spherical
-        earth and differs by ~0.3 % of the distance from the origin); without one (a mission in
-        local metres), LOCAL_POSITION_NED. Heading and bank from ATTITUDE,
-        airspeed from VFR_HUD, flight-path angle from the NED velocity. Time: the position's.
+        earth and differs by ~0.3 % of the distance from the origin), with LOCAL_POSITION_NED's float
+        velocity when it is from the same moment; without one (a mission in local metres),
+        LOCAL_POSITION_NED.
         """
-        if self.attitude is None or self.airspeed_mps is None:
-            return None
         if self.position_message(origin) == "GLOBAL_POSITION_INT":
             assert self.global_pos is not None and origin is not None
             t, lat, lon, alt, vx, vy, vz = self.global_pos
-            x, y, z = geodetic_to_ned(lat, lon, alt, origin)
             if self.local is not None and abs(self.local[0] - t) < 0.1:
                 vx, vy, vz = self.local[4:7]  # float velocities beat GLOBAL_POSITION_INT's cm/s
-        elif self.local is not None:
-            t, x, y, z, vx, vy, vz = self.local
-        else:
+            return t, geodetic_to_ned(lat, lon, alt, origin), (vx, vy, vz)
+        if self.local is None:
             return None
+        t, x, y, z, vx, vy, vz = self.local
+        return t, (x, y, z), (vx, vy, vz)
+
+    def estimate(self, origin: GeoOrigin | None = None) -> VehicleEstimate | None:
+        """The measured state the guidance consumes, once position, attitude and airspeed have arrived.
+
+        Position and velocity from :meth:`fix`, heading and bank from ATTITUDE, airspeed from
+        VFR_HUD, the flight-path angle from the NED velocity; time is the position's.
+        """
+        if self.attitude is None or self.airspeed_mps is None:
+            return None
+        fix = self.fix(origin)
+        if fix is None:
+            return None
+        t, (x, y, z), (vx, vy, vz) = fix
         _, roll, _, yaw = self.attitude
         gamma = math.atan2(-vz, math.hypot(vx, vy))
         return VehicleEstimate(t, x, y, z, yaw, self.airspeed_mps, gamma, roll)
+
+
+class CommandClock:
+    """When the guidance computes a command: on a NEW position (vehicle time), at most ``rate_hz`` times
+    per vehicle second. The bridge's rule, in one place, so that the live driver and replay agree."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period_s = 1.0 / rate_hz
+        self.last_position_t_s: float | None = None
+        self.last_command_t_s = -math.inf
+
+    def due(self, est: VehicleEstimate | None) -> bool:
+        return (
+            est is not None
+            and est.t_s != self.last_position_t_s
+            and est.t_s - self.last_command_t_s >= self.period_s - 1e-3
+        )
+
+    def fired(self, est: VehicleEstimate) -> None:
+        self.last_position_t_s = est.t_s
+        self.last_command_t_s = est.t_s
+
+
+class Observer:
+    """Messages in, the guidance's estimate out: :class:`Telemetry` plus the Kalman filter.
+
+    The one path from MAVLink messages to a :class:`VehicleEstimate`, shared by the live bridge and
+    log replay so that a replayed flight rebuilds exactly the estimates that flew. Fed every message
+    in arrival order from the start of the session:
+
+    * ``geodetic=False`` (a mission in local metres): positions from LOCAL_POSITION_NED;
+    * ``geodetic=True``: from GLOBAL_POSITION_INT about the first GPS_GLOBAL_ORIGIN received (or an
+      origin given with :meth:`set_origin`); until then from LOCAL_POSITION_NED, and the filter
+      restarts when the origin arrives (the two frames differ).
+
+    With ``use_filter`` every new position fix goes through :class:`apf_mav.estimator.Estimator`
+    (innovation gating against glitches, prediction across gaps).
+    """
+
+    def __init__(self, *, geodetic: bool, use_filter: bool = True, filter_config: Any = None) -> None:
+        self.tel = Telemetry()
+        self.geodetic = geodetic
+        self.use_filter = use_filter
+        self.filter_config = filter_config
+        self.origin: GeoOrigin | None = None
+        self.kf: Any = None
+
+    def set_origin(self, origin: GeoOrigin | None) -> None:
+        if self.geodetic and origin is not None and origin != self.origin:
+            self.origin = origin
+            self.kf = None  # a new frame: start the filter again
+
+    @property
+    def position_kind(self) -> str:
+        return self.tel.position_message(self.origin)
+
+    def update(self, msg: Any, now_s: float | None = None) -> str:
+        before = (self.tel.local, self.tel.global_pos)
+        kind = self.tel.update(msg, now_s)
+        if kind == "GPS_GLOBAL_ORIGIN" and self.origin is None and self.tel.origin is not None:
+            self.set_origin(GeoOrigin(*self.tel.origin))
+        if self.use_filter and kind == self.position_kind and (self.tel.local, self.tel.global_pos) != before:
+            fix = self.tel.fix(self.origin)
+            if fix is not None:
+                if self.kf is None:
+                    from .estimator import Estimator
+
+                    self.kf = Estimator(self.filter_config)
+                self.kf.update(*fix)
+        return kind
+
+    def estimate(self, t_s: float | None = None) -> VehicleEstimate | None:
+        """The estimate at the newest fix (or predicted to vehicle time ``t_s``)."""
+        measured = self.tel.estimate(self.origin)
+        if measured is None or self.kf is None or self.kf.t_s is None:
+            return measured
+        return self.kf.apply(measured, t_s)
 
 
 def load_signing_key(path: str | Path) -> bytes:

@@ -10,13 +10,15 @@ tlog (``.tlog``; ours from ``fly``/``sitl``, a ground station's, ArduPilot's or 
     the first command. When do we step?
 
     * the log has SET_ATTITUDE_TARGET from our component (our own log): once per such command
-      sent in GUIDED/OFFBOARD, with the telemetry received before it, exactly as the bridge did,
+      sent in GUIDED/OFFBOARD, with the telemetry received before it fed through the bridge's own
+      :class:`apf_mav.link.Observer` (its Kalman filter included) exactly as the bridge did,
       so the waypoint index evolves as in flight and the replayed command equals the flown one
       (``commands.exact_float32`` in the summary counts packets whose q and thrust match bit for
       bit after float32 rounding; ``time_aligned`` those whose time_boot_ms is the estimate's);
     * any other log: on each new position message, at most ``--rate`` per vehicle second
-      (:class:`CommandClock`, the bridge's rule), with the position carried forward along the NED
-      velocity to the newest ATTITUDE when the position stream is the slower one.
+      (:class:`apf_mav.link.CommandClock`, the bridge's rule), with the state predicted by the
+      bridge's Kalman filter (:class:`apf_mav.link.Observer`) to the newest ATTITUDE when the
+      position stream is the slower one.
 
     The log's command is the SET_ATTITUDE_TARGET sent, else the autopilot's ATTITUDE_TARGET, else
     its NAV_CONTROLLER_OUTPUT (nav_roll, nav_pitch; thrust from VFR_HUD throttle), the newest
@@ -116,28 +118,7 @@ POSITION_IDS = (ID_LOCAL_POSITION_NED, ID_GLOBAL_POSITION_INT)
 # ------------------------------------------------------------------------------------------ shared rule
 
 
-class CommandClock:
-    """When the guidance computes a command: on a NEW position (vehicle time), at most ``rate_hz`` times per
-    vehicle second. The bridge's rule, kept in one place so that the live driver and replay agree.
-
-    ``due(est)`` for the estimate made on a new position message; ``fired(est)`` once the command is sent.
-    """
-
-    def __init__(self, rate_hz: float) -> None:
-        self.period_s = 1.0 / rate_hz
-        self.last_position_t_s: float | None = None
-        self.last_command_t_s = -math.inf
-
-    def due(self, est: VehicleEstimate | None) -> bool:
-        return (
-            est is not None
-            and est.t_s != self.last_position_t_s
-            and est.t_s - self.last_command_t_s >= self.period_s - 1e-3
-        )
-
-    def fired(self, est: VehicleEstimate) -> None:
-        self.last_position_t_s = est.t_s
-        self.last_command_t_s = est.t_s
+# the bridge's rule for when a command is computed lives in apf_mav.link.CommandClock; replay imports it
 
 
 # ------------------------------------------------------------------------------------------ set-up
@@ -155,6 +136,7 @@ class ReplayOptions:
     compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
     rate_hz: float = 25.0
     steps: str = "auto"  # auto | commands | positions
+    estimator: bool = True  # the bridge's Kalman filter between telemetry and guidance (as flown)
     progress: bool | None = None  # None: on a terminal, for logs of a few MB and more
 
 
@@ -431,7 +413,7 @@ def _replay_tlog(
     opts: ReplayOptions, stats: Any, size: int, progress: Callable[[int], None] | None, wall0: float
 ) -> ReplayResult:
     from .geo import GeoOrigin
-    from .link import Telemetry, attitude_target
+    from .link import CommandClock, Observer, attitude_target
     from .logs import index_tlog, iter_index, pack_f32
     from .modes import guided_mode
 
@@ -446,7 +428,11 @@ def _replay_tlog(
     guided = guided_mode(autopilot)  # type: ignore[arg-type]
     g = gsetup.guidance
     gs = g.initial_state() if g is not None else None
-    tel = Telemetry()
+    # the bridge's own path from messages to estimates (Telemetry + Kalman filter), fed in log order
+    obs = Observer(geodetic=not gsetup.local_mission, use_filter=opts.estimator)
+    if origin is not None and setup.origin_source != "GPS_GLOBAL_ORIGIN":
+        obs.set_origin(origin)  # the bridge fell back to HOME_POSITION; it set it before flying
+    tel = obs.tel
     clock = CommandClock(opts.rate_hz)
     logcmd = _LogCommand()
     diffs = _Diffs()
@@ -471,7 +457,9 @@ def _replay_tlog(
             if tel.mode != guided:
                 holds += 1  # a setpoint sent before GUIDED/OFFBOARD (PX4's proof of life), not a guidance step
                 continue
-            est = tel.estimate(origin)
+            # the estimate at the command's own time: the fix it was made on, or the filter's prediction
+            # across a telemetry gap (to the millisecond the command carries)
+            est = obs.estimate(msg.time_boot_ms / 1000.0)
             if est is None:
                 continue
             cmd = None
@@ -503,7 +491,7 @@ def _replay_tlog(
             logcmd.nav = (t, math.radians(msg.nav_roll), math.radians(msg.nav_pitch))
             continue
         prev_mode = tel.mode
-        tel.update(msg, t)
+        obs.update(msg, t)
         if kind == "HEARTBEAT":
             if tel.mode != prev_mode or not modes:
                 if tel.heartbeat_rx_s == t:
@@ -517,12 +505,15 @@ def _replay_tlog(
             continue
         if own or kind != tel.position_message(origin):
             continue
-        est = tel.estimate(origin)
+        est = obs.estimate()
         if not clock.due(est):
             continue
         assert est is not None
         clock.fired(est)
-        est = _carried_forward(est, tel, origin, last_att_t)
+        if obs.kf is not None and 0.0 < last_att_t - est.t_s <= PREDICT_MAX_S:
+            est = obs.estimate(last_att_t)  # the filter's prediction to the newest attitude
+        else:
+            est = _carried_forward(est, tel, origin, last_att_t)
         cmd = None
         if g is not None and gs is not None:
             cmd, gs = g.step(gs, est)
@@ -543,7 +534,7 @@ def _replay_tlog(
     summary = _summary(opts, "tlog", stats, rows, wall, modes, gsetup, diffs)
     summary["origin"] = _origin_report(setup.origin, setup.origin_source)
     summary["autopilot"] = setup.autopilot
-    pos_kind = tel.position_message(origin)
+    pos_kind = obs.position_kind
     summary["steps_from"] = (f"logged SET_ATTITUDE_TARGET from component {compid} in {guided}" if own
                              else f"position messages ({pos_kind}), at most {opts.rate_hz:g} Hz")  # fmt: skip
     if own:
@@ -554,9 +545,7 @@ def _replay_tlog(
     return ReplayResult(rows, summary, gsetup, start)
 
 
-def _carried_forward(
-    est: VehicleEstimate, tel: Any, origin: Any, att_t: float
-) -> VehicleEstimate:
+def _carried_forward(est: VehicleEstimate, tel: Any, origin: Any, att_t: float) -> VehicleEstimate:
     """The estimate with its position moved along the NED velocity to the newest ATTITUDE time, when newer."""
     dt = att_t - est.t_s
     if not 0.0 < dt <= PREDICT_MAX_S:
@@ -677,6 +666,8 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
     gs = g.initial_state() if g is not None else None
     origin = GeoOrigin(*setup.origin) if setup.origin is not None else None
     stats = ReadStats(str(opts.log))
+    from .link import CommandClock
+
     clock = CommandClock(opts.rate_hz)
     diffs = _Diffs()
     rows: list[tuple[Any, ...]] = []
@@ -904,6 +895,12 @@ def add_replay_parser(subparsers: Any) -> None:
     p.add_argument("--steps", choices=("auto", "commands", "positions"), default="auto",
                    help="step at our logged SET_ATTITUDE_TARGETs (commands) or on position messages; "
                    "auto: commands when the log has ours")  # fmt: skip
+    p.add_argument(
+        "--no-estimator",
+        dest="estimator",
+        action="store_false",
+        help="feed the guidance the raw telemetry, not the Kalman filter's estimate (as flown with it)",
+    )
     p.add_argument("--rate", type=float, default=25.0, metavar="HZ",
                    help="most steps per vehicle second on position messages (default 25, the bridge's)")  # fmt: skip
     p.add_argument("--compid", type=int, default=MAV_COMP_ID_ONBOARD_COMPUTER,
@@ -929,6 +926,7 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError("--refly-duration", f"must be a positive number of seconds, got {args.refly_duration!r}")
     opts = ReplayOptions(log=args.log, mission=args.mission, obstacles=args.obstacles, airframe=args.airframe,
                          gains=args.gains, compid=args.compid, rate_hz=args.rate, steps=args.steps,
+                         estimator=args.estimator,
                          progress=False if args.no_progress or args.quiet else None)  # fmt: skip
     result = replay(opts)
     out_dir = args.out if args.out is not None else Path("runs") / f"replay-{args.log.stem}"

@@ -21,7 +21,8 @@ DATAFLASH_BIN = SHARED / "arduplane-3.8-ground.BIN"
 sys.path.insert(0, str(FIXTURES))
 import make_fixtures  # noqa: E402
 
-from apf_mav.replay import COLUMNS, CommandClock, ReplayOptions, read_csv, replay  # noqa: E402
+from apf_mav.link import CommandClock  # noqa: E402
+from apf_mav.replay import COLUMNS, ReplayOptions, read_csv, replay  # noqa: E402
 
 SHIM = "import sys; from apf_mav.replay import _main; sys.exit(_main(sys.argv[1:]))"
 

@@ -95,6 +95,8 @@ def test_bad_scenario_is_one_line_and_no_plant_left(tmp_path):
     p = apf("sitl", "no-such-scenario")
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
     windy = tmp_path / "windy.toml"
-    windy.write_text((ROOT / "apf_mav" / "scenarios" / "paper-figure8.toml").read_text() + "\n[wind]\nnorth_mps = 3.0\n")
+    windy.write_text(
+        (ROOT / "apf_mav" / "scenarios" / "paper-figure8.toml").read_text() + "\n[wind]\nnorth_mps = 3.0\n"
+    )
     p = apf("sitl", str(windy), "--out", str(tmp_path / "o"))
     assert p.returncode == 2 and "wind" in p.stderr
