@@ -162,6 +162,9 @@ def goal_scale(gains: Gains, dist_to_goal_m: float) -> float:
     return (dist_to_goal_m / rho) ** gains.goal_repulsion_power
 
 
+SIDE_DEADBAND = 0.02  # |cos| below which the goal (then the heading) is taken as dead ahead: ~1.1 deg
+
+
 def repulsion_and_senses(
     gains: Gains,
     obstacles: tuple[Obstacle, ...],
@@ -223,9 +226,15 @@ def repulsion_and_senses(
         if sense == 0 and gains.rotation_latch:
             sense = cluster
         if sense == 0:
-            side = tn * (gn - n) + te * (ge - e)
-            if abs(side) < 1e-6:
+            # the side of the goal, as the cosine between the tangent and the goal's direction; within
+            # SIDE_DEADBAND of a dead head-on approach (where float rounding alone would pick a side,
+            # differently in every driver) the heading decides, and on a dead head-on heading: right
+            g_h = math.hypot(gn - n, ge - e)
+            side = (tn * (gn - n) + te * (ge - e)) / g_h if g_h > 1e-9 else 0.0
+            if abs(side) < SIDE_DEADBAND:
                 side = tn * math.cos(heading_rad) + te * math.sin(heading_rad)
+                if abs(side) < SIDE_DEADBAND:
+                    side = 1.0
             sense = -1 if side < 0.0 else 1
         if cluster == 0:
             cluster = sense
