@@ -346,6 +346,10 @@ class Bridge:
         self.guidance = Guidance(self.cfg.airframe, self.cfg.gains, mission, obstacles)
         self.gstate = self.guidance.initial_state()
         self.say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
+        from .feasibility import check
+
+        for finding in check(self.cfg.airframe, self.cfg.gains, mission, obstacles):
+            self.say(f"warning: {finding}")
 
     def _download_mission(self, origin: Any, home: Any) -> Mission:
         from .missionfiles import mission_from_items

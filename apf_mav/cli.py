@@ -137,12 +137,22 @@ def _print_summary(summary: dict, out_dir: Path) -> None:  # type: ignore[type-a
     print(f"  wrote {out_dir}")
 
 
+def _warn_feasibility(sc: object, quiet: bool) -> None:
+    """The pre-flight feasibility check's findings, one warning line each (stderr)."""
+    from .feasibility import check_scenario
+
+    for finding in check_scenario(sc):  # type: ignore[arg-type]
+        if not quiet:
+            print(f"apf-mav: warning: {finding}", file=sys.stderr)
+
+
 def _cmd_sim(args: argparse.Namespace) -> int:
     from .scenario import load_scenario
     from .sim import run, write_outputs
 
     sc = load_scenario(args.scenario, airframe=args.airframe)
     out_dir = args.out if args.out is not None else Path("runs") / sc.name
+    _warn_feasibility(sc, args.quiet)
     result = run(sc)
     write_outputs(result, out_dir)
     if args.plot:
@@ -184,6 +194,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario, airframe=args.airframe)
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
+    _warn_feasibility(sc, args.quiet)
     lockstep = args.speedup is None
     result = run_sitl(sc, out_dir, lockstep=lockstep, speedup=args.speedup or 1.0, autopilot=args.autopilot,
                       status=not args.quiet)  # fmt: skip

@@ -114,3 +114,13 @@ def test_airframe_override_flag(tmp_path: Path):
     assert p.returncode in (0, 1)
     p = run("sim", "paper-figure8", "--airframe", str(tmp_path / "missing.toml"))
     assert p.returncode == 2 and "no such file" in p.stderr
+
+
+def test_unflyable_mission_is_warned_before_flight(tmp_path: Path):
+    # a waypoint 8 m in front of a tower face, arrived at head-on: no room to turn at a 30 m radius
+    f = tmp_path / "wall.toml"
+    f.write_text(GOOD.replace("[[100.0, 0.0, 10.0]]", "[[100.0, 0.0, 10.0], [200.0, 0.0, 10.0]]")
+                 + '[[obstacles]]\nshape = "cylinder"\nnorth_m = 113.0\neast_m = 0.0\nradius_m = 5.0\n'
+                 'height_m = 60.0\n')  # fmt: skip
+    p = run("sim", str(f), "--out", str(tmp_path / "o"))
+    assert "apf-mav: warning: waypoint" in p.stderr
