@@ -81,6 +81,39 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--compid", type=int, default=191, help="our component id (default 191, onboard computer)")
     fly.add_argument("--wait-s", type=float, default=30.0, help="how long to wait for the vehicle and its position")
     fly.add_argument("--max-flight-s", type=float, default=None, help="give up (on-exit mode) after this long")
+    fly.add_argument(
+        "--telemetry-timeout",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="failsafe when the position is older than this (default 2 s)",
+    )
+    fly.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="failsafe when the vehicle's heartbeat is older than this (default 5 s)",
+    )
+    fly.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: 32 raw bytes, 64 hex digits or a passphrase (SHA-256)",
+    )
+    fly.add_argument(
+        "--target-system",
+        type=int,
+        default=None,
+        metavar="N",
+        help="follow only this vehicle (default: the first vehicle heartbeat)",
+    )
+    fly.add_argument(
+        "--no-estimator",
+        dest="estimator",
+        action="store_false",
+        help="feed the guidance the raw telemetry instead of the Kalman filter's estimate",
+    )
     fly.add_argument("--quiet", action="store_true", help="no status lines")
 
     sitl = sub.add_parser(
@@ -178,7 +211,20 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                        obstacles_path=args.obstacles, autopilot=args.autopilot, engage=args.engage,
                        resume=args.resume, rate_hz=args.rate, on_exit=args.on_exit, sysid=args.sysid,
                        compid=args.compid, wait_s=args.wait_s, max_flight_s=args.max_flight_s,
-                       status=not args.quiet)  # fmt: skip
+                       status=not args.quiet, estimator=args.estimator, target_system=args.target_system,
+                       telemetry_timeout_s=args.telemetry_timeout,
+                       heartbeat_timeout_s=args.heartbeat_timeout)  # fmt: skip
+    timeouts = (("--telemetry-timeout", args.telemetry_timeout), ("--heartbeat-timeout", args.heartbeat_timeout),
+                ("--wait-s", args.wait_s))  # fmt: skip
+    for name, value in timeouts:
+        if not (value > 0 and value < 3600):
+            raise InputError(name, f"must be a positive number of seconds, got {value!r}")
+    if args.target_system is not None and not 1 <= args.target_system <= 255:
+        raise InputError("--target-system", f"must be 1..255, got {args.target_system}")
+    if args.signing_key is not None:
+        from .link import load_signing_key
+
+        cfg.signing_key = load_signing_key(args.signing_key)
     if args.mission in BUILTIN_SCENARIOS or args.mission.endswith(".toml"):
         # a scenario file: its local waypoints, obstacles, gains (and airframe unless --airframe)
         sc = load_scenario(args.mission, airframe=args.airframe)

@@ -124,3 +124,30 @@ def test_unflyable_mission_is_warned_before_flight(tmp_path: Path):
                  'height_m = 60.0\n')  # fmt: skip
     p = run("sim", str(f), "--out", str(tmp_path / "o"))
     assert "apf-mav: warning: waypoint" in p.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--telemetry-timeout", "-1"], "--telemetry-timeout: must be a positive number"),
+        (["--signing-key", "/nonexistent/key"], "--signing-key: no such file"),
+        (["--target-system", "300"], "--target-system: must be 1..255"),
+        (["--rate", "0"], "--rate: must be within"),
+    ],
+)
+def test_fly_bad_flags_one_line_exit_2(tmp_path: Path, args: list[str], needle: str):
+    p = run("fly", "--connect", "udpin:127.0.0.1:9", "--mission", "paper-figure8", "--tlog", str(tmp_path / "t"), *args)
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and needle in p.stderr
+
+
+def test_fly_without_a_vehicle_says_so_and_exits_3(tmp_path: Path):
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    p = run("fly", "--connect", f"udpin:127.0.0.1:{port}", "--mission", "paper-figure8", "--wait-s", "1",
+            "--tlog", str(tmp_path / "t.tlog"))  # fmt: skip
+    assert p.returncode == 3
+    assert "no vehicle heartbeat" in p.stderr and "Traceback" not in p.stderr
