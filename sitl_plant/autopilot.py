@@ -164,9 +164,10 @@ def ground_roll_step(airframe: Airframe, s: PlantState, thrust_cmd_n: float, dt_
 class Autopilot:
     """Mode state machine and the controllers that fly when nothing commands the aircraft."""
 
-    def __init__(self, airframe: Airframe, config: AutopilotConfig, state: PlantState, *, airborne: bool) -> None:
+    def __init__(self, airframe: Airframe, config: AutopilotConfig, state: PlantState, *, airborne: bool,
+                 wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:  # fmt: skip
         self.airframe = airframe
-        self.dynamics = Dynamics(airframe)
+        self.dynamics = Dynamics(airframe, wind_ned_mps)  # wind acts in flight, not on the take-off run
         self.config = config
         self.armed = airborne
         self.airborne = airborne

@@ -94,7 +94,68 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="write the true state every step as CSV (the columns of apf-mav sim)",
     )
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors (no start and end lines)")
+    f = p.add_argument_group(
+        "faults",
+        "All in simulated time and reproducible: with the same --seed a lockstep run loses and delays the same "
+        "datagrams and writes the same truth file.",
+    )
+    f.add_argument("--seed", default="0", metavar="N", help="seed of every fault decision (default 0)")
+    f.add_argument(
+        "--loss",
+        default="0",
+        metavar="P",
+        help="lose this fraction (0 <= P < 1) of the datagrams each way (per datagram and endpoint out, per "
+        "datagram in); lockstep repeats a lost marker or reply after --lockstep-resend-ms",
+    )
+    f.add_argument(
+        "--latency-ms",
+        default="0",
+        metavar="L",
+        help="delay every datagram each way by L ms of simulated time (rounded up to a step; in lockstep the "
+        "marker and the reply's step are not delayed, the telemetry and what the reply commands are)",
+    )
+    f.add_argument(
+        "--jitter-ms",
+        default="0",
+        metavar="J",
+        help="plus a uniform -J..+J ms (J <= L); datagrams never overtake each other",
+    )
+    f.add_argument(
+        "--gps-glitch",
+        default=None,
+        metavar="T,DN,DE,DURATION",
+        help="from T s for DURATION s the reported position (GLOBAL_POSITION_INT, GPS_RAW_INT, LOCAL_POSITION_NED) "
+        "is off by DN m north and DE m east; the truth is not",
+    )
+    f.add_argument(
+        "--wind",
+        default=None,
+        metavar="N,E,D",
+        help="constant wind (m/s, NED, the direction it blows toward); airspeed stays airspeed, ground velocities "
+        "include it",
+    )
+    f.add_argument(
+        "--blackout",
+        default=None,
+        metavar="T,DURATION",
+        help="no datagram out or in from T s for DURATION s; in lockstep the plant flies on its own meanwhile, at "
+        "--speedup times real time",
+    )
+    f.add_argument(
+        "--lockstep-resend-ms",
+        default=None,
+        metavar="MS",
+        help="repeat the lockstep marker after MS ms of wall silence (default 500, 20 with --loss)",
+    )
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: sign everything sent and drop everything received unsigned or wrongly signed; "
+        "FILE holds 32 raw bytes, 64 hex digits or a passphrase (hashed with SHA-256)",
+    )
     return p  # fmt: skip
 
 
@@ -106,6 +167,35 @@ def _number(text: str, where: str) -> float:
     if not math.isfinite(value):
         raise InputError(where, f"must be finite, got {text!r}")
     return value
+
+
+def _numbers(text: str, where: str, names: str) -> list[float]:
+    parts = text.split(",")
+    if len(parts) != names.count(",") + 1:
+        raise InputError(where, f"expected {names}, got {text!r}")
+    return [_number(x, where) for x in parts]
+
+
+def _faults(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from .faults import Blackout, FaultConfig, GpsGlitch
+
+    try:
+        seed = int(args.seed)
+    except ValueError:
+        raise InputError("--seed", f"must be an integer, got {args.seed!r}") from None
+    glitch = blackout = None
+    if args.gps_glitch is not None:
+        glitch = GpsGlitch(*_numbers(args.gps_glitch, "--gps-glitch", "T,DN,DE,DURATION"))
+    if args.blackout is not None:
+        blackout = Blackout(*_numbers(args.blackout, "--blackout", "T,DURATION"))
+    wind = (0.0, 0.0, 0.0)
+    if args.wind is not None:
+        n, e, d = _numbers(args.wind, "--wind", "N,E,D")
+        wind = (n, e, d)
+    loss = _number(args.loss, "--loss")
+    latency, jitter = _number(args.latency_ms, "--latency-ms"), _number(args.jitter_ms, "--jitter-ms")
+    return FaultConfig(seed=seed, loss=loss, latency_ms=latency, jitter_ms=jitter, gps_glitch=glitch,
+                       blackout=blackout, wind_ned_mps=wind)  # fmt: skip
 
 
 def _home(text: str | None):  # type: ignore[no-untyped-def]
@@ -160,6 +250,18 @@ def main(argv: list[str] | None = None) -> int:
             raise InputError("--duration", f"must be a positive number of seconds, got {args.duration!r}")
         if not 1 <= args.sysid <= 255:
             raise InputError("--sysid", f"must be 1..255, got {args.sysid}")
+        faults = _faults(args)
+        resend_s = None
+        if args.lockstep_resend_ms is not None:
+            resend_ms = _number(args.lockstep_resend_ms, "--lockstep-resend-ms")
+            if not 1 <= resend_ms <= 10_000:
+                raise InputError("--lockstep-resend-ms", f"must be 1..10000 ms, got {args.lockstep_resend_ms!r}")
+            resend_s = resend_ms / 1000
+        signing_key = None
+        if args.signing_key is not None:
+            from apf_mav.link import load_signing_key
+
+            signing_key = load_signing_key(args.signing_key)
         airframe = load_airframe(args.airframe)
         try:
             ap_cfg = AutopilotConfig(flavour=args.autopilot, cruise_speed_mps=args.cruise_speed,
@@ -187,6 +289,9 @@ def main(argv: list[str] | None = None) -> int:
             truth=args.truth,
             duration_s=args.duration,
             quiet=args.quiet,
+            faults=faults,
+            signing_key=signing_key,
+            lockstep_resend_s=resend_s,
         )
         vehicle = Vehicle(cfg, airframe, ap_cfg)
     except InputError as exc:
@@ -204,6 +309,8 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         vehicle.close()
+    if not args.quiet:
+        log(vehicle.summary())
     return 0
 
 

@@ -8,9 +8,11 @@ ts1=t_k ns)`` in one datagram. The controller answers each marker exactly once, 
 * ``TIMESYNC(tc1 != 0, ts1 = the marker's ts1)`` when it has nothing to command (:meth:`reply_idle`).
 
 Anything else it sends before the reply (arm, mode, mission ...) acts at step k; after
-it, at step k + 1. The plant repeats the marker when no reply came for 0.5 s; this
-helper answers a repeated marker by re-sending its last reply itself, so the caller
-sees every step once. See ``sitl_plant/README.md``.
+it, at step k + 1. The plant repeats the marker when no reply came for 0.5 s (20 ms with
+``--loss``; ``--lockstep-resend-ms``); this helper answers a repeated marker by sending its
+last reply again itself, so the caller sees every step once. With ``signing_key`` (the
+plant's ``--signing-key``) everything it sends is signed, a repeated reply with a fresh
+timestamp (the plant refuses replays). See ``sitl_plant/README.md``.
 
 Usage::
 
@@ -34,6 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from apf_mav.frames import euler_to_quaternion
 
 ROLL_PITCH_THRUST_MASK = 132  # ArduPlane: roll and pitch from q, yaw left to the autopilot, thrust used
+SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 UTC
 
 
 class Step(NamedTuple):
@@ -48,19 +51,29 @@ class LockstepClient:
     """A UDP socket on 127.0.0.1 that the plant sends to; it answers whoever sent the markers."""
 
     def __init__(self, port: int = 0, host: str = "127.0.0.1", *, source_system: int = 255,
-                 source_component: int = 190, target_system: int = 1, target_component: int = 1) -> None:  # fmt: skip
+                 source_component: int = 190, target_system: int = 1, target_component: int = 1,
+                 signing_key: bytes | None = None, signing_link_id: int = 0) -> None:  # fmt: skip
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind((host, port))
         self.port: int = self.sock.getsockname()[1]
         self.mav = mavlink.MAVLink(None, source_system, source_component)
         self.mav.robust_parsing = True
+        self.signed = signing_key is not None
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("a MAVLink 2 signing secret is 32 bytes")
+            sg = self.mav.signing
+            sg.secret_key = bytes(signing_key)
+            sg.sign_outgoing = True
+            sg.link_id = signing_link_id
+            sg.timestamp = int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
         self.target = (target_system, target_component)
         self.peer: tuple[str, int] | None = None
         self.latest: dict[str, Any] = {}
         self.last_t_us: int | None = None
         self._pending: list[Any] = []
-        self._last_reply: bytes | None = None
+        self._last_reply: Any = None  # the message, packed afresh when repeated
 
     def __enter__(self) -> LockstepClient:
         return self
@@ -97,7 +110,7 @@ class LockstepClient:
                     t_us = msg.ts1 // 1000
                     if self.last_t_us is not None and t_us <= self.last_t_us:
                         if t_us == self.last_t_us and self._last_reply is not None:
-                            self._raw_send(self._last_reply)  # the plant missed our reply: repeat it
+                            self.send(self._last_reply)  # the plant missed our reply: repeat it
                         continue
                     step = Step(t_us, msg.ts1, self._pending)
             if step is not None:
@@ -114,6 +127,9 @@ class LockstepClient:
 
     def send(self, msg: Any) -> None:
         """Send any message to the plant (commands before the reply act at this step)."""
+        if self.signed:
+            sg = self.mav.signing
+            sg.timestamp = max(sg.timestamp, int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000))
         self._raw_send(msg.pack(self.mav))
 
     def reply_attitude(self, step: Step, roll_rad: float, pitch_rad: float, thrust: float, yaw_rad: float = 0.0,
@@ -124,15 +140,15 @@ class LockstepClient:
         q = euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)
         msg = self.mav.set_attitude_target_encode(step.t_us // 1000, *self.target, type_mask, q, 0.0, 0.0, 0.0,
                                                   thrust)  # fmt: skip
-        self._reply(msg.pack(self.mav))
+        self._reply(msg)
 
     def reply_idle(self, step: Step) -> None:
         """Answer ``step`` with nothing to command (TIMESYNC echoing the marker)."""
-        self._reply(self.mav.timesync_encode(max(1, step.ts1_ns), step.ts1_ns).pack(self.mav))
+        self._reply(self.mav.timesync_encode(max(1, step.ts1_ns), step.ts1_ns))
 
-    def _reply(self, data: bytes) -> None:
-        self._last_reply = data
-        self._raw_send(data)
+    def _reply(self, msg: Any) -> None:
+        self._last_reply = msg
+        self.send(msg)
 
     def command_long(self, command: int, *params: float) -> None:
         p = (list(params) + [0.0] * 7)[:7]

@@ -29,8 +29,29 @@ Drops (counted in SYS_STATUS and announced by a STATUSTEXT at most once a second
     ``errors_count1`` undecodable data and bad CRCs, ``errors_count2`` packets whose
     target_system is neither 0 nor ours, ``errors_count3`` SET_ATTITUDE_TARGET with a
     non-finite value or a non-unit quaternion, ``errors_count4`` stale lockstep replies;
-    ``errors_comm`` is their sum and ``drop_rate_comm`` their share of all packets
+    ``errors_comm`` is their sum, with unsigned or badly signed packets (``--signing-key``)
+    and datagrams over the input budget, and ``drop_rate_comm`` their share of all packets
     received (centi-percent).
+
+Faults (``sitl_plant.faults``; all in simulated time, seeded, reproducible in lockstep)
+    Loss, latency and jitter each way, a blackout, a GPS glitch and a constant wind. In
+    lockstep the marker and the reply are the clock: loss applies to them (the plant
+    repeats the marker after ``--lockstep-resend-ms`` of wall silence), latency does not;
+    telemetry reaches the controller ``latency`` late and what it sends acts ``latency``
+    late. During a blackout the plant flies on its own at ``--speedup`` times real time.
+
+Signing (``--signing-key``)
+    Everything sent is signed; everything received unsigned or wrongly signed is dropped
+    (counted). The signature is checked before the timestamp bookkeeping, a new stream's
+    first timestamp may be at most 60 s behind the plant's signing clock, and a stream's
+    timestamps must increase (no replays).
+
+Hardening
+    Packets for another system, or for another component of ours, are dropped (broadcast
+    target 0 is obeyed, as ArduPilot and PX4 do). Work per step is bounded: at most
+    ``READS_PER_STEP`` datagrams read per endpoint, ``PEER_DATAGRAMS_PER_STEP`` parsed from
+    the endpoint's peer and ``OTHER_DATAGRAMS_PER_STEP`` from anyone else; the rest are
+    dropped and counted. Every queue is bounded.
 
 Lockstep (``--lockstep``)
     Simulated time advances only as the controller on the master endpoint answers.
@@ -56,6 +77,7 @@ Lockstep (``--lockstep``)
 from __future__ import annotations
 
 import collections
+import hashlib
 import ipaddress
 import math
 import select
@@ -64,7 +86,7 @@ import struct
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
@@ -78,13 +100,26 @@ from apf_mav.trajectory import COLUMNS
 
 from .autopilot import Autopilot, AutopilotConfig, Demand, NavTarget
 from .dynamics import PlantState
+from .faults import DelayLine, FaultConfig, Wire, WireCounters, datagram_key
 from .modes import Mode, decode_custom_mode, decode_px4, encode_custom_mode, mode_name
 
 M = mavlink
 ARDUPILOT = "ardupilot"
 PX4 = "px4"
 FORCE_DISARM_MAGIC = 21196
-LOCKSTEP_RESEND_S = 0.5
+LOCKSTEP_RESEND_S = 0.5  # repeat the marker after this much wall silence ...
+LOSSY_LOCKSTEP_RESEND_S = 0.02  # ... or this much with --loss
+HEARTBEAT_RESEND_S = 0.5  # repeats carry a HEARTBEAT at most this often
+SIGNING_EPOCH_UNIX_S = 1420070400  # 2015-01-01T00:00:00Z: MAVLink 2 signing timestamps count 10 us from here
+SIGNING_MAX_AGE_10US = 6_000_000  # a new signed stream may start at most 60 s behind our signing clock
+MAX_SIGNING_STREAMS = 64
+MAX_DATAGRAM_BYTES = 4096  # larger datagrams are not parsed (one MAVLink 2 packet is at most 280 bytes)
+READS_PER_STEP = 2048  # datagrams read per endpoint per step; more wait in (or overflow) the socket buffer
+PEER_DATAGRAMS_PER_STEP = 256  # datagrams parsed per step from an endpoint's peer ...
+OTHER_DATAGRAMS_PER_STEP = 32  # ... and from any other address; the rest are dropped, counted
+MAX_INBOX = 4096  # packets waiting to be handled
+MAX_DELAYED = 4096  # datagrams (out, per endpoint) or packets (in) held back by --latency-ms
+MAX_MISSION_ITEMS = 1000
 MISSION_RETRY_S = 1.0
 MISSION_RETRIES = 5
 
@@ -154,8 +189,49 @@ def parse_endpoint(url: str, where: str) -> Endpoint:
     return Endpoint("udpout" if kind == "udp" else kind, host, int(port_text))
 
 
+def signing_clock_10us() -> int:
+    """Now as a MAVLink 2 signing timestamp: 10 us units since 2015-01-01 UTC."""
+    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+class Parser(M.MAVLink):
+    """pymavlink's parser, with the signature checked before a stream's timestamp is recorded.
+
+    pymavlink records the stream's timestamp first, so a single badly signed packet carrying a
+    timestamp far ahead would lock the real sender out until then. Here, as in the MAVLink C
+    library, only a packet with a good signature moves a stream's timestamp (and the signing
+    clock); a replay (timestamp not above the stream's last) and a new stream starting more than
+    60 s behind the signing clock are refused.
+    """
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
+        sg = self.signing
+        assert sg.secret_key is not None
+        if hashlib.sha256(sg.secret_key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = struct.unpack("<IH", msgbuf[-12:-6])
+        timestamp = tlow | (thigh << 32)
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        last = sg.stream_timestamps.get(stream)
+        if last is not None:
+            if timestamp <= last:
+                return False
+        elif timestamp + SIGNING_MAX_AGE_10US < sg.timestamp or len(sg.stream_timestamps) >= MAX_SIGNING_STREAMS:
+            return False
+        sg.stream_timestamps[stream] = timestamp
+        sg.timestamp = max(sg.timestamp, timestamp)
+        return True
+
+    def reset(self) -> None:
+        """Forget a partial packet: each UDP datagram is parsed on its own."""
+        self.buf = bytearray()
+        self.buf_index = 0
+        self.expected_length = M.HEADER_LEN_V1 + 2
+        self.have_prefix_error = False
+
+
 class Link:
-    """A UDP socket, its own MAVLink parser and the peer it sends to."""
+    """A UDP socket, its own MAVLink parser, the peer it sends to and its per-step input budget."""
 
     def __init__(self, endpoint: Endpoint, bind_host: str | None, master: bool) -> None:
         self.endpoint = endpoint
@@ -176,8 +252,11 @@ class Link:
             self.sock.close()
             raise InputError(str(endpoint), f"cannot bind: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
-        self.parser = M.MAVLink(None, 0, 0)
+        self.parser = Parser(None, 0, 0)
         self.parser.robust_parsing = True
+        self.reads = 0  # this step's datagrams read, parsed from the peer, parsed from others
+        self.parsed_peer = 0
+        self.parsed_other = 0
 
     def send(self, data: bytes) -> None:
         if self.peer is not None:
@@ -214,6 +293,9 @@ class VehicleConfig:
     truth: Path | None = None
     duration_s: float | None = None
     quiet: bool = False
+    faults: FaultConfig = FaultConfig()
+    signing_key: bytes | None = field(default=None, repr=False)  # 32 bytes; never printed
+    lockstep_resend_s: float | None = None  # None: LOCKSTEP_RESEND_S, or LOSSY_LOCKSTEP_RESEND_S with loss
 
 
 class MissionItem(NamedTuple):
@@ -240,10 +322,27 @@ class Counters:
     wrong_target: int = 0
     invalid_setpoint: int = 0
     stale_lockstep: int = 0
+    bad_signature: int = 0
+    overload: int = 0
 
     @property
     def dropped(self) -> int:
-        return self.bad_data + self.wrong_target + self.invalid_setpoint + self.stale_lockstep
+        return (self.bad_data + self.wrong_target + self.invalid_setpoint + self.stale_lockstep + self.bad_signature
+                + self.overload)  # fmt: skip
+
+    def describe(self) -> str:
+        return (f"received {self.received} packets; dropped: bad data {self.bad_data}, wrong target "
+                f"{self.wrong_target}, invalid setpoint {self.invalid_setpoint}, stale lockstep {self.stale_lockstep}, "
+                f"bad signature {self.bad_signature}, overload {self.overload}")  # fmt: skip
+
+
+class _In(NamedTuple):
+    """A received packet waiting to be handled."""
+
+    link: Link
+    msg: Any
+    end: bool  # the last packet of its datagram (replies to one datagram leave as one)
+    delay_us: int  # --latency-ms drawn for its datagram
 
 
 @dataclass
@@ -286,14 +385,18 @@ class Vehicle:
             v = autopilot.cruise_speed_mps
             self.state = PlantState(0.0, 0.0, -alt, 0.0, v, 0.0, 0.0, Dynamics(airframe).trim_thrust_n(v))
         airborne = alt is not None or config.start is not None
-        self.ap = Autopilot(airframe, autopilot, self.state, airborne=airborne)
+        self.faults = config.faults
+        self.ap = Autopilot(airframe, autopilot, self.state, airborne=airborne, wind_ned_mps=self.faults.wind_ned_mps)
         if airborne and config.start_mode is not None:
             refused = self.ap.set_mode(Mode[config.start_mode], self.state, 0.0)
             if refused:
                 raise InputError("--start-mode", refused)
         self.demand: Demand = self.ap.update(self.state, 0.0)
         self.counters = Counters()
+        self.wire_counters = WireCounters()
         self.mav = M.MAVLink(None, config.system_id, config.component_id)
+        self._tlog: IO[bytes] | None = None
+        self._truth: IO[str] | None = None
         self.links: list[Link] = []
         try:
             self.links.append(Link(config.master, config.bind_host, master=True))
@@ -302,8 +405,37 @@ class Vehicle:
         except InputError:
             self.close()
             raise
+        self._signed = config.signing_key is not None
+        if config.signing_key is not None:
+            if len(config.signing_key) != 32:
+                self.close()
+                raise InputError("--signing-key", "the secret must be 32 bytes")
+            sg = self.mav.signing  # one signing state for sending and every endpoint's parser (replays across links)
+            sg.secret_key = bytes(config.signing_key)
+            sg.sign_outgoing = True
+            sg.link_id = 0
+            sg.timestamp = signing_clock_10us()
+            for link in self.links:
+                link.parser.signing = sg
+        self._wire = Wire(self.faults) if self.faults.wire else None
+        n = len(self.links)
+        self._out_delay: list[DelayLine[bytes]] | None = None
+        self._in_delay: DelayLine[tuple[Link, Any, bool]] | None = None
+        if self.faults.latency_ms > 0:
+            self._out_delay = [DelayLine(MAX_DELAYED) for _ in range(n)]
+            self._in_delay = DelayLine(MAX_DELAYED)
+        self._out_ordinal = [0] * n
+        self._marker_ordinal = [0] * n
+        self._in_seen: dict[int, int] = {}
+        resend = config.lockstep_resend_s
+        self._resend_s = resend if resend is not None else (
+            LOSSY_LOCKSTEP_RESEND_S if self.faults.loss > 0 else LOCKSTEP_RESEND_S)  # fmt: skip
+        self._next_heartbeat_resend = 0.0
+        self._wall0 = 0.0
+        self._k0 = 0
+        self.wall_s = 0.0
         self._outbox: list[bytes] = []
-        self._inbox: collections.deque[tuple[Link, Any]] = collections.deque()
+        self._inbox: collections.deque[_In] = collections.deque()
         self._interval_us: dict[int, int] = {mid: round(1e6 / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
         self._next_due_us: dict[int, int] = dict.fromkeys(self._interval_us, 0)
         self._builders: dict[int, Callable[[], Any]] = self._make_builders()
@@ -315,8 +447,6 @@ class Vehicle:
         self._last_mission_current = -2
         self._params = self._make_params()
         self._handler_table = self._handlers()
-        self._tlog: IO[bytes] | None = None
-        self._truth: IO[str] | None = None
         try:
             if config.tlog is not None:
                 self._tlog = open(config.tlog, "wb")  # noqa: SIM115 - closed in close()
@@ -331,29 +461,66 @@ class Vehicle:
     def run(self) -> None:
         """Fly until ``duration_s`` of simulated time has passed (forever without one) or Stop."""
         end_us = None if self.cfg.duration_s is None else round(self.cfg.duration_s * 1e6)
-        wall0 = time.monotonic()
-        step_wall = self.dt_s / self.cfg.speedup
-        while end_us is None or self.t_us < end_us:
-            if self.cfg.lockstep:
-                self._send_due()
-                self._send(self._marker())
-                self._flush()
-                self._wait_for_reply()
-            else:
-                target = wall0 + self.k * step_wall
-                while True:
-                    now = time.monotonic()
-                    if now >= target:
-                        break
-                    self._poll(target - now)
-                if now - target > 1.0:  # fell far behind (suspended?): carry on from now
-                    wall0 += now - target
-                self._drain()
-                self._send_due()
-                self._flush()
-            self._advance()
-        self._send_due()
-        self._flush()
+        start = time.monotonic()
+        self._pace_restart()
+        try:
+            while end_us is None or self.t_us < end_us:
+                self._begin_step()
+                if self.cfg.lockstep and not self._blackout_now():
+                    self._send_due()
+                    self._flush(marker=self._pack(self._marker()))
+                    self._wait_for_reply()
+                    self._pace_restart()
+                else:  # real time, or a lockstep blackout (paced as real time x --speedup, nobody to wait for)
+                    self._pace()
+                    self._drain()
+                    self._send_due()
+                    self._flush()
+                self._advance()
+            self._begin_step()
+            self._send_due()
+            self._flush()
+        finally:
+            self.wall_s = time.monotonic() - start
+
+    def _pace_restart(self) -> None:
+        self._wall0 = time.monotonic()
+        self._k0 = self.k
+
+    def _pace(self) -> None:
+        """Wait (handling input) until the wall time of step k in real time x --speedup."""
+        target = self._wall0 + (self.k - self._k0) * self.dt_s / self.cfg.speedup
+        while True:
+            now = time.monotonic()
+            if now >= target:
+                break
+            self._poll(target - now)
+        if now - target > 1.0:  # fell far behind (suspended?): carry on from now
+            self._wall0 += now - target
+
+    def _begin_step(self) -> None:
+        """A new step: fresh input budgets and fault ordinals; release what the latency held back."""
+        for link in self.links:
+            link.reads = link.parsed_peer = link.parsed_other = 0
+        if self._wire is None:
+            return
+        n = len(self.links)
+        self._out_ordinal = [0] * n
+        self._marker_ordinal = [0] * n
+        self._in_seen.clear()
+        if self._out_delay is not None:
+            blackout = self._blackout_now()
+            for link, line in zip(self.links, self._out_delay):
+                for data in line.pop_due(self.t_us):
+                    if blackout:
+                        self.wire_counters.out_blackout += 1
+                    else:
+                        link.send(data)
+        self._release_in()
+
+    def _blackout_now(self) -> bool:
+        b = self.faults.blackout
+        return b is not None and b.active(self.t_us)
 
     def _advance(self) -> None:
         t_s = self.t_us / 1e6
@@ -373,61 +540,134 @@ class Vehicle:
 
     def _wait_for_reply(self) -> None:
         self._step_replied = False
-        deadline = time.monotonic() + LOCKSTEP_RESEND_S
+        deadline = time.monotonic() + self._resend_s
         while True:
             self._drain(until_reply=True)
             if self._step_replied:
                 return
             now = time.monotonic()
-            if now >= deadline:
-                self._send(self._build_heartbeat())
-                self._send(self._marker())
-                self._flush()
-                deadline = now + LOCKSTEP_RESEND_S
+            if now >= deadline:  # the marker or the reply was lost, or nobody is there yet: repeat the marker
+                if now >= self._next_heartbeat_resend:
+                    self._send(self._build_heartbeat())
+                    self._next_heartbeat_resend = now + HEARTBEAT_RESEND_S
+                for link in self.links:  # a new input window, so a flood cannot starve the reply for good
+                    link.reads = link.parsed_peer = link.parsed_other = 0
+                self._flush(marker=self._pack(self._marker()))
+                deadline = now + self._resend_s
             self._poll(deadline - now)
 
     def _poll(self, timeout_s: float) -> None:
-        """Wait up to ``timeout_s`` for datagrams and queue the packets they carry."""
-        socks = [link.sock for link in self.links]
+        """Wait up to ``timeout_s`` for datagrams and queue the packets they carry (within the step's budget)."""
+        socks = [link.sock for link in self.links if link.reads < READS_PER_STEP]
+        if not socks:  # every endpoint has used its budget: the rest waits in the socket buffers
+            time.sleep(max(0.0, timeout_s))
+            return
         ready, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
         for link in self.links:
             if link.sock not in ready:
                 continue
-            while True:
+            while link.reads < READS_PER_STEP:
                 try:
                     data, addr = link.sock.recvfrom(65535)
-                except (BlockingIOError, InterruptedError):
+                except OSError:  # BlockingIOError (nothing left), InterruptedError, ICMP errors
                     break
-                except OSError:
-                    break
-                if link.endpoint.kind == "udpin":
-                    link.peer = addr
-                self._receive(link, data)
+                link.reads += 1
+                self._arrive(link, data, addr)
         self._mission_retry()
         self._flush()
 
-    def _receive(self, link: Link, data: bytes) -> None:
+    def _arrive(self, link: Link, data: bytes, addr: tuple[str, int]) -> None:
+        """One datagram off the socket: the faults on the way in, then the input budget, then parsing."""
+        delay_us = 0
+        wire = self._wire
+        if wire is not None:
+            wc = self.wire_counters
+            wc.in_datagrams += 1
+            if self._blackout_now():
+                wc.in_blackout += 1
+                return
+            if wire.cfg.loss or wire.cfg.latency_ms:
+                key = datagram_key(data)
+                occurrence = self._in_seen.get(key, 0)
+                self._in_seen[key] = occurrence + 1
+                drawn = wire.incoming(self.k, key, occurrence)
+                if drawn is None:
+                    wc.in_lost += 1
+                    return
+                delay_us = drawn
+        if addr == link.peer:
+            link.parsed_peer += 1
+            over = link.parsed_peer > PEER_DATAGRAMS_PER_STEP
+        else:
+            link.parsed_other += 1
+            over = link.parsed_other > OTHER_DATAGRAMS_PER_STEP
+        if over or len(data) > MAX_DATAGRAM_BYTES:
+            self.counters.received += 1
+            self._drop("overload", "Dropped datagrams over the input budget")
+            return
+        self._receive(link, data, addr, delay_us)
+
+    def _receive(self, link: Link, data: bytes, addr: tuple[str, int] | None = None, delay_us: int = 0) -> None:
+        parser = link.parser
         try:
-            msgs = link.parser.parse_buffer(data) or []
+            msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some malformed input even when robust
             msgs = []
+            parser.reset()
             self.counters.received += 1
             self._drop("bad_data", "Dropped undecodable MAVLink data")
+        if parser.buf_len() > 0:  # a packet cut short: UDP does not continue it in the next datagram
+            parser.reset()
+            self.counters.received += 1
+            self._drop("bad_data", "Dropped bad MAVLink data or CRC")
+        valid: list[_In] = []
         for msg in msgs:
             self.counters.received += 1
             if msg.get_type() == "BAD_DATA":
-                self._drop("bad_data", "Dropped bad MAVLink data or CRC")
+                if getattr(msg, "reason", "") == "Invalid signature":
+                    self._drop("bad_signature", "Dropped unsigned or badly signed packet")
+                else:
+                    self._drop("bad_data", "Dropped bad MAVLink data or CRC")
                 continue
-            self._inbox.append((link, msg))
+            if len(self._inbox) + len(valid) >= MAX_INBOX:
+                self._drop("overload", "Dropped datagrams over the input budget")
+                continue
+            valid.append(_In(link, msg, False, delay_us))
+        if valid:
+            valid[-1] = valid[-1]._replace(end=True)
+            self._inbox.extend(valid)
+            if link.endpoint.kind == "udpin" and addr is not None:
+                link.peer = addr  # answer the last sender of something valid (garbage cannot steal the link)
 
     def _drain(self, until_reply: bool = False) -> None:
         """Handle queued packets in order; in lockstep stop right after the step's reply."""
+        delayed = self._in_delay
         while self._inbox:
-            link, msg = self._inbox.popleft()
-            self._handle(link, msg)
+            item = self._inbox.popleft()
+            if self._admit(item.link, item.msg):
+                if delayed is None:
+                    self._act(item.link, item.msg)
+                elif not delayed.push(self.t_us + item.delay_us, (item.link, item.msg, item.end)):
+                    self._drop("overload", "Dropped datagrams over the input budget")
+            if item.end and delayed is None:
+                self._flush()
             if until_reply and self._step_replied:
                 break
+        self._release_in()
         self._flush()
+
+    def _release_in(self) -> None:
+        """Handle the packets whose --latency-ms has run out (lost if that falls in a blackout)."""
+        if self._in_delay is None:
+            return
+        blackout = self._blackout_now()
+        for link, msg, end in self._in_delay.pop_due(self.t_us):
+            if blackout:
+                self.wire_counters.in_blackout += end
+                continue
+            self._act(link, msg)
+            if end:
+                self._flush()
 
     def close(self) -> None:
         for link in self.links:
@@ -437,22 +677,64 @@ class Vehicle:
                 fh.close()
 
     # ---- output ------------------------------------------------------------------------------
-    def _send(self, msg: Any) -> None:
-        buf = msg.pack(self.mav)
+    def _pack(self, msg: Any) -> bytes:
+        """Pack (and sign) one packet, advance the sequence number, record it in the tlog."""
+        if self._signed:
+            sg = self.mav.signing
+            sg.timestamp = max(sg.timestamp, signing_clock_10us())
+        buf: bytes = msg.pack(self.mav)
         # pack() alone leaves the sequence number alone (MAVLink.send() advances it): peers count
         # link loss from the sequence, so advance it here as every autopilot does
         self.mav.seq = (self.mav.seq + 1) % 256
         self.mav.total_packets_sent += 1
-        self._outbox.append(buf)
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + buf)
+        return buf
 
-    def _flush(self) -> None:
-        if self._outbox:
-            data = b"".join(self._outbox)
-            self._outbox.clear()
+    def _send(self, msg: Any) -> None:
+        self._outbox.append(self._pack(msg))
+
+    def _flush(self, marker: bytes | None = None) -> None:
+        """Send what is queued as one datagram per endpoint (and the lockstep marker, packed, last)."""
+        data = b"".join(self._outbox)
+        self._outbox.clear()
+        if not data and marker is None:
+            return
+        if self._wire is None:
+            payload = data + marker if marker is not None else data
             for link in self.links:
-                link.send(data)
+                link.send(payload)
+            return
+        for i, link in enumerate(self.links):
+            if marker is None:
+                self._emit(i, link, data, marker=False)
+            elif self._out_delay is not None:  # latency holds the data back; the marker is the clock
+                if data:
+                    self._emit(i, link, data, marker=False)
+                self._emit(i, link, marker, marker=True)
+            else:
+                self._emit(i, link, data + marker, marker=True)
+
+    def _emit(self, i: int, link: Link, data: bytes, marker: bool) -> None:
+        """One datagram through the faults: blackout, loss, latency."""
+        wc = self.wire_counters
+        wc.out_datagrams += 1
+        ordinals = self._marker_ordinal if marker else self._out_ordinal
+        ordinal = ordinals[i]
+        ordinals[i] = ordinal + 1
+        if self._blackout_now():
+            wc.out_blackout += 1
+            return
+        assert self._wire is not None
+        delay_us = self._wire.outgoing(i, self.k, ordinal, marker)
+        if delay_us is None:
+            wc.out_lost += 1
+            return
+        line = None if marker or self._out_delay is None else self._out_delay[i]
+        if line is None or (delay_us == 0 and not len(line)):
+            link.send(data)
+        elif not line.push(self.t_us + delay_us, data):
+            wc.out_overflow += 1
 
     def _statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
         self._send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
@@ -517,9 +799,11 @@ class Vehicle:
         return self.t_us // 1000
 
     def _velocity_ned(self) -> tuple[float, float, float]:
+        """Ground velocity: air-relative velocity plus the wind (none on the take-off run, which is in still air)."""
         s = self.state
         vh = s.airspeed_mps * math.cos(s.gamma_rad)
-        wn, we, wd = self.ap.dynamics.wind_ned_mps
+        on_wheels = not self.ap.airborne and s.down_m >= 0.0 and s.airspeed_mps < self.airframe.speed_min_mps
+        wn, we, wd = (0.0, 0.0, 0.0) if on_wheels else self.ap.dynamics.wind_ned_mps
         return (
             vh * math.cos(s.heading_rad) + wn,
             vh * math.sin(s.heading_rad) + we,
@@ -545,9 +829,18 @@ class Vehicle:
         r = -dpitch * sr + dyaw * cr * cp
         return roll, pitch, yaw, p, q, r
 
-    def _geodetic_e7(self) -> tuple[int, int, float]:
+    def _reported_ne(self) -> tuple[float, float]:
+        """The position the telemetry reports: the true one, off by the GPS glitch while it lasts."""
         s = self.state
-        lat, lon, alt = ned_to_geodetic(s.north_m, s.east_m, s.down_m, self.cfg.home)
+        glitch = self.faults.gps_glitch
+        if glitch is None:
+            return s.north_m, s.east_m
+        dn, de = glitch.offset_m(self.t_us)
+        return s.north_m + dn, s.east_m + de
+
+    def _geodetic_e7(self) -> tuple[int, int, float]:
+        north, east = self._reported_ne()
+        lat, lon, alt = ned_to_geodetic(north, east, self.state.down_m, self.cfg.home)
         return round(lat * 1e7), round(lon * 1e7), alt
 
     def _build_heartbeat(self) -> Any:
@@ -622,7 +915,8 @@ class Vehicle:
     def _build_local_position_ned(self) -> Any:
         s = self.state
         vn, ve, vd = self._velocity_ned()
-        return self.mav.local_position_ned_encode(self._t_ms, s.north_m, s.east_m, s.down_m, vn, ve, vd)
+        north, east = self._reported_ne()
+        return self.mav.local_position_ned_encode(self._t_ms, north, east, s.down_m, vn, ve, vd)
 
     def _home_e7(self) -> tuple[int, int, int]:
         h = self.cfg.home
@@ -650,13 +944,36 @@ class Vehicle:
                                                  self.cfg.system_id)  # fmt: skip
 
     # ---- incoming ----------------------------------------------------------------------------
-    def _handle(self, link: Link, msg: Any) -> None:
-        if self._tlog is not None:
+    def _admit(self, link: Link, msg: Any) -> bool:
+        """On arrival: record, check the target, do the lockstep handshake. True: act on it (now or delayed)."""
+        kind = msg.get_type()
+        if self._tlog is not None and kind != "SETUP_SIGNING":  # a signing key never goes into the log
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
         target = getattr(msg, "target_system", None)
         if target is not None and target not in (0, self.cfg.system_id):
-            self._drop("wrong_target", f"Dropped {msg.get_type()} for system {target}")
-            return
+            self._drop("wrong_target", f"Dropped {kind} for system {target}")
+            return False
+        component = getattr(msg, "target_component", None)
+        if target == self.cfg.system_id and component not in (None, 0, self.cfg.component_id):
+            self._drop("wrong_target", f"Dropped {kind} for component {component}")
+            return False
+        if self.cfg.lockstep:
+            if kind == "SET_ATTITUDE_TARGET":
+                if msg.time_boot_ms != self._t_ms:
+                    self._drop("stale_lockstep", "Dropped stale lockstep reply")
+                    return False
+                if link.master:
+                    self._step_replied = True
+            elif kind == "TIMESYNC" and msg.tc1 != 0:
+                if link.master:
+                    if msg.ts1 == self.t_us * 1000:
+                        self._step_replied = True
+                    else:
+                        self._drop("stale_lockstep", "Dropped stale lockstep reply")
+                return False
+        return True
+
+    def _act(self, link: Link, msg: Any) -> None:
         handler = self._handler_table.get(msg.get_type())
         if handler is not None:
             handler(link, msg)
@@ -682,25 +999,13 @@ class Vehicle:
         }
 
     def _on_set_attitude_target(self, link: Link, msg: Any) -> None:
-        if self.cfg.lockstep:
-            if msg.time_boot_ms != self._t_ms:
-                self._drop("stale_lockstep", "Dropped stale lockstep reply")
-                return
-            if link.master:
-                self._step_replied = True
         res = self.ap.attitude_target(self.t_us / 1e6, msg.type_mask, tuple(msg.q), msg.thrust)
         if res.status == "invalid":
             self._drop("invalid_setpoint", res.reason)
 
     def _on_timesync(self, link: Link, msg: Any) -> None:
-        if msg.tc1 == 0:  # a request: answer with our (simulated) clock
+        if msg.tc1 == 0:  # a request: answer with our (simulated) clock (answers are the lockstep handshake)
             self._send(self.mav.timesync_encode(max(1, self.t_us * 1000), msg.ts1))
-            return
-        if self.cfg.lockstep and link.master:
-            if msg.ts1 == self.t_us * 1000:
-                self._step_replied = True
-            else:
-                self._drop("stale_lockstep", "Dropped stale lockstep reply")
 
     # commands
     def _on_command_long(self, link: Link, msg: Any) -> None:
@@ -796,6 +1101,12 @@ class Vehicle:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
             self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_UNSUPPORTED, msg.mission_type))
+            return
+        if msg.count > MAX_MISSION_ITEMS:
+            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_NO_SPACE))
+            self._statustext(
+                f"Mission of {msg.count} items refused: {MAX_MISSION_ITEMS} at most", M.MAV_SEVERITY_WARNING
+            )
             return
         if msg.count == 0:
             self._set_mission([self._home_item()])
@@ -957,9 +1268,23 @@ class Vehicle:
         ends = ", ".join(str(link.endpoint) for link in self.links)
         clock = "lockstep" if self.cfg.lockstep else f"real time x{self.cfg.speedup:g}"
         start = f"airborne at {self.cfg.airborne_alt_m:g} m" if self.cfg.airborne_alt_m is not None else "on the ground"
+        extra = "; signed (MAVLink 2 signing)" if self._signed else ""
+        faults = self.faults.describe()
+        if faults:
+            extra += f"; faults: {faults}"
         return (f"sitl-plant: {self.airframe.name} as {'PX4' if self.flavour == PX4 else 'ArduPlane'} system "
                 f"{self.cfg.system_id}, {start}, mode {mode_name(self.flavour, self.ap.mode)}, {self.cfg.rate_hz:g} Hz "
-                f"{clock}, endpoints {ends}")  # fmt: skip
+                f"{clock}, endpoints {ends}{extra}")  # fmt: skip
+
+    def summary(self) -> str:
+        """One line at the end of a run: steps, speed, drops and what the faults did."""
+        sim_s = self.t_us / 1e6
+        ratio = f" ({sim_s / self.wall_s:.2f}x)" if self.wall_s > 0 else ""
+        text = f"sitl-plant: {self.k} steps, {sim_s:g} s simulated in {self.wall_s:.2f} s wall{ratio}; "
+        text += self.counters.describe()
+        if self._wire is not None:
+            text += "; wire: " + self.wire_counters.describe()
+        return text
 
 
 def _i16(x: float) -> int:

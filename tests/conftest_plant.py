@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,9 +32,10 @@ def plant_env() -> dict[str, str]:
 
 
 @contextlib.contextmanager
-def plant(*args: str, port: int) -> Iterator[subprocess.Popen[bytes]]:
-    """``python -m sitl_plant.cli --master udpout:127.0.0.1:PORT --quiet ARGS``, killed on exit."""
-    cmd = [sys.executable, "-m", "sitl_plant.cli", "--master", f"udpout:127.0.0.1:{port}", "--quiet", *args]
+def plant(*args: str, port: int, quiet: bool = True) -> Iterator[subprocess.Popen[bytes]]:
+    """``python -m sitl_plant.cli --master udpout:127.0.0.1:PORT [--quiet] ARGS``, killed on exit."""
+    cmd = [sys.executable, "-m", "sitl_plant.cli", "--master", f"udpout:127.0.0.1:{port}", *(["--quiet"] * quiet),
+           *args]  # fmt: skip
     proc = subprocess.Popen(cmd, env=plant_env(), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         yield proc
@@ -54,3 +58,29 @@ def mavutil_link(port: int):  # type: ignore[no-untyped-def]
     from pymavlink import mavutil
 
     return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+
+
+def answer_until_exit(ctl: Any, proc: subprocess.Popen[bytes], wall_s: float = 10.0) -> int:
+    """Keep answering repeated lockstep markers (a lost last reply) until the plant exits; its exit status."""
+    end = time.monotonic() + wall_s
+    while proc.poll() is None and time.monotonic() < end:
+        with contextlib.suppress(TimeoutError):
+            ctl.next_step(timeout_s=0.05)
+    return proc.wait(timeout=5)
+
+
+def summary_counts(stderr: str) -> dict[str, int]:
+    """The numbers of the plant's exit summary line: ``{"out": 1234, "out lost": 12, "bad signature": 0, ...}``."""
+    line = next(x for x in stderr.splitlines() if " steps, " in x)
+    counts = {"steps": int(line.split("sitl-plant: ")[1].split(" steps")[0])}
+    for section in ("out", "in"):
+        m = re.search(rf"\b{section} (\d+) datagrams? \(lost (\d+), blackout (\d+)", line) or re.search(
+            rf"\b{section} (\d+) \(lost (\d+), blackout (\d+)", line)  # fmt: skip
+        if m:
+            counts[section], counts[f"{section} lost"], counts[f"{section} blackout"] = map(int, m.groups())
+    for name in ("received", "bad data", "wrong target", "invalid setpoint", "stale lockstep", "bad signature",
+                 "overload"):  # fmt: skip
+        m = re.search(rf"{name} (\d+)", line)
+        if m:
+            counts[name] = int(m.group(1))
+    return counts
