@@ -158,6 +158,9 @@ class Bridge:
         self._clock_ref: tuple[float, float] | None = None  # (vehicle time, wall time) of an early fix
         self._clock_rate = 1.0  # vehicle seconds per wall second (sitl --speedup runs faster)
         self._start_vehicle_t: float | None = None
+        self._engaging_since: float | None = None
+        self._engage_stream_t0: float | None = None
+        self._last_mode_request = -math.inf
         self._lockstep_ts1: int | None = None
         self._lockstep_answer: Any = None
         self.abort_if: Callable[[], str | None] | None = None  # polled: a reason ends the session (e.g. peer died)
@@ -403,7 +406,7 @@ class Bridge:
         assert self.guidance is not None
         guided = guided_mode(self.autopilot)
         if self.cfg.engage:
-            self._engage(guided)
+            self._start_engage(guided)
         else:
             self.say(f"waiting for the pilot to switch to {guided}")
         commanding = False
@@ -436,7 +439,7 @@ class Bridge:
                 self.say(f"link back after the failsafe ({link_lost}): --resume")
                 link_lost = None
                 if self.tel.mode != guided and self.cfg.engage:
-                    self._engage(guided)
+                    self._start_engage(guided)
             mode_ok = self.tel.mode == guided
             if commanding and not mode_ok:
                 self.say(f"the vehicle left {guided} (mode {self.tel.mode}): the pilot has control; commands stopped")
@@ -447,6 +450,9 @@ class Bridge:
             elif not commanding and mode_ok:
                 self.say(f"{guided}: flying the mission")
                 commanding = True
+                self._engaging_since = None
+            if not commanding and self._engaging_since is not None:
+                self._engage_step(guided, msgs, now)
             if self.cfg.lockstep:
                 done = self._lockstep_reply(msgs, commanding)
             elif commanding and any(m.get_type() == self.obs.position_kind for m in msgs):
@@ -524,29 +530,47 @@ class Bridge:
         if commanding and est is not None and round(est.t_s * 1e3) == ts1 // 1_000_000:
             done = self._maybe_command(self.tel.position_rx_s(self.obs.origin))
         if self.commands_sent == sent_before and done is None:
-            self._lockstep_answer = self.master.mav.timesync_encode(1, ts1)
+            if not commanding and self._engaging_since is not None and self.autopilot == "px4" and est is not None:
+                self._lockstep_answer = self._hold_message(est)  # PX4's proof of life is the reply
+            else:
+                self._lockstep_answer = self.master.mav.timesync_encode(1, ts1)
             self.master.mav.send(self._lockstep_answer)
         return done
 
-    def _engage(self, guided: str) -> None:
-        self.say(f"--engage: switching to {guided}")
-        if self.autopilot == "px4":  # OFFBOARD needs a setpoint stream first (proof of life)
-            t_end = time.monotonic() + 1.0
-            while time.monotonic() < t_end:
-                est = self.obs.estimate()
-                if est is not None:
-                    self._send_hold(est)
-                self._pump(0.05)
-        self.set_mode(guided)
+    def _start_engage(self, guided: str) -> None:
+        """--engage: select GUIDED; for PX4 first stream setpoints, as OFFBOARD requires (> 2 Hz)."""
+        self.say(f"--engage: switching to {guided}" + (" after a setpoint stream" if self.autopilot == "px4" else ""))
+        self._engaging_since = time.monotonic()
+        self._engage_stream_t0 = None
+        self._last_mode_request = -math.inf
 
-    def _send_hold(self, est: VehicleEstimate) -> None:
-        """A wings-level, level-flight setpoint (PX4's proof of life before OFFBOARD)."""
+    def _engage_step(self, guided: str, msgs: list[Any], now: float) -> None:
+        """While engaging: PX4 gets a wings-level setpoint on each new position (outside lockstep, where the
+        step reply carries it) and, after a second of vehicle time of them, the mode request; ArduPilot gets
+        the mode request at once. Requests repeat each second until the heartbeat shows the mode."""
+        est = self.obs.estimate()
+        if self.autopilot == "px4":
+            if est is None:
+                return
+            if not self.cfg.lockstep and any(m.get_type() == self.obs.position_kind for m in msgs):
+                self.master.mav.send(self._hold_message(est))
+            if self._engage_stream_t0 is None:
+                self._engage_stream_t0 = est.t_s
+            if est.t_s - self._engage_stream_t0 < 1.0:
+                return
+        if now - self._last_mode_request >= 1.0:
+            self._last_mode_request = now
+            self.set_mode(guided)
+
+    def _hold_message(self, est: VehicleEstimate) -> Any:
+        """A wings-level, level-flight SET_ATTITUDE_TARGET for the time of ``est`` (not a guidance step)."""
         from .law import safe_command
 
         cmd = safe_command(self.cfg.airframe, self.cfg.gains, est)
         mask, q, thrust = attitude_target(cmd, self.cfg.airframe, self.autopilot, est.heading_rad)
         ts, tc = self._target()
-        self.master.mav.set_attitude_target_send(int(est.t_s * 1000) & 0xFFFFFFFF, ts, tc, mask, q, 0, 0, 0, thrust)
+        t_ms = int(round(est.t_s * 1000.0)) & 0xFFFFFFFF
+        return self.master.mav.set_attitude_target_encode(t_ms, ts, tc, mask, q, 0.0, 0.0, 0.0, thrust)
 
     def _exit_mode(self) -> None:
         self.say(f"switching to {self.cfg.on_exit}")

@@ -58,7 +58,7 @@ def plant_command(
     cmd = [
         sys.executable, "-m", "sitl_plant.cli",
         "--master", f"udpout:127.0.0.1:{port}",
-        f"--start={start}", "--start-mode", "GUIDED",
+        f"--start={start}", "--start-mode", "LOITER" if autopilot == "px4" else "GUIDED",
         "--airframe", str(airframe_file),
         "--rate", repr(sc.control_rate_hz),
         "--autopilot", autopilot,
@@ -97,6 +97,7 @@ def run_sitl(
         wait_s=20.0,
         max_flight_s=sc.duration_s,
         lockstep=lockstep,
+        engage=autopilot == "px4",  # PX4 cannot start in OFFBOARD: the bridge streams setpoints, then selects it
         status=status,
         telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
     )

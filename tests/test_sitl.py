@@ -100,3 +100,18 @@ def test_bad_scenario_is_one_line_and_no_plant_left(tmp_path):
     )
     p = apf("sitl", str(windy), "--out", str(tmp_path / "o"))
     assert p.returncode == 2 and "wind" in p.stderr
+
+
+def test_px4_conventions_offboard_after_a_setpoint_stream(tmp_path):
+    p = apf("sitl", "paper-figure8", "--autopilot", "px4", "--out", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    assert "OFFBOARD: flying the mission" in p.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    check_bars(summary, 5.0)
+    from apf_mav.link import mavlink
+
+    mlog = mavlink().mavlink_connection(str(tmp_path / "flight.tlog"))
+    masks = set()
+    while (m := mlog.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
+        masks.add(m.type_mask)
+    assert masks == {7}  # PX4: attitude from q, body rates ignored, thrust always sent
