@@ -189,6 +189,12 @@ class Bridge:
             )
         except Exception as exc:  # pymavlink raises many kinds for a bad URL or device
             raise InputError("--connect", f"cannot open {self.cfg.url!r}: {exc}") from None
+        if self.cfg.estimator:  # import filterpy/scipy (~1 s) while the vehicle is being waited for
+            import threading
+
+            from .estimator import preload
+
+            threading.Thread(target=preload, name="import-filterpy", daemon=True).start()
         if self.cfg.signing_key is not None:
             # sign everything sent; refuse every unsigned or wrongly signed packet (pymavlink counts them)
             self.master.setup_signing(self.cfg.signing_key, sign_outgoing=True, allow_unsigned_callback=None)

@@ -39,6 +39,11 @@ class EstimatorConfig:
     reset_after_s: float = 3.0
 
 
+def preload() -> None:
+    """Import filterpy (and scipy) now, e.g. in a thread while the link comes up: it takes ~1 s."""
+    import filterpy.kalman  # noqa: F401
+
+
 class Estimator:
     """One aircraft's position/velocity filter. Deterministic: same messages, same estimates."""
 
@@ -59,8 +64,17 @@ class Estimator:
         self.resets = 0
         self._rejecting_since: float | None = None
         self.last_fix_accepted = False
+        self._cache: dict[float, tuple[Any, Any]] = {}  # (F, Q) by time step: telemetry comes at a few fixed rates
 
     def _matrices(self, dt: float) -> tuple[Any, Any]:
+        cached = self._cache.get(dt)
+        if cached is None:
+            cached = self._cache[dt] = self._make_matrices(dt)
+            if len(self._cache) > 64:  # irregular telemetry: keep the cache small
+                self._cache.pop(next(iter(self._cache)))
+        return cached
+
+    def _make_matrices(self, dt: float) -> tuple[Any, Any]:
         np = self._np
         f = np.eye(6)
         f[0, 3] = f[1, 4] = f[2, 5] = dt
@@ -82,7 +96,7 @@ class Estimator:
         dt = t_s - self.t_s
         if dt > 0.0:
             f, q = self._matrices(dt)
-            self.kf.predict(F=f, Q=q)
+            self.kf.predict(F=f, Q=q)  # filterpy copies nothing: F and Q are only read
             self.t_s = t_s
 
     def update(self, t_s: float, pos_ned: tuple[float, float, float], vel_ned: tuple[float, float, float]) -> bool:
