@@ -189,6 +189,14 @@ class Bridge:
             )
         except Exception as exc:  # pymavlink raises many kinds for a bad URL or device
             raise InputError("--connect", f"cannot open {self.cfg.url!r}: {exc}") from None
+        port = getattr(self.master, "port", None)
+        if port is not None and hasattr(port, "setsockopt"):  # room for bursts: a flood must not push telemetry out
+            import socket
+
+            try:
+                port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+            except OSError:
+                pass
         if self.cfg.estimator:  # import filterpy/scipy (~1 s) while the vehicle is being waited for
             import threading
 
@@ -227,8 +235,12 @@ class Bridge:
             select.select([fd], [], [], max(0.0, timeout_s))
         else:
             time.sleep(min(timeout_s, 0.01))
-        msgs = []
+        msgs: list[Any] = []
         budget_end = time.monotonic() + self.PUMP_BUDGET_S
+        sock = getattr(self.master, "port", None)
+        if getattr(self.master, "udp_server", False) and sock is not None:
+            self._read_udp(sock, msgs, budget_end)
+            return msgs
         for _ in range(self.PUMP_MAX_MESSAGES):  # bounded: a flood cannot hold the loop here
             try:
                 msg = self.master.recv_msg()
@@ -237,20 +249,68 @@ class Bridge:
                 break
             if msg is None:
                 break
-            now = time.monotonic()
-            kind = msg.get_type()
-            if kind == "BAD_DATA":
-                self.tel.rejected += 1
-            else:
-                if self.tlog is not None:
-                    self.tlog.write(bytes(msg.get_msgbuf()))
-                self.obs.update(msg, now)
-                if kind == self.obs.position_kind and self._clock_ref is None and self.tel.local is not None:
-                    self._clock_ref = (self.tel.local[0], now)
-                msgs.append(msg)
-            if now > budget_end:
+            self._take(msg, msgs)
+            if time.monotonic() > budget_end:
                 break
         return msgs
+
+    def _take(self, msg: Any, msgs: list[Any]) -> None:
+        now = time.monotonic()
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.tel.rejected += 1
+            return
+        if self.tlog is not None:
+            self.tlog.write(bytes(msg.get_msgbuf()))
+        self.obs.update(msg, now)
+        if kind == self.obs.position_kind and self._clock_ref is None and self.tel.local is not None:
+            self._clock_ref = (self.tel.local[0], now)
+        msgs.append(msg)
+
+    def _read_udp(self, sock: Any, msgs: list[Any], budget_end: float) -> None:
+        """Datagrams straight from the socket, screened before pymavlink sees them.
+
+        Once the vehicle is known, a datagram must begin with a MAVLink magic byte and carry the
+        vehicle's system id; anything else is counted and dropped for the cost of two byte
+        comparisons, so that a flood of junk cannot starve the parser of the vehicle's telemetry.
+        Only the addresses the vehicle's packets come from are answered (pymavlink's udpin would
+        answer every sender).
+        """
+        master = self.master
+        target = self.tel.target_system
+        for _ in range(self.PUMP_MAX_MESSAGES):
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.tel.rejected += 1
+                return
+            if target is not None:
+                magic = data[0] if data else 0
+                sysid = (
+                    data[5] if magic == 0xFD and len(data) > 6 else data[3] if magic == 0xFE and len(data) > 4 else -1
+                )
+                if sysid != target:
+                    self.tel.rejected += 1
+                    continue
+            try:
+                parsed = master.mav.parse_buffer(data) or []
+            except Exception:  # pymavlink raises its own error types for some broken input
+                self.tel.rejected += 1
+                continue
+            good = False
+            for msg in parsed:
+                if msg.get_type() != "BAD_DATA":
+                    master.post_message(msg)
+                    good = good or target is None or msg.get_srcSystem() == target
+                self._take(msg, msgs)
+            if good and addr not in master.clients:
+                master.clients.add(addr)
+            if good:
+                master.clients_last_alive[addr] = time.time()
+            if time.monotonic() > budget_end:
+                return
 
     def _target(self) -> tuple[int, int]:
         return self.tel.target_system or 1, 1

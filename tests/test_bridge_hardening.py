@@ -1,0 +1,163 @@
+"""The bridge under hostile traffic: fuzzed datagrams and a packet flood at its port (real UDP)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import pytest
+from conftest_plant import free_udp_port, plant
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from apf_mav.airframe import builtin_airframe
+from apf_mav.bridge import Bridge, BridgeConfig
+from apf_mav.link import mavlink
+from apf_mav.mission import Mission
+
+FAR = Mission(((3000.0, 0.0, -60.0), (3000.0, 3000.0, -60.0)))
+ml = mavlink().mavlink
+
+
+FLOODER = """
+import random, socket, sys, time
+from pymavlink.dialects.v20 import ardupilotmega as ml
+rnd = random.Random(1)
+junk = [bytes(rnd.getrandbits(8) for _ in range(rnd.randint(8, 120))) for _ in range(64)]
+for sysid in (2, 7):
+    mav = ml.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    junk.append(mav.heartbeat_encode(1, 3, 129, 12, 4).pack(mav))
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+dest = ("127.0.0.1", {port})
+sent, t0 = 0, time.perf_counter()
+while time.perf_counter() - t0 < {seconds}:
+    for _ in range(100):
+        s.sendto(junk[sent % len(junk)], dest)
+        sent += 1
+    delay = t0 + sent / {pps} - time.perf_counter()
+    if delay > 0:
+        time.sleep(delay)
+print(sent)
+"""
+
+
+def valid_packets() -> list[bytes]:
+    """Real packets a stranger might send: other systems' heartbeats and positions, commands to us."""
+    out = []
+    for sysid in (2, 7, 255):
+        mav = ml.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        out.append(mav.heartbeat_encode(1, 3, 129, 12, 4).pack(mav))  # a vehicle in LOITER: not ours
+        out.append(mav.local_position_ned_encode(1000, 500.0, 500.0, -10.0, 0, 0, 0).pack(mav))
+        out.append(mav.command_long_encode(1, 191, 176, 0, 1, 12, 0, 0, 0, 0, 0).pack(mav))
+    return out
+
+
+VALID = valid_packets()
+
+
+def forged_packets() -> list[bytes]:
+    """Packets claiming to be OUR vehicle (system 1): sent only mutated, so none is valid."""
+    mav = ml.MAVLink(None, srcSystem=1, srcComponent=1)
+    return [
+        mav.heartbeat_encode(1, 3, 129, 12, 4).pack(mav),  # LOITER
+        mav.local_position_ned_encode(1000, 500.0, 500.0, -10.0, 0, 0, 0).pack(mav),
+        mav.attitude_encode(1000, 1.0, 0.5, 2.0, 0, 0, 0).pack(mav),
+    ]
+
+
+FORGED = forged_packets()
+
+
+def flip(packet: bytes, index: int, bit: int) -> bytes:
+    i = index % len(packet)
+    return packet[:i] + bytes([packet[i] ^ (1 << bit)]) + packet[i + 1 :]
+
+
+@pytest.fixture(scope="module")
+def flying_bridge(tmp_path_factory):
+    """A bridge commanding the plant (real subprocess, real time x2) for the whole module."""
+    tmp = tmp_path_factory.mktemp("hardening")
+    port = free_udp_port()
+    with plant("--start=0,0,60,0,15", "--start-mode", "GUIDED", "--speedup", "2", "--duration", "400", port=port):
+        cfg = BridgeConfig(url=f"udpin:127.0.0.1:{port}", mission="scenario", airframe=builtin_airframe(),
+                           local_mission=FAR, tlog_path=tmp / "b.tlog", wait_s=10.0, status=False,
+                           max_flight_s=300.0)  # fmt: skip
+        bridge = Bridge(cfg)
+        out: list[Any] = []
+        th = threading.Thread(target=lambda: out.append(bridge.run()), daemon=True)
+        th.start()
+        end = time.monotonic() + 10
+        while bridge.commands_sent < 20 and time.monotonic() < end:
+            time.sleep(0.01)
+        assert bridge.commands_sent >= 20, "the bridge never started commanding"
+        yield bridge, port, th, out
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    st.one_of(
+        st.binary(min_size=0, max_size=300),
+        st.builds(flip, st.sampled_from(VALID + FORGED), st.integers(0, 400), st.integers(0, 7)),
+        st.tuples(st.sampled_from(VALID + FORGED), st.integers(1, 40)).map(lambda t: t[0][: -t[1]]),
+        st.sampled_from(VALID),  # valid, but from strangers
+    )
+)
+def test_fuzzed_datagrams_change_nothing(flying_bridge, datagram: bytes) -> None:
+    bridge, port, th, _ = flying_bridge
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.sendto(datagram, ("127.0.0.1", port))
+    finally:
+        sock.close()
+    assert th.is_alive(), "the bridge died"
+    assert bridge.tel.target_system == 1
+    assert bridge.tel.mode == "GUIDED"  # neither a stranger's LOITER heartbeat nor a broken forged one counts
+    assert bridge.tel.attitude is not None and abs(bridge.tel.attitude[1]) < 0.6  # the forged 1 rad roll never landed
+
+
+def test_fuzzing_left_the_bridge_flying(flying_bridge) -> None:
+    bridge, _, th, _ = flying_bridge
+    n = bridge.commands_sent
+    time.sleep(0.5)
+    assert th.is_alive() and bridge.commands_sent > n + 5
+    assert bridge.tel.rejected > 0  # the garbage was seen, counted and dropped
+    est = bridge.obs.estimate()
+    assert est is not None and abs(est.north_m) < 1000.0  # nobody moved our aircraft to 500, 500
+
+
+def test_a_flood_does_not_stall_the_command_stream(flying_bridge) -> None:
+    bridge, port, th, _ = flying_bridge
+    rate_pps = int(os.environ.get("APF_FLOOD_PPS", "20000"))
+    seconds = 3.0
+
+    def vehicle_rate(window_s: float) -> tuple[float, float]:
+        """Commands per vehicle second and per wall second over a window."""
+        n0, t0, w0 = bridge.commands_sent, bridge.history[-1][0], time.monotonic()
+        time.sleep(window_s)
+        n1, t1, w1 = bridge.commands_sent, bridge.history[-1][0], time.monotonic()
+        return (n1 - n0) / (t1 - t0), (n1 - n0) / (w1 - w0)
+
+    quiet_vehicle, quiet_wall = vehicle_rate(1.5)
+    # the flood comes from another process, as it would (a thread here would only fight the bridge for the GIL)
+    code = FLOODER.format(port=port, pps=rate_pps, seconds=seconds + 0.6)
+    flooder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        time.sleep(0.3)
+        flood_vehicle, flood_wall = vehicle_rate(seconds)
+        out, _ = flooder.communicate(timeout=10)
+    finally:
+        if flooder.poll() is None:
+            flooder.kill()
+    sent = [int(out.strip() or 0)]
+    achieved = sent[0] / (seconds + 0.6)
+    print(f"flood {achieved:.0f} datagrams/s: commands {flood_vehicle:.1f}/vehicle-s (quiet {quiet_vehicle:.1f}), "
+          f"{flood_wall:.1f}/wall-s (quiet {quiet_wall:.1f})")  # fmt: skip
+    assert th.is_alive()
+    assert achieved > 0.5 * rate_pps, "the test could not flood hard enough to mean anything"
+    assert flood_vehicle == pytest.approx(25.0, rel=0.10)  # the target rate, per vehicle second
+    assert flood_wall >= 0.9 * quiet_wall
