@@ -107,8 +107,9 @@ M = mavlink
 ARDUPILOT = "ardupilot"
 PX4 = "px4"
 FORCE_DISARM_MAGIC = 21196
-LOCKSTEP_RESEND_S = 0.5  # repeat the marker after this much wall silence ...
-LOSSY_LOCKSTEP_RESEND_S = 0.02  # ... or this much with --loss
+LOCKSTEP_RESEND_S = 0.5  # repeat the marker after this much wall silence; with --loss, adaptively:
+LOSSY_RESEND_FIRST_S = 0.02  # until a reply time is known
+LOSSY_RESEND_MIN_S = 0.002  # 4 x the smoothed reply time, at least this, x1.5 after a step that needed a repeat
 HEARTBEAT_RESEND_S = 0.5  # repeats carry a HEARTBEAT at most this often
 SIGNING_EPOCH_UNIX_S = 1420070400  # 2015-01-01T00:00:00Z: MAVLink 2 signing timestamps count 10 us from here
 SIGNING_MAX_AGE_10US = 6_000_000  # a new signed stream may start at most 60 s behind our signing clock
@@ -295,7 +296,7 @@ class VehicleConfig:
     quiet: bool = False
     faults: FaultConfig = FaultConfig()
     signing_key: bytes | None = field(default=None, repr=False)  # 32 bytes; never printed
-    lockstep_resend_s: float | None = None  # None: LOCKSTEP_RESEND_S, or LOSSY_LOCKSTEP_RESEND_S with loss
+    lockstep_resend_s: float | None = None  # None: LOCKSTEP_RESEND_S, or adaptive with loss
 
 
 class MissionItem(NamedTuple):
@@ -427,9 +428,15 @@ class Vehicle:
         self._out_ordinal = [0] * n
         self._marker_ordinal = [0] * n
         self._in_seen: dict[int, int] = {}
-        resend = config.lockstep_resend_s
-        self._resend_s = resend if resend is not None else (
-            LOSSY_LOCKSTEP_RESEND_S if self.faults.loss > 0 else LOCKSTEP_RESEND_S)  # fmt: skip
+        # marker repeat: fixed (the flag, or 0.5 s), or with --loss adaptive: 4 x the smoothed wall time from
+        # a marker to its reply, measured on steps without a repeat (Karn), and 1.5 times longer after each
+        # step that needed one (so it also finds a slow controller). The interval stays constant within a
+        # step: losses are random, not congestion. A repeat never changes the trajectory (see faults.py).
+        self._resend_fixed = config.lockstep_resend_s is not None or self.faults.loss == 0
+        default_resend_s = LOCKSTEP_RESEND_S if self.faults.loss == 0 else LOSSY_RESEND_FIRST_S
+        self._resend_s = config.lockstep_resend_s or default_resend_s
+        self._reply_wall_s: float | None = None
+        self.marker_repeats = 0
         self._next_heartbeat_resend = 0.0
         self._wall0 = 0.0
         self._k0 = 0
@@ -540,21 +547,40 @@ class Vehicle:
 
     def _wait_for_reply(self) -> None:
         self._step_replied = False
-        deadline = time.monotonic() + self._resend_s
+        sent = time.monotonic()
+        repeated = False
+        interval = self._resend_s
+        deadline = sent + interval
         while True:
             self._drain(until_reply=True)
             if self._step_replied:
+                if not self._resend_fixed:
+                    self._adapt_resend(None if repeated else time.monotonic() - sent)
                 return
             now = time.monotonic()
             if now >= deadline:  # the marker or the reply was lost, or nobody is there yet: repeat the marker
-                if now >= self._next_heartbeat_resend:
-                    self._send(self._build_heartbeat())
+                marker = b""
+                if now >= self._next_heartbeat_resend:  # with it, so a ground station can find the vehicle
+                    marker = self._pack(self._build_heartbeat())
                     self._next_heartbeat_resend = now + HEARTBEAT_RESEND_S
+                # packed after the heartbeat it follows: signing timestamps must rise in the order sent
+                marker += self._pack(self._marker())
                 for link in self.links:  # a new input window, so a flood cannot starve the reply for good
                     link.reads = link.parsed_peer = link.parsed_other = 0
-                self._flush(marker=self._pack(self._marker()))
-                deadline = now + self._resend_s
+                self._flush(marker=marker)
+                self.marker_repeats += 1
+                repeated = True
+                deadline = now + interval
             self._poll(deadline - now)
+
+    def _adapt_resend(self, reply_s: float | None) -> None:
+        """With --loss: the marker repeat interval of the next step (``reply_s`` None: this step needed a repeat)."""
+        if reply_s is None:
+            self._resend_s = min(LOCKSTEP_RESEND_S, 1.5 * self._resend_s)
+            return
+        avg = self._reply_wall_s
+        self._reply_wall_s = avg = reply_s if avg is None else 0.875 * avg + 0.125 * reply_s
+        self._resend_s = min(LOCKSTEP_RESEND_S, max(LOSSY_RESEND_MIN_S, 4.0 * avg))
 
     def _poll(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for datagrams and queue the packets they carry (within the step's budget)."""
@@ -1282,6 +1308,9 @@ class Vehicle:
         ratio = f" ({sim_s / self.wall_s:.2f}x)" if self.wall_s > 0 else ""
         text = f"sitl-plant: {self.k} steps, {sim_s:g} s simulated in {self.wall_s:.2f} s wall{ratio}; "
         text += self.counters.describe()
+        if self.cfg.lockstep:
+            smoothed = f", reply time {1000 * self._reply_wall_s:.2f} ms" if self._reply_wall_s is not None else ""
+            text += f"; lockstep: {self.marker_repeats} marker repeats{smoothed}"
         if self._wire is not None:
             text += "; wire: " + self.wire_counters.describe()
         return text
