@@ -124,12 +124,16 @@ class BridgeResult:
     commands_sent: int = 0
     waypoints_reached: int = 0
     latencies_s: list[float] = field(default_factory=list)
+    fixes_rejected: int = 0  # positions the estimator's gate refused (glitches)
+    estimator_resets: int = 0
+    packets_rejected: int = 0  # datagrams and packets dropped: not MAVLink, bad CRC or signature, not our vehicle
 
 
 class Bridge:
     """One session against one vehicle. :meth:`run` blocks until the flight ends."""
 
     PUMP_MAX_MESSAGES = 2000
+    LOCKSTEP_PREDICT_MAX_S = 1.0  # in lockstep, predict at most this far past the newest fix
     PUMP_BUDGET_S = 0.01
 
     def __init__(self, cfg: BridgeConfig, out: TextIO = sys.stderr) -> None:
@@ -159,8 +163,10 @@ class Bridge:
         self._clock_rate = 1.0  # vehicle seconds per wall second (sitl --speedup runs faster)
         self._start_vehicle_t: float | None = None
         self._engaging_since: float | None = None
+        self._setup_started: float | None = None
         self._engage_stream_t0: float | None = None
         self._last_mode_request = -math.inf
+        self._last_mode_request_vt = -math.inf
         self._lockstep_ts1: int | None = None
         self._lockstep_answer: Any = None
         self.abort_if: Callable[[], str | None] | None = None  # polled: a reason ends the session (e.g. peer died)
@@ -350,7 +356,7 @@ class Bridge:
         while self.tel.heartbeat_rx_s is None:
             if time.monotonic() > deadline:
                 raise LinkFailure(f"no vehicle heartbeat on {self.cfg.url} within {self.cfg.wait_s:g} s")
-            self._pump(0.1)
+            self._setup_lockstep(self._pump(0.1))
         if self.cfg.sysid is None:
             self.master.mav.srcSystem = self.tel.target_system
         if self.cfg.autopilot and self.tel.autopilot and self.cfg.autopilot != self.tel.autopilot:
@@ -386,7 +392,7 @@ class Bridge:
             if now - last_request >= 1.0:
                 last_request = now
                 self._request_streams()
-            self._pump(0.05)
+            self._setup_lockstep(self._pump(0.05))
 
     def _load_mission(self) -> None:
         from .geo import GeoOrigin
@@ -493,14 +499,20 @@ class Bridge:
                 if not self.cfg.resume:
                     self._exit_mode()
                     return self._result(EXIT_FAILED, link_lost)
-                self.set_mode(self.cfg.on_exit)
-                continue
+                self._last_mode_request = self._last_mode_request_vt = -math.inf
             if link_lost is not None:
-                if not healthy:
+                if self.tel.mode != self.cfg.on_exit and self._mode_request_due(now):
+                    self.set_mode(self.cfg.on_exit)  # repeated until the vehicle shows it (the link may be down)
+                if self.cfg.lockstep:
+                    self._lockstep_reply(msgs, False)  # time must go on for the link to come back
+                # back once the telemetry has been fresh for a second of the vehicle's time (lockstep runs
+                # many vehicle seconds per wall second; real time one)
+                vt = self._vehicle_time()
+                if not healthy or vt is None:
                     link_back_since = None
-                    continue
-                link_back_since = link_back_since or now
-                if now - link_back_since < 1.0:
+                elif link_back_since is None:
+                    link_back_since = vt
+                if link_back_since is None or vt is None or vt - link_back_since < 1.0:
                     continue
                 self.say(f"link back after the failsafe ({link_lost}): --resume")
                 link_lost = None
@@ -560,6 +572,8 @@ class Bridge:
         if predict_to is None and not self.clock.due(est):
             return None
         assert est is not None
+        if predict_to is not None and est.t_s - self.clock.last_command_t_s < self.clock.period_s - 1e-3:
+            return None
         self.clock.fired(est)
         if self._start_vehicle_t is None:
             self._start_vehicle_t = est.t_s
@@ -572,6 +586,26 @@ class Bridge:
             self._exit_mode()
             return self._result(EXIT_FAILED, f"flight time limit {self.cfg.max_flight_s:g} s reached")
         return None
+
+    def _setup_lockstep(self, msgs: list[Any]) -> None:
+        """During set-up the plant's clock is held still (the first command then acts at t = 0), unless
+        set-up cannot finish at a frozen clock: telemetry delayed by the plant's --latency-ms is
+        released only as simulated time passes. So after 0.5 s of waiting, each marker is answered
+        idle and time moves on step by step until the set-up is done."""
+        if not self.cfg.lockstep:
+            return
+        now = time.monotonic()
+        if self._setup_started is None:
+            self._setup_started = now
+        if now - self._setup_started < 0.5:
+            return
+        for m in msgs:
+            if m.get_type() != "TIMESYNC" or m.tc1 != 0:
+                continue
+            if m.ts1 != self._lockstep_ts1:
+                self._lockstep_ts1 = m.ts1
+                self._lockstep_answer = self.master.mav.timesync_encode(1, m.ts1)
+            self.master.mav.send(self._lockstep_answer)  # a repeated marker: our answer was lost
 
     def _lockstep_reply(self, msgs: list[Any], commanding: bool) -> BridgeResult | None:
         """Answer the plant's step marker (see ``sitl_plant/lockstep.py``) exactly once per step.
@@ -593,8 +627,12 @@ class Bridge:
         sent_before = self.commands_sent
         done = None
         est = self.obs.estimate()
+        t_k = ts1 // 1_000_000 / 1000.0  # the step's time, in the milliseconds a command carries
         if commanding and est is not None and round(est.t_s * 1e3) == ts1 // 1_000_000:
             done = self._maybe_command(self.tel.position_rx_s(self.obs.origin))
+        elif commanding and est is not None and 0.0 < t_k - est.t_s <= self.LOCKSTEP_PREDICT_MAX_S:
+            # the step's telemetry is late or lost (latency, loss): the filter's prediction to t_k
+            done = self._maybe_command(None, predict_to=t_k)
         if self.commands_sent == sent_before and done is None:
             if not commanding and self._engaging_since is not None and self.autopilot == "px4" and est is not None:
                 self._lockstep_answer = self._hold_message(est)  # PX4's proof of life is the reply
@@ -608,7 +646,7 @@ class Bridge:
         self.say(f"--engage: switching to {guided}" + (" after a setpoint stream" if self.autopilot == "px4" else ""))
         self._engaging_since = time.monotonic()
         self._engage_stream_t0 = None
-        self._last_mode_request = -math.inf
+        self._last_mode_request = self._last_mode_request_vt = -math.inf
 
     def _engage_step(self, guided: str, msgs: list[Any], now: float) -> None:
         """While engaging: PX4 gets a wings-level setpoint on each new position (outside lockstep, where the
@@ -624,9 +662,21 @@ class Bridge:
                 self._engage_stream_t0 = est.t_s
             if est.t_s - self._engage_stream_t0 < 1.0:
                 return
-        if now - self._last_mode_request >= 1.0:
-            self._last_mode_request = now
+        if self._mode_request_due(now):
             self.set_mode(guided)
+
+    def _vehicle_time(self) -> float | None:
+        """The vehicle time of the newest position fix."""
+        fix = self.tel.fix(self.obs.origin)
+        return fix[0] if fix is not None else None
+
+    def _mode_request_due(self, now: float) -> bool:
+        """A mode request at most once a second, of wall time or of vehicle time, whichever passes first."""
+        vt = self._vehicle_time()
+        due = now - self._last_mode_request >= 1.0 or (vt is not None and vt - self._last_mode_request_vt >= 1.0)
+        if due:
+            self._last_mode_request, self._last_mode_request_vt = now, vt if vt is not None else -math.inf
+        return due
 
     def _hold_message(self, est: VehicleEstimate) -> Any:
         """A wings-level, level-flight SET_ATTITUDE_TARGET for the time of ``est`` (not a guidance step)."""
@@ -648,8 +698,13 @@ class Bridge:
 
     def _result(self, code: int, reason: str) -> BridgeResult:
         assert self.gstate is not None
-        self.say(f"{reason}; {self.commands_sent} commands sent")
-        return BridgeResult(code, reason, self.commands_sent, self.gstate.wp_index, self.latencies_s)
+        kf = self.obs.kf
+        rejected = kf.rejected if kf is not None else 0
+        resets = kf.resets if kf is not None else 0
+        self.say(f"{reason}; {self.commands_sent} commands sent, {rejected} position fixes refused by the estimator, "
+                 f"{self.tel.rejected} packets dropped")  # fmt: skip
+        return BridgeResult(code, reason, self.commands_sent, self.gstate.wp_index, self.latencies_s, rejected, resets,
+                            self.tel.rejected)  # fmt: skip
 
     def run(self) -> BridgeResult:
         """Connect (unless :meth:`open` was called), prepare and fly; always leaves the link closed."""

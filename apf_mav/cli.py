@@ -141,6 +141,15 @@ def _parser() -> argparse.ArgumentParser:
         help="the plant's wire conventions (default ardupilot)",
     )
     sitl.add_argument("--plot", action="store_true", help="also write the paper's figures as PNG (needs matplotlib)")
+    sitl.add_argument("--resume", action="store_true", help="fly on after a link failsafe once the link is back")
+    sitl.add_argument("--signing-key", default=None, metavar="FILE", help="sign the link at both ends (MAVLink 2)")
+    faults = sitl.add_argument_group("fault injection (passed to sitl-plant; see sitl-plant --help)")
+    faults.add_argument("--loss", default=None, metavar="P", help="drop this fraction of datagrams each way")
+    faults.add_argument("--latency-ms", default=None, metavar="L", help="delay every datagram each way")
+    faults.add_argument("--jitter-ms", default=None, metavar="J", help="+- this much on the latency")
+    faults.add_argument("--gps-glitch", default=None, metavar="T,DN,DE,DURATION", help="a position jump")
+    faults.add_argument("--blackout", default=None, metavar="T,DURATION", help="no datagram either way")
+    faults.add_argument("--seed", default=None, metavar="N", help="the faults' random seed")
     sitl.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
     from .replay import add_replay_parser  # light: replay imports its heavy modules only when it runs
@@ -242,8 +251,14 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
     _warn_feasibility(sc, args.quiet)
     lockstep = args.speedup is None
+    plant_args: list[str] = []
+    for flag in ("loss", "latency_ms", "jitter_ms", "gps_glitch", "blackout", "seed"):
+        value = getattr(args, flag)
+        if value is not None:
+            plant_args.append(f"--{flag.replace('_', '-')}={value}")
     result = run_sitl(sc, out_dir, lockstep=lockstep, speedup=args.speedup or 1.0, autopilot=args.autopilot,
-                      status=not args.quiet)  # fmt: skip
+                      status=not args.quiet, plant_args=tuple(plant_args), signing_key_file=args.signing_key,
+                      resume=args.resume)  # fmt: skip
     if args.plot:
         from .plots import plot_trajectory
 

@@ -43,11 +43,16 @@ def free_udp_port() -> int:
 
 
 def plant_command(
-    sc: Scenario, port: int, out_dir: Path, *, lockstep: bool, speedup: float, autopilot: str
+    sc: Scenario,
+    port: int,
+    out_dir: Path,
+    *,
+    lockstep: bool,
+    speedup: float,
+    autopilot: str,
+    plant_args: tuple[str, ...] = (),
 ) -> list[str]:
     s = sc.start
-    if any(w != 0.0 for w in sc.wind_ned_mps):
-        raise InputError("wind", "the SITL plant has no wind yet: fly this scenario with apf-mav sim")
     if s.gamma_rad != 0.0 or s.bank_rad != 0.0 or s.thrust_n is not None:
         raise InputError(
             "start", "the SITL plant starts level with level-flight thrust: drop gamma_deg, bank_deg, thrust_n"
@@ -65,8 +70,10 @@ def plant_command(
         "--truth", str(out_dir / "truth.csv"),
         "--duration", repr(sc.duration_s + 30.0),
     ]  # fmt: skip
+    if any(w != 0.0 for w in sc.wind_ned_mps):
+        cmd.append("--wind={!r},{!r},{!r}".format(*sc.wind_ned_mps))
     cmd += ["--lockstep"] if lockstep else ["--speedup", repr(speedup)]
-    return cmd
+    return cmd + list(plant_args)
 
 
 def run_sitl(
@@ -77,9 +84,16 @@ def run_sitl(
     speedup: float = 1.0,
     autopilot: str = "ardupilot",
     status: bool = True,
-    wall_timeout_s: float | None = None,
+    plant_args: tuple[str, ...] = (),
+    signing_key_file: str | None = None,
+    resume: bool = False,
 ) -> SitlResult:
-    """Fly ``sc`` through MAVLink against the plant subprocess; returns the bridge result and the summary."""
+    """Fly ``sc`` through MAVLink against the plant subprocess; returns the bridge result and the summary.
+
+    ``plant_args`` go to ``sitl-plant`` as they are (its fault injection: ``--loss``, ``--latency-ms``,
+    ``--gps-glitch``, ``--blackout``, ...); ``signing_key_file`` signs both ends; ``resume`` lets
+    the bridge fly on after a link failsafe.
+    """
     if not lockstep and not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
         raise InputError("--speedup", f"must be within 0.1..100, got {speedup!r}")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -97,16 +111,24 @@ def run_sitl(
         wait_s=20.0,
         max_flight_s=sc.duration_s,
         lockstep=lockstep,
-        engage=autopilot == "px4",  # PX4 cannot start in OFFBOARD: the bridge streams setpoints, then selects it
+        engage=True,  # PX4 cannot start in OFFBOARD (setpoints first); and after a failsafe with --resume
+        resume=resume,
         status=status,
         telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
     )
+    if signing_key_file is not None:
+        from .link import load_signing_key
+
+        cfg.signing_key = load_signing_key(signing_key_file)
+        plant_args = (*plant_args, "--signing-key", signing_key_file)
     bridge = Bridge(cfg)
     bridge.open()  # bind the port before the plant starts sending to it
     log_path = out_dir / "plant.log"
     with open(log_path, "w", encoding="utf-8") as log:
         plant = subprocess.Popen(
-            plant_command(sc, port, out_dir, lockstep=lockstep, speedup=speedup, autopilot=autopilot),
+            plant_command(
+                sc, port, out_dir, lockstep=lockstep, speedup=speedup, autopilot=autopilot, plant_args=plant_args
+            ),  # fmt: skip
             stdout=log,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
@@ -131,6 +153,10 @@ def run_sitl(
             "bridge_exit": result.exit_code,
             "bridge_reason": result.reason,
             "commands_sent": result.commands_sent,
+            "fixes_rejected": result.fixes_rejected,
+            "estimator_resets": result.estimator_resets,
+            "packets_rejected": result.packets_rejected,
+            "plant_args": list(plant_args),
         },
     )
     if result.exit_code != 0:
