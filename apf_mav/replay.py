@@ -439,7 +439,8 @@ def _replay_tlog(
     rows: list[tuple[Any, ...]] = []
     append = rows.append
     modes: list[dict[str, Any]] = []
-    exact = aligned = holds = own_seen = 0
+    exact = aligned = holds = own_seen = resent = 0
+    last_own_ms: int | None = None
     compid = opts.compid
     start: VehicleEstimate | None = None
     last_att_t = -math.inf
@@ -457,6 +458,10 @@ def _replay_tlog(
             if tel.mode != guided:
                 holds += 1  # a setpoint sent before GUIDED/OFFBOARD (PX4's proof of life), not a guidance step
                 continue
+            if msg.time_boot_ms == last_own_ms:
+                resent += 1  # the same command again (a lockstep answer the plant asked for twice)
+                continue
+            last_own_ms = msg.time_boot_ms
             # the estimate at the command's own time: the fix it was made on, or the filter's prediction
             # across a telemetry gap (to the millisecond the command carries)
             est = obs.estimate(msg.time_boot_ms / 1000.0)
@@ -541,6 +546,7 @@ def _replay_tlog(
         summary["commands"]["exact_float32"] = {"matches": exact, "of": len(rows) if g is not None else 0}
         summary["commands"]["time_aligned"] = {"matches": aligned, "of": len(rows)}
         summary["commands"]["setpoints_outside_guided"] = holds
+        summary["commands"]["resent"] = resent  # repeats of a command already stepped (same time_boot_ms)
     summary["commands"]["own_set_attitude_target"] = own_seen
     return ReplayResult(rows, summary, gsetup, start)
 
