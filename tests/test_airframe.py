@@ -91,7 +91,8 @@ def test_to_toml_round_trip(tmp_path: Path):
 
 def test_stall_speed_can_be_given_instead_of_cl_max(tmp_path: Path):
     f = tmp_path / "mine.toml"
-    f.write_text('base = "aerosonde"\nmass_kg = 4.0\nwing_area_m2 = 0.6\nstall_speed_mps = 11.0\nspeed_min_mps = 13.0\n')
+    f.write_text('base = "aerosonde"\nmass_kg = 4.0\nwing_area_m2 = 0.6\nstall_speed_mps = 11.0\n'
+                 'speed_min_mps = 13.0\n')  # fmt: skip
     a = load_airframe(f)
     assert a.stall_speed_mps == pytest.approx(11.0)
     f.write_text('base = "aerosonde"\nstall_speed_mps = 11.0\ncl_max = 1.2\n')
