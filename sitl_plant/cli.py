@@ -146,7 +146,8 @@ def _parser() -> argparse.ArgumentParser:
         "--lockstep-resend-ms",
         default=None,
         metavar="MS",
-        help="repeat the lockstep marker after MS ms of wall silence (default 500, 20 with --loss)",
+        help="repeat the lockstep marker after MS ms of wall silence (default 500; with --loss adaptive: "
+        "1.5 x the smoothed reply time + 2 ms, longer after steps that needed a repeat)",
     )
     p.add_argument(
         "--signing-key",

@@ -8,8 +8,8 @@ ts1=t_k ns)`` in one datagram. The controller answers each marker exactly once, 
 * ``TIMESYNC(tc1 != 0, ts1 = the marker's ts1)`` when it has nothing to command (:meth:`reply_idle`).
 
 Anything else it sends before the reply (arm, mode, mission ...) acts at step k; after
-it, at step k + 1. The plant repeats the marker when no reply came for 0.5 s (20 ms with
-``--loss``; ``--lockstep-resend-ms``); this helper answers a repeated marker by sending its
+it, at step k + 1. The plant repeats the marker when no reply came for 0.5 s (adaptively,
+a few ms, with ``--loss``; ``--lockstep-resend-ms``); this helper answers a repeated marker by sending its
 last reply again itself, so the caller sees every step once. With ``signing_key`` (the
 plant's ``--signing-key``) everything it sends is signed, a repeated reply with a fresh
 timestamp (the plant refuses replays). See ``sitl_plant/README.md``.

@@ -67,8 +67,9 @@ Lockstep (``--lockstep``)
     3. it applies the reply, integrates exactly one step and goes on with k + 1.
 
     A SET_ATTITUDE_TARGET that does not echo ``t_k``, and a TIMESYNC reply with another
-    ``ts1``, are stale: counted, never applied. Without a reply for 0.5 s (wall) the
-    plant repeats HEARTBEAT and the marker, so a controller may start late. The
+    ``ts1``, are stale: counted, never applied. Without a reply for 0.5 s (wall; adaptive
+    with ``--loss``, or ``--lockstep-resend-ms``) the plant repeats the marker (with a
+    HEARTBEAT at most every 0.5 s), so a controller may start late. The
     trajectory is a function of the commands and their steps only: two runs with the
     same controller give identical truth files. ``sitl_plant.lockstep`` is the
     controller-side helper.
@@ -109,7 +110,7 @@ PX4 = "px4"
 FORCE_DISARM_MAGIC = 21196
 LOCKSTEP_RESEND_S = 0.5  # repeat the marker after this much wall silence; with --loss, adaptively:
 LOSSY_RESEND_FIRST_S = 0.02  # until a reply time is known
-LOSSY_RESEND_MIN_S = 0.002  # 4 x the smoothed reply time, at least this, x1.5 after a step that needed a repeat
+LOSSY_RESEND_MARGIN_S = 0.002  # 1.5 x the smoothed reply time plus this; x1.5 after a step that needed a repeat
 HEARTBEAT_RESEND_S = 0.5  # repeats carry a HEARTBEAT at most this often
 SIGNING_EPOCH_UNIX_S = 1420070400  # 2015-01-01T00:00:00Z: MAVLink 2 signing timestamps count 10 us from here
 SIGNING_MAX_AGE_10US = 6_000_000  # a new signed stream may start at most 60 s behind our signing clock
@@ -428,8 +429,8 @@ class Vehicle:
         self._out_ordinal = [0] * n
         self._marker_ordinal = [0] * n
         self._in_seen: dict[int, int] = {}
-        # marker repeat: fixed (the flag, or 0.5 s), or with --loss adaptive: 4 x the smoothed wall time from
-        # a marker to its reply, measured on steps without a repeat (Karn), and 1.5 times longer after each
+        # marker repeat: fixed (the flag, or 0.5 s), or with --loss adaptive: 1.5 x the smoothed wall time from
+        # a marker to its reply + 2 ms, measured on steps without a repeat (Karn), and 1.5 times longer after each
         # step that needed one (so it also finds a slow controller). The interval stays constant within a
         # step: losses are random, not congestion. A repeat never changes the trajectory (see faults.py).
         self._resend_fixed = config.lockstep_resend_s is not None or self.faults.loss == 0
@@ -522,7 +523,7 @@ class Vehicle:
                     if blackout:
                         self.wire_counters.out_blackout += 1
                     else:
-                        link.send(data)
+                        link.send(self._resign(data) if self._signed else data)
         self._release_in()
 
     def _blackout_now(self) -> bool:
@@ -580,7 +581,7 @@ class Vehicle:
             return
         avg = self._reply_wall_s
         self._reply_wall_s = avg = reply_s if avg is None else 0.875 * avg + 0.125 * reply_s
-        self._resend_s = min(LOCKSTEP_RESEND_S, max(LOSSY_RESEND_MIN_S, 4.0 * avg))
+        self._resend_s = min(LOCKSTEP_RESEND_S, 1.5 * avg + LOSSY_RESEND_MARGIN_S)
 
     def _poll(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for datagrams and queue the packets they carry (within the step's budget)."""
@@ -719,6 +720,26 @@ class Vehicle:
 
     def _send(self, msg: Any) -> None:
         self._outbox.append(self._pack(msg))
+
+    def _resign(self, data: bytes) -> bytes:
+        """Sign a held-back datagram's packets afresh as it leaves.
+
+        In lockstep the marker overtakes the telemetry that --latency-ms holds back; signed when packed,
+        that telemetry would arrive with older timestamps than the marker before it, and a receiver that
+        checks signatures would refuse it as a replay. The signature is made on the wire instead.
+        """
+        sg = self.mav.signing
+        assert sg.secret_key is not None
+        sg.timestamp = max(sg.timestamp, signing_clock_10us())
+        out = bytearray()
+        i, n = 0, len(data)
+        while i + 10 <= n and data[i] == 0xFD and data[i + 2] & M.MAVLINK_IFLAG_SIGNED:
+            end = i + 12 + data[i + 1] + 13
+            head = bytes(data[i : end - 13]) + struct.pack("<BQ", sg.link_id, sg.timestamp)[:7]
+            sg.timestamp += 1
+            out += head + hashlib.sha256(sg.secret_key + head).digest()[:6]
+            i = end
+        return bytes(out + data[i:])
 
     def _flush(self, marker: bytes | None = None) -> None:
         """Send what is queued as one datagram per endpoint (and the lockstep marker, packed, last)."""

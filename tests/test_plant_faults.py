@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -218,3 +219,61 @@ def test_fault_decisions_are_pure_and_the_delay_line_keeps_order() -> None:
         assert line.push(release, i)
     assert not line.push(0, 99)  # bounded
     assert line.pop_due(49) == [] and line.pop_due(50) == [0, 1, 2]  # nothing overtakes
+
+
+def test_real_time_blackout_silences_both_ways(tmp_path: Path) -> None:
+    """At --speedup 5 a 2 s blackout is 0.4 s of silence; a command sent into it is lost, one after it obeyed."""
+    from conftest_plant import mavutil_link
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    port = free_udp_port()
+    with plant("--airborne", "80", "--speedup", "5", "--blackout", "2,2", "--duration", "30", port=port) as proc:
+        m = mavutil_link(port)
+        m.wait_heartbeat(timeout=10)
+        arrivals: list[tuple[float, int]] = []
+        sent_in_blackout = False
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and (not arrivals or arrivals[-1][1] < 5000):
+            msg = m.recv_match(type="ATTITUDE", blocking=True, timeout=0.05)
+            if msg is not None:
+                arrivals.append((time.monotonic(), msg.time_boot_ms))
+            elif arrivals and arrivals[-1][1] >= 1900 and not sent_in_blackout:
+                m.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 11, 0, 0, 0, 0, 0)  # RTL, into the silence
+                sent_in_blackout = True
+        gaps = [(b[0] - a[0], a[1], b[1]) for a, b in zip(arrivals, arrivals[1:])]
+        wall_gap, before, after = max(gaps)
+        assert sent_in_blackout and before < 2000 <= 4000 <= after and wall_gap == pytest.approx(0.4, abs=0.1)
+        assert all(m.custom_mode != 11 for m in [m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)] if m)
+        m.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 11, 0, 0, 0, 0, 0)
+        ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        assert proc.poll() is None
+
+
+def test_signed_lossy_late_lockstep_keeps_signing_timestamps_rising(tmp_path: Path) -> None:
+    """The marker overtakes held-back telemetry and repeats interleave with heartbeats: a checking receiver
+    (the client holds the key, so its parser refuses replays) must still get every marker and the telemetry."""
+    key_file = tmp_path / "key"
+    key_file.write_text("correct horse battery staple")
+    from apf_mav.link import load_signing_key
+
+    key = load_signing_key(key_file)
+    port = free_udp_port()
+    args = ("--lockstep", "--airborne", "80", "--duration", "4", "--signing-key", str(key_file), "--loss", "0.2",
+            "--latency-ms", "50", "--jitter-ms", "10", "--lockstep-resend-ms", "1")  # fmt: skip
+    with LockstepClient(port, signing_key=key) as ctl, plant(*args, port=port, quiet=False) as proc:
+        attitudes = 0
+        for k in range(200):
+            step = ctl.next_step(timeout_s=10.0)
+            assert step.t_us == k * 20_000
+            attitudes += sum(m.get_type() == "ATTITUDE" for m in step.messages)
+            if k % 5 == 0:
+                ctl.set_mode(GUIDED)
+            ctl.reply_attitude(step, 0.2, 0.0, 0.5)
+        assert answer_until_exit(ctl, proc) == 0
+        assert proc.stderr is not None
+        err = proc.stderr.read().decode()
+    assert ctl.mav.signing.badsig_count == 0 and ctl.mav.signing.goodsig_count > 200
+    assert 0.6 * 0.8 * 40 < attitudes <= 40  # 10 Hz for 4 s, a fifth lost on the way
+    assert summary_counts(err)["bad signature"] == 0
+    assert int(re.search(r"(\d+) marker repeats", err).group(1)) > 20  # type: ignore[union-attr]

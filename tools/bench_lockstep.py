@@ -8,8 +8,9 @@ Both are measured in the same run, each between two processes on 127.0.0.1:
   ``sitl_plant.lockstep.LockstepClient`` with a trivial controller (arm, GUIDED, then a
   constant 20 deg bank, 2 deg pitch, 40 % thrust every step).
 
-Usage: ``PYTHONPATH=. python tools/bench_lockstep.py [--steps N]``; prints both rates and their ratio
-(the issue's target is at least 0.5).
+Usage: ``PYTHONPATH=. python tools/bench_lockstep.py [--steps N] [--plant-args "--loss 0.2 --latency-ms 50"]``;
+prints both rates and their ratio (the issue's target is at least 0.5). ``--plant-args`` adds flags to the plant
+(faults; with ``--signing-key FILE`` the controller signs with the same key) and also times the plant without them.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import argparse
 import math
 import os
 import select
+import shlex
 import socket
 import subprocess
 import sys
@@ -90,13 +92,19 @@ def ceiling(steps: int) -> float:
         sock.close()
 
 
-def lockstep(steps: int) -> float:
+def lockstep(steps: int, extra: list[str] | None = None) -> float:
     from sitl_plant.lockstep import LockstepClient
 
-    with LockstepClient(0) as ctl:
+    extra = extra or []
+    key = None
+    if "--signing-key" in extra:
+        from apf_mav.link import load_signing_key
+
+        key = load_signing_key(extra[extra.index("--signing-key") + 1])
+    with LockstepClient(0, signing_key=key) as ctl:
         env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
         cmd = [sys.executable, "-m", "sitl_plant.cli", "--lockstep", "--airborne", "100", "--quiet", "--master",
-               f"udpout:127.0.0.1:{ctl.port}"]  # fmt: skip
+               f"udpout:127.0.0.1:{ctl.port}", *extra]  # fmt: skip
         plant = subprocess.Popen(cmd, cwd=ROOT, env=env)
         try:
             warmup = 50
@@ -123,6 +131,7 @@ def lockstep(steps: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=5000, help="steps (round trips) to time, each (default 5000)")
+    p.add_argument("--plant-args", default="", help='more sitl-plant flags, e.g. "--loss 0.2 --latency-ms 50"')
     p.add_argument("--pong-server", type=int, default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.pong_server is not None:
@@ -133,6 +142,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bare pymavlink UDP ping-pong (ceiling): {ping:8.0f} round trips/s")
     print(f"sitl-plant lockstep, trivial controller: {loop:8.0f} steps/s ({loop * 0.02:.0f}x real time at 50 Hz)")
     print(f"ratio: {loop / ping:.2f} (target >= 0.50)")
+    if args.plant_args:
+        extra = shlex.split(args.plant_args)
+        faulty = lockstep(args.steps, extra)
+        print(f"sitl-plant lockstep with {args.plant_args}: {faulty:8.0f} steps/s ({faulty * 0.02:.1f}x real time at "
+              f"50 Hz, {loop / faulty:.1f}x slower)")  # fmt: skip
     return 0
 
 
