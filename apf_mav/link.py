@@ -276,8 +276,9 @@ class Observer:
 def load_signing_key(path: str | Path) -> bytes:
     """A MAVLink 2 signing secret (32 bytes) from a file.
 
-    The file holds the 32 raw bytes, or 64 hex digits, or a passphrase (any other text, stripped),
-    which is hashed with SHA-256 to 32 bytes as MAVProxy's ``signing setup`` and QGroundControl do.
+    The file holds the 32 raw bytes (binary: not all printable), or 64 hex digits, or a passphrase
+    (any other text, stripped), which is hashed with SHA-256 to 32 bytes as MAVProxy's
+    ``signing setup`` and QGroundControl do.
     The key never appears in messages, logs or output.
     """
     import hashlib
@@ -289,7 +290,8 @@ def load_signing_key(path: str | Path) -> bytes:
         raise InputError("--signing-key", f"no such file: {p}") from None
     except OSError as exc:
         raise InputError("--signing-key", f"cannot read {p}: {exc.strerror}") from None
-    if len(raw) == 32:
+    printable = all(32 <= b < 127 or b in (9, 10, 13) for b in raw)
+    if len(raw) == 32 and not printable:  # random key bytes; a 32-character text is a passphrase
         return raw
     try:
         text = raw.decode("utf-8").strip()

@@ -105,13 +105,15 @@ def test_signing_key_forms(tmp_path):
     from apf_mav.errors import InputError
     from apf_mav.link import load_signing_key
 
-    raw = bytes(range(32))
+    raw = bytes(range(32))  # not printable: raw key bytes
     (tmp_path / "raw.key").write_bytes(raw)
     (tmp_path / "hex.key").write_text(raw.hex() + "\n")
     (tmp_path / "pass.key").write_text("correct horse battery staple\n")
     assert load_signing_key(tmp_path / "raw.key") == raw
     assert load_signing_key(tmp_path / "hex.key") == raw
     assert load_signing_key(tmp_path / "pass.key") == hashlib.sha256(b"correct horse battery staple").digest()
+    (tmp_path / "thirty-two.key").write_text("x" * 32)  # 32 printable characters: a passphrase
+    assert load_signing_key(tmp_path / "thirty-two.key") == hashlib.sha256(b"x" * 32).digest()
     (tmp_path / "empty.key").write_text("  \n")
     with pytest.raises(InputError, match="empty"):
         load_signing_key(tmp_path / "empty.key")

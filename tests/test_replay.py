@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[1]
 FIXTURES = REPO / "tests" / "fixtures" / "logs"
 SHARED = REPO.parent / "shared" / "fixtures"
 ARDUPILOT_TLOG = FIXTURES / "ardupilot-auto.tlog"
-DATAFLASH_BIN = SHARED / "arduplane-3.8-ground.BIN"
+DATAFLASH_BIN = Path(__file__).resolve().parent / "fixtures" / "logs" / "arduplane-3.8-ground.BIN"
 
 sys.path.insert(0, str(FIXTURES))
 import make_fixtures  # noqa: E402
@@ -63,7 +63,7 @@ def msg_id(rec: bytes) -> int:
 @pytest.fixture(scope="module")
 def sitl_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """flight.tlog of a real ``apf-mav sitl paper-figure8 --lockstep`` (plant subprocess + bridge over UDP)."""
-    if "\"sitl\"" not in (REPO / "apf_mav" / "cli.py").read_text(encoding="utf-8"):
+    if '"sitl"' not in (REPO / "apf_mav" / "cli.py").read_text(encoding="utf-8"):
         pytest.skip("apf-mav sitl is not in apf_mav/cli.py yet")
     out = tmp_path_factory.mktemp("sitl")
     p = subprocess.run([sys.executable, "-m", "apf_mav.cli", "sitl", "paper-figure8", "--lockstep", "--out", str(out),

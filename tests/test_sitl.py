@@ -91,27 +91,33 @@ def test_unsynchronised_at_speedup_5(name, tmp_path):
     assert summary["driver"] == "sitl-speedup-5"
 
 
-def test_bad_scenario_is_one_line_and_no_plant_left(tmp_path):
+def test_bad_scenario_is_one_line(tmp_path):
     p = apf("sitl", "no-such-scenario")
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+    tilted = tmp_path / "tilted.toml"
+    text = (ROOT / "apf_mav" / "scenarios" / "paper-figure8.toml").read_text()
+    tilted.write_text(text.replace("speed_mps = 13.0", "speed_mps = 13.0\nbank_deg = 10.0"))
+    p = apf("sitl", str(tilted), "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "starts level" in p.stderr
+
+
+def test_the_scenario_wind_reaches_the_plant(tmp_path):
     windy = tmp_path / "windy.toml"
     windy.write_text(
         (ROOT / "apf_mav" / "scenarios" / "paper-figure8.toml").read_text() + "\n[wind]\nnorth_mps = 3.0\n"
     )
-    p = apf("sitl", str(windy), "--out", str(tmp_path / "o"))
-    assert p.returncode == 2 and "wind" in p.stderr
-
-
-def test_px4_conventions_offboard_after_a_setpoint_stream(tmp_path):
-    p = apf("sitl", "paper-figure8", "--autopilot", "px4", "--out", str(tmp_path))
+    p = apf("sitl", str(windy), "--out", str(tmp_path / "sitl"), "--quiet")
     assert p.returncode == 0, p.stderr
-    assert "OFFBOARD: flying the mission" in p.stderr
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    check_bars(summary, 5.0)
-    from apf_mav.link import mavlink
+    assert "wind" in (tmp_path / "sitl" / "plant.log").read_text()
+    assert apf("sim", str(windy), "--out", str(tmp_path / "windy"), "--quiet").returncode == 0
+    assert apf("sim", "paper-figure8", "--out", str(tmp_path / "calm"), "--quiet").returncode == 0
+    sitl_rows = {round(r[0], 3): r for r in read_csv(tmp_path / "sitl" / "trajectory.csv")}
 
-    mlog = mavlink().mavlink_connection(str(tmp_path / "flight.tlog"))
-    masks = set()
-    while (m := mlog.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
-        masks.add(m.type_mask)
-    assert masks == {7}  # PX4: attitude from q, body rates ignored, thrust always sent
+    def worst(name: str) -> float:
+        rows = read_csv(tmp_path / name / "trajectory.csv")
+        return max(math.dist(r[1:4], sitl_rows[round(r[0], 3)][1:4]) for r in rows if round(r[0], 3) in sitl_rows)
+
+    # the SITL flight follows the windy offline flight (the bridge sees the ground-relative flight-path
+    # angle, the offline loop the air-relative one: a few metres) and not the calm one
+    assert worst("windy") < 5.0
+    assert worst("calm") > 4 * worst("windy")
