@@ -371,6 +371,9 @@ class Bridge:
         ready_since: float | None = None  # when all but the EKF origin had arrived
         while True:
             now = time.monotonic()
+            if now - last_request >= 1.0:  # first of all: the streams at the command rate
+                last_request = now
+                self._request_streams()
             if self.tel.estimate() is not None:
                 if self.tel.origin is not None:
                     return
@@ -381,17 +384,13 @@ class Bridge:
 
                     self.obs.set_origin(GeoOrigin(*self.tel.home))
                     return
-                if not need_origin and now - ready_since > 3.0:
-                    self.say("no EKF origin or home: flying in LOCAL_POSITION_NED")
+                if not need_origin:  # a mission in local metres: LOCAL_POSITION_NED is all it takes
                     return
             if now > deadline:
                 missing = [n for n, ok in (("LOCAL_POSITION_NED", self.tel.local), ("ATTITUDE", self.tel.attitude),
                            ("VFR_HUD", self.tel.airspeed_mps), ("GPS_GLOBAL_ORIGIN or HOME_POSITION",
                            self.tel.origin or self.tel.home)) if ok is None]  # fmt: skip
                 raise LinkFailure(f"no {', '.join(missing)} from the vehicle within {self.cfg.wait_s:g} s")
-            if now - last_request >= 1.0:
-                last_request = now
-                self._request_streams()
             self._setup_lockstep(self._pump(0.05))
 
     def _load_mission(self) -> None:
@@ -590,14 +589,16 @@ class Bridge:
     def _setup_lockstep(self, msgs: list[Any]) -> None:
         """During set-up the plant's clock is held still (the first command then acts at t = 0), unless
         set-up cannot finish at a frozen clock: telemetry delayed by the plant's --latency-ms is
-        released only as simulated time passes. So after 0.5 s of waiting, each marker is answered
+        released only as simulated time passes. So when markers come but no heartbeat (for 0.3 s), or
+        set-up has waited 3 s for something (a delayed answer to a request), each marker is answered
         idle and time moves on step by step until the set-up is done."""
         if not self.cfg.lockstep:
             return
         now = time.monotonic()
         if self._setup_started is None:
             self._setup_started = now
-        if now - self._setup_started < 0.5:
+        waited = now - self._setup_started
+        if not ((self.tel.heartbeat_rx_s is None and waited > 0.3) or waited > 3.0):
             return
         for m in msgs:
             if m.get_type() != "TIMESYNC" or m.tc1 != 0:
