@@ -176,13 +176,15 @@ def repulsion_and_senses(
     heading_rad: float,
     gd: float | None = None,
     senses: tuple[int, ...] | None = None,
+    surfaces: list[tuple[float, float, float, float]] | None = None,
 ) -> tuple[tuple[float, float, float], tuple[int, ...]]:
     """Eq. (14) summed over the obstacles, and the rotation sense used for each (+1, -1; 0 out of range).
 
     ``senses`` (one per obstacle, 0 = not chosen yet) fixes the swirl's rotation sense
     for the obstacles in range; for the others it is chosen here: toward the side on
     which the goal lies (on a dead head-on approach, the side the heading favours, else
-    right). With ``gd`` given the GNRON factor of :func:`goal_scale` applies.
+    right). With ``gd`` given the GNRON factor of :func:`goal_scale` applies. ``surfaces``: the
+    obstacles' :func:`surfaces_at` this point, when the caller has them already.
     """
     fn = fe = fd = 0.0
     d0 = gains.influence_m
@@ -194,18 +196,21 @@ def repulsion_and_senses(
     scale = 1.0 if paper else 1.0 / (1.0 - floor)
     used = [0] * len(obstacles)
     near: list[tuple[float, int, float, float, float]] = []
-    for i, ob in enumerate(obstacles):
-        dist, nn, ne, nd = _surface(ob.shape, ob.north_m, ob.east_m, ob.down_m, ob.radius_m, ob.height_m, n, e, d)
+    if surfaces is None:
+        surfaces = surfaces_at(obstacle_params(obstacles), n, e, d)
+    for i, (dist, nn, ne, nd) in enumerate(surfaces):
         if dist <= d0:
             near.append((dist, i, nn, ne, nd))
     if len(near) > 1:
         near.sort()
     cluster = 0  # the sense of the nearest obstacle in range, which the cluster shares (Gains.rotation_latch)
+    if gd is not None:
+        scale *= goal_scale(gains, d_goal)
+    ch, sh = math.cos(heading_rad), math.sin(heading_rad)
+    swirl, head_on, latch = gains.swirl, gains.swirl_head_on, gains.rotation_latch
     for dist, i, nn, ne, nd in near:
         x = dist if dist > 0.0 else 0.0
         mag = k_rep * (math.exp(-kr * x) - floor) * scale
-        if gd is not None:
-            mag *= goal_scale(gains, d_goal)
         if paper:
             qn, qe, qd = obstacles[i].reference_point(n, e, d)
             rn, re, rd = n - qn, e - qe, d - qd
@@ -223,7 +228,7 @@ def repulsion_and_senses(
             continue
         tn, te = -ne / h, nn / h  # horizontal tangent (normal turned 90 deg)
         sense = senses[i] if senses is not None and i < len(senses) else 0
-        if sense == 0 and gains.rotation_latch:
+        if sense == 0 and latch:
             sense = cluster
         if sense == 0:
             # the side of the goal, as the cosine between the tangent and the goal's direction; within
@@ -232,16 +237,16 @@ def repulsion_and_senses(
             g_h = math.hypot(gn - n, ge - e)
             side = (tn * (gn - n) + te * (ge - e)) / g_h if g_h > 1e-9 else 0.0
             if abs(side) < SIDE_DEADBAND:
-                side = tn * math.cos(heading_rad) + te * math.sin(heading_rad)
+                side = tn * ch + te * sh
                 if abs(side) < SIDE_DEADBAND:
                     side = 1.0
             sense = -1 if side < 0.0 else 1
         if cluster == 0:
             cluster = sense
         used[i] = sense
-        m_t = sense * gains.swirl * mag * h
-        if gains.swirl_head_on:  # only as much as the heading points into the obstacle
-            closing = -(nn * math.cos(heading_rad) + ne * math.sin(heading_rad)) / h
+        m_t = sense * swirl * mag * h
+        if head_on:  # only as much as the heading points into the obstacle
+            closing = -(nn * ch + ne * sh) / h
             m_t *= closing if closing > 0.0 else 0.0
         fn += m_t * tn
         fe += m_t * te
@@ -266,6 +271,39 @@ def resultant(
     return (att[0] + rn, att[1] + re, att[2] + rd), att
 
 
+Params = tuple[tuple[str, float, float, float, float, float], ...]
+
+
+def obstacle_params(obstacles: tuple[Obstacle, ...]) -> Params:
+    """The obstacles as plain tuples (shape, north, east, down, radius, height), for the hot loop."""
+    return tuple((ob.shape, ob.north_m, ob.east_m, ob.down_m, ob.radius_m, ob.height_m) for ob in obstacles)
+
+
+def surfaces_at(params: Params, n: float, e: float, d: float) -> list[tuple[float, float, float, float]]:  # noqa: E501
+    """Each obstacle's (surface distance, outward normal n, e, d) at point (n, e, d), from :func:`obstacle_params`.
+
+    Spheres and domes are worked out inline (the formulas of :func:`_surface`): this runs for every
+    obstacle twice a guidance step.
+    """
+    out = []
+    sqrt = math.sqrt
+    for shape, cn, ce, cd, r, h in params:
+        if shape == "cylinder":
+            out.append(_surface(shape, cn, ce, cd, r, h, n, e, d))
+            continue
+        dn, de, dd = n - cn, e - ce, d - cd
+        if shape == "hemisphere" and dd > 0.0:
+            dd = 0.0
+        rad = sqrt(dn * dn + de * de + dd * dd)
+        out.append((rad - r, dn / rad, de / rad, dd / rad) if rad >= 1e-9 else (-r, 0.0, 0.0, -1.0))
+    return out
+
+
 def min_clearance_m(obstacles: tuple[Obstacle, ...], n: float, e: float, d: float) -> float:
     """Smallest surface distance from point (n, e, d) to any obstacle (inf without obstacles)."""
-    return min((ob.surface(n, e, d)[0] for ob in obstacles), default=math.inf)
+    best = math.inf
+    for ob in obstacles:  # a plain loop over _surface: this runs twice per guidance step
+        dist = _surface(ob.shape, ob.north_m, ob.east_m, ob.down_m, ob.radius_m, ob.height_m, n, e, d)[0]
+        if dist < best:
+            best = dist
+    return best

@@ -13,7 +13,7 @@ import math
 from typing import NamedTuple
 
 from .airframe import Airframe
-from .field import Obstacle, attraction, min_clearance_m, repulsion_and_senses
+from .field import Obstacle, attraction, min_clearance_m, obstacle_params, repulsion_and_senses, surfaces_at
 from .frames import wrap_pi
 from .gains import Gains
 from .law import Command, VehicleEstimate, command_law, safe_command, turn_radius_m
@@ -43,6 +43,7 @@ class Guidance:
         self.gains = gains
         self.mission = mission
         self.obstacles = tuple(obstacles)
+        self._params = obstacle_params(self.obstacles)
         # the radius a level turn at the bank limit has at the speed floor: the scale of every escape manoeuvre
         self.turn_radius_m = turn_radius_m(airframe, airframe.speed_min_mps + gains.speed_margin_mps)
 
@@ -64,7 +65,8 @@ class Guidance:
         wps = self.mission.waypoints_ned
         idx, best, u_prev, t_prev, senses, p_best, p_t, esc_wp, esc_t, escapes = gs
         pos = (est.north_m, est.east_m, est.down_m)
-        if not all(math.isfinite(x) for x in pos) or not math.isfinite(est.t_s):
+        isfinite = math.isfinite
+        if not (isfinite(pos[0]) and isfinite(pos[1]) and isfinite(pos[2]) and isfinite(est.t_s)):
             return safe_command(self.airframe, self.gains, est), gs
         # waypoint sequencing: reached once inside the acceptance radius and no longer closing in
         idx0 = idx
@@ -91,12 +93,12 @@ class Guidance:
         gn, ge, gd = goal
         att = attraction(g, pos[0], pos[1], pos[2], gn, ge, gd)  # eq. (13)
         if self.obstacles:
-            q = pos
+            q, surfaces = pos, None
             if g.lookahead_s > 0.0:
-                q = self._lookahead_point(est, pos)
+                q, surfaces = self._lookahead_point(est, pos)
             rep, used = repulsion_and_senses(
                 g, self.obstacles, q[0], q[1], q[2], gn, ge, est.heading_rad, gd,
-                senses if g.rotation_latch else None,
+                senses if g.rotation_latch else None, surfaces,
             )  # eq. (14)  # fmt: skip
             if g.rotation_latch:
                 senses = _merge_senses(senses, used)
@@ -124,8 +126,11 @@ class Guidance:
         cmd = command_law(self.airframe, g, est, u, goal if g.turn_circle_hold else None)  # eqs. (17)-(24)
         return cmd, GuidanceState(idx, best, u, est.t_s, senses, p_best, p_t, esc_wp, esc_t, escapes)
 
-    def _lookahead_point(self, est: VehicleEstimate, pos: tuple[float, float, float]) -> tuple[float, float, float]:
-        """Where the repulsion is taken: the point ``lookahead_s`` ahead on the velocity, if nearer a surface.
+    def _lookahead_point(
+        self, est: VehicleEstimate, pos: tuple[float, float, float]
+    ) -> tuple[tuple[float, float, float], list[tuple[float, float, float, float]]]:
+        """Where the repulsion is taken, and the obstacles' surfaces seen from there: the point
+        ``lookahead_s`` ahead on the velocity, if nearer a surface.
 
         A fixed-wing aircraft cannot stop; it reacts to where it will be (the look-ahead of
         pursuit guidance). Beside or past an obstacle the current point is the nearer one.
@@ -136,10 +141,15 @@ class Guidance:
         ch = math.cos(est.gamma_rad) if math.isfinite(est.gamma_rad) else 1.0
         sg = math.sin(est.gamma_rad) if math.isfinite(est.gamma_rad) else 0.0
         psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
+        at_pos = surfaces_at(self._params, *pos)
+        here = min([s[0] for s in at_pos])
+        if here - f > self.gains.influence_m:  # nothing in reach from here or from the point ahead
+            return pos, at_pos
         ahead = (pos[0] + f * ch * math.cos(psi), pos[1] + f * ch * math.sin(psi), pos[2] - f * sg)
-        if min_clearance_m(self.obstacles, *ahead) < min_clearance_m(self.obstacles, *pos):
-            return ahead
-        return pos
+        at_ahead = surfaces_at(self._params, *ahead)
+        if min([s[0] for s in at_ahead]) < here:
+            return ahead, at_ahead
+        return pos, at_pos
 
     def _progress(
         self,

@@ -81,7 +81,9 @@ def command_law(
         cmd = _law(af, g, est, u_ned, goal_ned)
     except (ArithmeticError, ValueError):
         cmd = None
-    if cmd is None or not all(math.isfinite(x) for x in cmd):
+    isfinite = math.isfinite
+    if cmd is None or not (isfinite(cmd[0]) and isfinite(cmd[1]) and isfinite(cmd[2]) and isfinite(cmd[3])
+                           and isfinite(cmd[4]) and isfinite(cmd[5])):  # fmt: skip
         return safe_command(af, g, est)
     return cmd
 
