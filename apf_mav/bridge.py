@@ -203,12 +203,6 @@ class Bridge:
                 port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
             except OSError:
                 pass
-        if self.cfg.estimator:  # import filterpy/scipy (~1 s) while the vehicle is being waited for
-            import threading
-
-            from .estimator import preload
-
-            threading.Thread(target=preload, name="import-filterpy", daemon=True).start()
         if self.cfg.signing_key is not None:
             # sign everything sent; refuse every unsigned or wrongly signed packet (pymavlink counts them)
             self.master.setup_signing(self.cfg.signing_key, sign_outgoing=True, allow_unsigned_callback=None)

@@ -84,3 +84,35 @@ def test_an_accepted_fix_passes_through_and_a_refused_one_is_predicted():
     glitched = VehicleEstimate(t, pos[0] + 50.0, pos[1], pos[2], 0.7, 15.2, 0.0, 0.3)
     out = est.apply(glitched)
     assert math.dist((out.north_m, out.east_m, out.down_m), pos) < 0.1
+
+
+def test_the_closed_form_axes_filter_is_filterpys_filter():
+    """The default backend against filterpy's 6-state KalmanFilter: same decisions, same states."""
+    import random
+
+    rnd = random.Random(3)
+    fast, ref = Estimator(), Estimator(backend="filterpy")
+    t = 0.0
+    for k in range(1500):
+        t += 0.04 if k % 97 else 0.7  # now and then a gap
+        pos, vel = circle(t)
+        pos = tuple(p + rnd.gauss(0.0, 0.2) for p in pos)
+        if 20.0 <= t < 22.0:
+            pos = (pos[0] + 50.0, pos[1], pos[2])  # a glitch
+        if 40.0 <= t:
+            pos = (pos[0], pos[1] - 80.0, pos[2])  # a lasting jump: both reset
+        assert fast.update(t, pos, vel) == ref.update(t, pos, vel)
+        (p1, v1), (p2, v2) = fast.state_at(t + 0.02), ref.state_at(t + 0.02)
+        assert math.dist(p1, p2) < 1e-9 and math.dist(v1, v2) < 1e-9
+    assert (fast.rejected, fast.resets) == (ref.rejected, ref.resets)
+    assert fast.rejected > 50 and fast.resets == 1
+
+
+def test_the_default_backend_imports_no_scipy():
+    import subprocess
+    import sys
+
+    code = ("import sys; from apf_mav.estimator import Estimator; e = Estimator(); e.update(0, (0, 0, 0), (1, 0, 0));"
+            " print('scipy' in sys.modules or 'filterpy' in sys.modules)")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout.strip()
+    assert out == "False"
