@@ -847,15 +847,17 @@ def plot(result: ReplayResult, out_dir: Path) -> list[Path]:
 # ------------------------------------------------------------------------------------------ re-fly
 
 
-def refly(result: ReplayResult, duration_s: float | None = None) -> Any:
-    """Fly the logged mission again, closed loop, from the first replayed state.
+def refly(result: ReplayResult, out_dir: Path, duration_s: float | None = None) -> Any:
+    """Fly the logged mission again, closed loop, from the first replayed state, into ``out_dir``.
 
-    The plant is :mod:`sitl_plant.dynamics` in process (``apf_mav.sim``'s engine: guidance and
-    RK4 dynamics in lockstep by construction, 25 Hz), with the guidance replay used (so
-    ``--gains`` / ``--obstacles`` give the "what if"). Returns :class:`apf_mav.sim.SimResult`.
+    The flight is ``apf-mav sitl --lockstep``: the bundled plant as a subprocess, started level at
+    the logged position, heading and speed, flown over MAVLink by the live bridge with the guidance
+    replay used (so ``--gains`` / ``--obstacles`` give the "what if"). Writes what ``apf-mav sitl``
+    writes; returns an :class:`apf_mav.sim.SimResult` of the flight.
     """
     from .scenario import Scenario, StartState
-    from .sim import run
+    from .sim import SimResult
+    from .sitl import run_sitl
 
     g = result.setup.guidance
     if g is None:
@@ -864,14 +866,13 @@ def refly(result: ReplayResult, duration_s: float | None = None) -> Any:
     assert s is not None
     af = result.setup.airframe
     speed = min(max(s.airspeed_mps, af.speed_min_mps), af.speed_max_mps)
-    gamma = min(max(s.gamma_rad, af.gamma_min_rad), af.gamma_max_rad)
-    bank = min(max(s.bank_rad, af.bank_min_rad), af.bank_max_rad)
-    start = StartState(s.north_m, s.east_m, s.down_m, s.heading_rad, speed, gamma, bank)
+    start = StartState(s.north_m, s.east_m, s.down_m, s.heading_rad, speed)  # the plant starts level
     logged = result.summary["duration_s"]
     duration = duration_s if duration_s is not None else max(60.0, 2.0 * logged)
     sc = Scenario(name=f"refly-{Path(result.summary['log']).stem}", airframe=af, gains=g.gains, mission=g.mission,
                   obstacles=g.obstacles, start=start, duration_s=duration, control_rate_hz=25.0)  # fmt: skip
-    return run(sc)
+    flown = run_sitl(sc, out_dir, lockstep=True, status=False)
+    return SimResult(sc, flown.rows, flown.summary)
 
 
 # ------------------------------------------------------------------------------------------ command line
@@ -941,10 +942,7 @@ def _run(args: argparse.Namespace) -> int:
         plot(result, out_dir)
     flown = None
     if args.refly:
-        from .sim import write_outputs as write_sim
-
-        flown = refly(result, args.refly_duration)
-        write_sim(flown, out_dir / "refly")
+        flown = refly(result, out_dir / "refly", args.refly_duration)
         if args.plot:
             from .plots import plot_trajectory
 

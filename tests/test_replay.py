@@ -304,7 +304,7 @@ def test_refly_flies_the_logged_mission_closed_loop(tmp_path: Path) -> None:
     p = run_replay(str(ARDUPILOT_TLOG), "--refly", "--refly-duration", "150", "--out", str(tmp_path))
     assert p.returncode == 0, p.stdout + p.stderr
     s = json.loads((tmp_path / "refly" / "summary.json").read_text())
-    assert s["driver"] == "sim"
+    assert s["driver"] == "sitl-lockstep"  # the plant subprocess over MAVLink
     assert s["waypoints_reached"] >= 4
     first = read_csv(tmp_path / "replay.csv")[0]
     start = (tmp_path / "refly" / "trajectory.csv").read_text().splitlines()[1].split(",")
