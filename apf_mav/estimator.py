@@ -77,7 +77,9 @@ class Estimator:
         """Take one position fix at vehicle time ``t_s``; False if the gate refused its position."""
         self.last_fix_accepted = False
         isfinite = math.isfinite
-        if not all(isfinite(x) for x in (*pos_ned, *vel_ned)):
+        pn, pe, pd = pos_ned
+        vn, ve, vd = vel_ned
+        if not (isfinite(pn) and isfinite(pe) and isfinite(pd) and isfinite(vn) and isfinite(ve) and isfinite(vd)):
             self.rejected += 1
             return False
         if self.t_s is None or t_s < self.t_s - 1.0:  # first fix, or the vehicle's clock restarted

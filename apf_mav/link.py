@@ -77,9 +77,9 @@ def attitude_target(
     roll = cmd.bank_rad
     pitch = cmd.gamma_rad + airframe.pitch_offset_rad
     yaw = heading_rad if autopilot == "px4" else 0.0
-    values = (roll, pitch, yaw, cmd.thrust_n)
-    if not all(math.isfinite(v) for v in values):
-        raise ValueError(f"refusing a non-finite command {values!r}")
+    isfinite = math.isfinite
+    if not (isfinite(roll) and isfinite(pitch) and isfinite(yaw) and isfinite(cmd.thrust_n)):
+        raise ValueError(f"refusing a non-finite command {(roll, pitch, yaw, cmd.thrust_n)!r}")
     if abs(roll) > math.pi / 2 or abs(pitch) > math.pi / 2:
         raise ValueError(f"refusing an out-of-range attitude roll={roll!r} pitch={pitch!r}")
     q = euler_to_quaternion(roll, pitch, yaw)
