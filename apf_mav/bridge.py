@@ -144,6 +144,9 @@ class Bridge:
             raise InputError("--on-exit", f"must be LOITER or RTL, got {cfg.on_exit!r}")
         self.cfg = cfg
         self.out = out
+        self._live = bool(getattr(out, "isatty", lambda: False)())
+        self._status_shown = False
+        self._status_width = 0
         self.obs = Observer(geodetic=cfg.local_mission is None, use_filter=cfg.estimator)
         if cfg.target_system is not None:
             self.obs.tel.target_system = cfg.target_system
@@ -179,6 +182,9 @@ class Bridge:
     # ------------------------------------------------------------------ plumbing
     def say(self, text: str) -> None:
         if self.cfg.status:
+            if self._status_shown:  # end the live status line before an event line
+                print(file=self.out)
+                self._status_shown = False
             print(f"apf-mav: {text}", file=self.out, flush=True)
 
     def open(self) -> None:
@@ -465,7 +471,13 @@ class Bridge:
             parts.append(f"thrust {self._last_cmd.thrust_n / self.cfg.airframe.thrust_max_n:.2f}")
         loss = self.master.packet_loss() if self.master is not None else 0.0
         parts.append(f"link {100.0 - loss:.0f}% ({self.tel.rejected} bad)")
-        print("apf-mav: " + " | ".join(parts), file=self.out, flush=True)
+        line = "apf-mav: " + " | ".join(parts)
+        if self._live:  # a terminal: one status line, rewritten in place
+            print("\r" + line.ljust(self._status_width), end="", file=self.out, flush=True)
+            self._status_width = len(line)
+            self._status_shown = True
+        else:  # a pipe or a file: one line a second
+            print(line, file=self.out, flush=True)
 
     def _fly(self) -> BridgeResult:
         assert self.guidance is not None
