@@ -8,7 +8,6 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import socket
 import subprocess
 import sys
 import time
@@ -16,13 +15,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from apf_mav.sitl import free_udp_port  # one helper for a free loopback port
+
 ROOT = Path(__file__).resolve().parent.parent
 
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+__all__ = ["free_udp_port", "mavutil_link", "plant", "plant_env"]
 
 
 def plant_env() -> dict[str, str]:

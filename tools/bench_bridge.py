@@ -34,6 +34,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402
 
+from apf_mav.sitl import free_udp_port  # noqa: E402
+
 ECHO = r"""
 import socket, sys
 from pymavlink.dialects.v20 import ardupilotmega as M
@@ -118,10 +120,6 @@ class Vehicle:
         return lat[warmup:]
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def measure(cmd: list[str], port: int, samples: int) -> list[float]:
@@ -140,9 +138,9 @@ def main() -> int:
     ap.add_argument("--samples", type=int, default=2000)
     args = ap.parse_args()
 
-    port = free_port()
+    port = free_udp_port()
     floor = measure([sys.executable, "-c", ECHO, str(port)], port, args.samples)
-    port = free_port()
+    port = free_udp_port()
     with tempfile.TemporaryDirectory() as tmp:
         bridge = measure([sys.executable, "-m", "apf_mav.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}",
                           "--mission", "paper-figure8", "--tlog", str(Path(tmp) / "b.tlog"), "--quiet"],
