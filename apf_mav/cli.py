@@ -152,7 +152,7 @@ def _parser() -> argparse.ArgumentParser:
     faults.add_argument("--seed", default=None, metavar="N", help="the faults' random seed")
     sitl.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
-    from .replay import add_replay_parser  # light: replay imports its heavy modules only when it runs
+    from .drivers.replay import add_replay_parser  # light: replay imports its heavy modules only when it runs
 
     add_replay_parser(sub)
     return p
@@ -181,7 +181,7 @@ def _print_summary(summary: dict, out_dir: Path) -> None:  # type: ignore[type-a
 
 def _warn_feasibility(sc: object, quiet: bool) -> None:
     """The pre-flight feasibility check's findings, one warning line each (stderr)."""
-    from .feasibility import check_scenario
+    from .core.feasibility import check_scenario
 
     for finding in check_scenario(sc):  # type: ignore[arg-type]
         if not quiet:
@@ -189,8 +189,8 @@ def _warn_feasibility(sc: object, quiet: bool) -> None:
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from .scenario import load_scenario
-    from .sim import run, write_outputs
+    from .drivers.sim import run, write_outputs
+    from .formats.scenario import load_scenario
 
     sc = load_scenario(args.scenario, airframe=args.airframe)
     out_dir = args.out if args.out is not None else Path("runs") / sc.name
@@ -210,10 +210,10 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 def _cmd_fly(args: argparse.Namespace) -> int:
     import time
 
-    from .airframe import builtin_airframe, load_airframe
-    from .bridge import Bridge, BridgeConfig
-    from .gains import Gains
-    from .scenario import BUILTIN_SCENARIOS, load_scenario
+    from .core.airframe import builtin_airframe, load_airframe
+    from .core.gains import Gains
+    from .drivers.bridge import Bridge, BridgeConfig
+    from .formats.scenario import BUILTIN_SCENARIOS, load_scenario
 
     airframe = load_airframe(args.airframe) if args.airframe else builtin_airframe()
     cfg = BridgeConfig(url=args.connect, mission=args.mission, airframe=airframe, gains=Gains(),
@@ -231,7 +231,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.target_system is not None and not 1 <= args.target_system <= 255:
         raise InputError("--target-system", f"must be 1..255, got {args.target_system}")
     if args.signing_key is not None:
-        from .link import load_signing_key
+        from .mavlink.link import load_signing_key
 
         cfg.signing_key = load_signing_key(args.signing_key)
     if args.mission in BUILTIN_SCENARIOS or args.mission.endswith(".toml"):
@@ -244,8 +244,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
-    from .scenario import load_scenario
-    from .sitl import run_sitl
+    from .drivers.sitl import run_sitl
+    from .formats.scenario import load_scenario
 
     sc = load_scenario(args.scenario, airframe=args.airframe)
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
@@ -279,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "sitl":
             return _cmd_sitl(args)
         if args.command == "replay":
-            from .replay import cmd_replay
+            from .drivers.replay import cmd_replay
 
             return cmd_replay(args)
     except InputError as exc:

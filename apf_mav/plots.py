@@ -11,11 +11,11 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from .airframe import Airframe
-from .field import Obstacle
-from .frames import alt_from_down
-from .mission import Mission
-from .trajectory import INDEX, Row
+from .core.airframe import Airframe
+from .core.field import Obstacle
+from .core.frames import alt_from_down
+from .core.mission import Mission
+from .formats.trajectory import INDEX, Row
 
 
 def _pyplot():  # type: ignore[no-untyped-def]

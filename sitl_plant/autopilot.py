@@ -42,8 +42,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from apf_mav.airframe import Airframe
-from apf_mav.frames import quaternion_to_euler, wrap_pi
+from apf_mav.core.airframe import Airframe
+from apf_mav.core.frames import quaternion_to_euler, wrap_pi
 
 from .dynamics import Dynamics, PlantState, clamp
 from .modes import FLAVOURS, Mode, mode_name

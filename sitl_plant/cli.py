@@ -200,7 +200,7 @@ def _faults(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 
 def _home(text: str | None):  # type: ignore[no-untyped-def]
-    from apf_mav.geo import GeoOrigin
+    from apf_mav.core.geo import GeoOrigin
 
     from .vehicle import DEFAULT_HOME
 
@@ -224,7 +224,7 @@ def _stop(signum: int, frame: FrameType | None) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        from apf_mav.airframe import load_airframe
+        from apf_mav.core.airframe import load_airframe
 
         from .autopilot import AutopilotConfig
         from .vehicle import Stop, Vehicle, VehicleConfig, log, parse_endpoint
@@ -260,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
             resend_s = resend_ms / 1000
         signing_key = None
         if args.signing_key is not None:
-            from apf_mav.link import load_signing_key
+            from apf_mav.mavlink.link import load_signing_key
 
             signing_key = load_signing_key(args.signing_key)
         airframe = load_airframe(args.airframe)

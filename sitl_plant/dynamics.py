@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from apf_mav.airframe import Airframe
+from apf_mav.core.airframe import Airframe
 
 MIN_MODEL_SPEED_MPS = 1.0
 _TWO_PI = 2.0 * math.pi

@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from apf_mav.frames import euler_to_quaternion
+from apf_mav.core.frames import euler_to_quaternion
 
 ROLL_PITCH_THRUST_MASK = 132  # ArduPlane: roll and pitch from q, yaw left to the autopilot, thrust used
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 UTC

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import enum
 
-from apf_mav.modes import ARDUPLANE_MODES, PX4_AUTO_SUB, PX4_MAIN, px4_custom_mode
+from apf_mav.mavlink.modes import ARDUPLANE_MODES, PX4_AUTO_SUB, PX4_MAIN, px4_custom_mode
 
 __all__ = ["Mode", "px4_custom_mode", "encode_custom_mode", "decode_custom_mode", "decode_px4", "mode_name"]
 
@@ -32,7 +32,7 @@ class Mode(enum.Enum):
 
 FLAVOURS = ("ardupilot", "px4")
 
-# the numbers come from apf_mav.modes, the one table of them that the bridge reads too
+# the numbers come from apf_mav.mavlink.modes, the one table of them that the bridge reads too
 ARDUPLANE_NUMBERS: dict[Mode, int] = {mode: ARDUPLANE_MODES[mode.value] for mode in Mode}
 
 # (main mode, sub mode, PX4's name); the plant's GUIDED is PX4's OFFBOARD, its FBWA ALTCTL, its CIRCLE POSCTL

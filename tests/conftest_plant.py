@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from apf_mav.sitl import free_udp_port  # one helper for a free loopback port
+from apf_mav.drivers.sitl import free_udp_port  # one helper for a free loopback port
 
 ROOT = Path(__file__).resolve().parent.parent
 

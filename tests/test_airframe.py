@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from apf_mav.airframe import builtin_airframe, load_airframe
+from apf_mav.core.airframe import builtin_airframe, load_airframe
 from apf_mav.errors import InputError
 
 

@@ -11,12 +11,12 @@ from typing import Any
 import pytest
 from conftest_plant import free_udp_port, mavutil_link, plant
 
-from apf_mav.airframe import builtin_airframe
-from apf_mav.bridge import EXIT_TAKEOVER, Bridge, BridgeConfig
-from apf_mav.geo import GeoOrigin
-from apf_mav.link import mavlink
-from apf_mav.mission import Mission
-from apf_mav.missionfiles import read_plan, read_waypoints
+from apf_mav.core.airframe import builtin_airframe
+from apf_mav.core.geo import GeoOrigin
+from apf_mav.core.mission import Mission
+from apf_mav.drivers.bridge import EXIT_TAKEOVER, Bridge, BridgeConfig
+from apf_mav.formats.missionfiles import read_plan, read_waypoints
+from apf_mav.mavlink.link import mavlink
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "missions"
 FAR = Mission(((2000.0, 0.0, -50.0), (2000.0, 2000.0, -50.0)))  # never reached in these tests

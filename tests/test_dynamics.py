@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from apf_mav.airframe import builtin_airframe
-from apf_mav.frames import wrap_pi
+from apf_mav.core.airframe import builtin_airframe
+from apf_mav.core.frames import wrap_pi
 from sitl_plant.dynamics import Dynamics, PlantState
 
 AF = builtin_airframe()

@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-from apf_mav.estimator import Estimator
-from apf_mav.law import VehicleEstimate
+from apf_mav.core.estimator import Estimator
+from apf_mav.core.law import VehicleEstimate
 
 
 def circle(t: float, v: float = 15.0, r: float = 60.0):  # a 15 m/s turn of radius 60 m, climbing 1 m/s
@@ -112,7 +112,8 @@ def test_the_default_backend_imports_no_scipy():
     import subprocess
     import sys
 
-    code = ("import sys; from apf_mav.estimator import Estimator; e = Estimator(); e.update(0, (0, 0, 0), (1, 0, 0));"
+    code = ("import sys; from apf_mav.core.estimator import Estimator; e = Estimator();"
+            " e.update(0, (0, 0, 0), (1, 0, 0));"
             " print('scipy' in sys.modules or 'filterpy' in sys.modules)")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout.strip()
     assert out == "False"

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from apf_mav.link import mavlink
-from apf_mav.trajectory import read_csv
+from apf_mav.formats.trajectory import read_csv
+from apf_mav.mavlink.link import mavlink
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["paper-figure8", "paper-figure8-hemisphere"]

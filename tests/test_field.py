@@ -4,8 +4,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from apf_mav.field import Obstacle, attraction, repulsion, resultant
-from apf_mav.gains import Gains
+from apf_mav.core.field import Obstacle, attraction, repulsion, resultant
+from apf_mav.core.gains import Gains
 
 SPHERE = Obstacle("sphere", 10.0, 20.0, -30.0, 5.0, name="ball")
 HEMI = Obstacle("hemisphere", 0.0, 0.0, 0.0, 15.0, name="dome")

@@ -6,7 +6,7 @@ import importlib.util
 import math
 from pathlib import Path
 
-from apf_mav.fields import (
+from random_fields import (
     ALT_MAX_M,
     ALT_MIN_M,
     CLEARANCE_M,
@@ -18,8 +18,9 @@ from apf_mav.fields import (
     score,
     straight_path_m,
 )
-from apf_mav.gains import Gains, paper_form
-from apf_mav.sim import fly
+
+from apf_mav.core.gains import Gains, paper_form
+from apf_mav.drivers.sim import fly
 
 ROOT = Path(__file__).resolve().parent.parent
 TEST_SEED = 11  # the benchmark's own default seed is 7; other seeds are for tools/bench_fields.py --seed

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from apf_mav.frames import (
+from apf_mav.core.frames import (
     alt_from_down,
     down_from_alt,
     euler_to_quaternion,
@@ -15,7 +15,7 @@ from apf_mav.frames import (
     wrap_2pi,
     wrap_pi,
 )
-from apf_mav.modes import mode_name, mode_number
+from apf_mav.mavlink.modes import mode_name, mode_number
 
 
 def test_wrap():

@@ -8,8 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from apf_mav.errors import InputError
-from apf_mav.geo import (
+from apf_mav.core.geo import (
     GeoOrigin,
     deg_from_e7,
     e7_from_deg,
@@ -18,6 +17,7 @@ from apf_mav.geo import (
     ned_to_geodetic,
     origin_from_mavlink,
 )
+from apf_mav.errors import InputError
 
 HOME = GeoOrigin(-35.363261, 149.165230, 584.0)  # ArduPilot's SITL test field (CMAC)
 HOME_SEA_LEVEL = GeoOrigin(HOME.lat_deg, HOME.lon_deg, 0.0)

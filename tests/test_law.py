@@ -6,13 +6,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apf_mav.airframe import builtin_airframe
-from apf_mav.field import Obstacle
-from apf_mav.frames import wrap_pi
-from apf_mav.gains import Gains
-from apf_mav.guidance import Guidance
-from apf_mav.law import VehicleEstimate, command_law, turn_radius_m
-from apf_mav.mission import Mission
+from apf_mav.core.airframe import builtin_airframe
+from apf_mav.core.field import Obstacle
+from apf_mav.core.frames import wrap_pi
+from apf_mav.core.gains import Gains
+from apf_mav.core.guidance import Guidance
+from apf_mav.core.law import VehicleEstimate, command_law, turn_radius_m
+from apf_mav.core.mission import Mission
 
 AF = builtin_airframe()
 finite = st.floats(allow_nan=False, allow_infinity=False)

@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 
+from apf_mav.core.geo import GeoOrigin, e7_from_deg
 from apf_mav.errors import InputError
-from apf_mav.geo import GeoOrigin, e7_from_deg
-from apf_mav.missionfiles import (
+from apf_mav.formats.missionfiles import (
     GeoMission,
     LocalMission,
     MissionItem,
@@ -23,7 +23,7 @@ from apf_mav.missionfiles import (
     read_plan,
     read_waypoints,
 )
-from apf_mav.scenario import load_scenario
+from apf_mav.formats.scenario import load_scenario
 
 FIXTURES = Path(__file__).parent / "fixtures" / "missions"
 PLAN = FIXTURES / "figure8.plan"

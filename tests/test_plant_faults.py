@@ -12,8 +12,8 @@ from typing import Any
 import pytest
 from conftest_plant import answer_until_exit, free_udp_port, plant, summary_counts
 
-from apf_mav.geo import GeoOrigin, geodetic_to_ned
-from apf_mav.trajectory import INDEX, read_csv
+from apf_mav.core.geo import GeoOrigin, geodetic_to_ned
+from apf_mav.formats.trajectory import INDEX, read_csv
 from sitl_plant.faults import DelayLine, FaultConfig, Wire, datagram_key
 from sitl_plant.lockstep import LockstepClient, Step
 
@@ -255,7 +255,7 @@ def test_signed_lossy_late_lockstep_keeps_signing_timestamps_rising(tmp_path: Pa
     (the client holds the key, so its parser refuses replays) must still get every marker and the telemetry."""
     key_file = tmp_path / "key"
     key_file.write_text("correct horse battery staple")
-    from apf_mav.link import load_signing_key
+    from apf_mav.mavlink.link import load_signing_key
 
     key = load_signing_key(key_file)
     port = free_udp_port()

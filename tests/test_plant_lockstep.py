@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from conftest_plant import free_udp_port, plant
 
-from apf_mav.trajectory import COLUMNS, INDEX, read_csv
+from apf_mav.formats.trajectory import COLUMNS, INDEX, read_csv
 from sitl_plant.lockstep import LockstepClient, Step
 
 Controller = Callable[[LockstepClient, Step, int], None]

@@ -16,7 +16,7 @@ from conftest_plant import free_udp_port, mavutil_link, plant
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from apf_mav.frames import euler_to_quaternion as quaternion_from_euler
+from apf_mav.core.frames import euler_to_quaternion as quaternion_from_euler
 from sitl_plant.cli import main
 
 G = 9.80665

@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from apf_mav.frames import euler_to_quaternion
+from apf_mav.core.frames import euler_to_quaternion
 from sitl_plant.cli import main
 
 KEY = bytes(range(7, 39))  # 32 bytes

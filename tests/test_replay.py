@@ -21,10 +21,10 @@ DATAFLASH_BIN = Path(__file__).resolve().parent / "fixtures" / "logs" / "ardupla
 sys.path.insert(0, str(FIXTURES))
 import make_fixtures  # noqa: E402
 
-from apf_mav.link import CommandClock  # noqa: E402
-from apf_mav.replay import COLUMNS, ReplayOptions, read_csv, replay  # noqa: E402
+from apf_mav.drivers.replay import COLUMNS, ReplayOptions, read_csv, replay  # noqa: E402
+from apf_mav.mavlink.link import CommandClock  # noqa: E402
 
-SHIM = "import sys; from apf_mav.replay import _main; sys.exit(_main(sys.argv[1:]))"
+SHIM = "import sys; from apf_mav.drivers.replay import _main; sys.exit(_main(sys.argv[1:]))"
 
 
 def _cli_has_replay() -> bool:
@@ -124,8 +124,8 @@ def test_replay_of_own_log_with_mission_from_log(own_log: Path, tmp_path: Path) 
 
 
 def test_fast_decoder_gives_pymavlink_values(own_log: Path) -> None:
-    from apf_mav.link import mavlink
-    from apf_mav.logs import FastDecoder
+    from apf_mav.formats.logs import FastDecoder
+    from apf_mav.mavlink.link import mavlink
 
     mav = mavlink().mavlink.MAVLink(None)
     ids = {0, 30, 32, 33, 74, 82, 83, 62, 1, 2, 24, 73, 44}
@@ -150,7 +150,7 @@ def test_fast_decoder_gives_pymavlink_values(own_log: Path) -> None:
 
 
 def test_command_clock_is_the_bridge_rule() -> None:
-    from apf_mav.law import VehicleEstimate
+    from apf_mav.core.law import VehicleEstimate
 
     clock = CommandClock(25.0)
     est = lambda t: VehicleEstimate(t, 0, 0, 0, 0, 13, 0, 0)  # noqa: E731
@@ -313,7 +313,7 @@ def test_refly_flies_the_logged_mission_closed_loop(tmp_path: Path) -> None:
 
 
 def test_importing_replay_is_light() -> None:
-    code = ("import sys; import apf_mav.replay; print(' '.join(m for m in ('pymavlink', 'numpy', 'matplotlib', "
+    code = ("import sys; import apf_mav.drivers.replay; print(' '.join(m for m in ('pymavlink', 'numpy', 'matplotlib', "
             "'tqdm', 'filterpy', 'scipy') if m in sys.modules))")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30, cwd=REPO)
     assert out.returncode == 0 and out.stdout.strip() == ""

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from apf_mav.cli import main
-from apf_mav.frames import wrap_pi
+from apf_mav.core.frames import wrap_pi
 
 SCENARIOS = ["paper-figure8", "paper-figure8-hemisphere"]
 

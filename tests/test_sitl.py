@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from apf_mav.trajectory import read_csv
+from apf_mav.formats.trajectory import read_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["paper-figure8", "paper-figure8-hemisphere"]
@@ -65,7 +65,7 @@ def test_lockstep_matches_sim_within_half_a_metre(lockstep_and_sim):
 
 
 def test_the_tlog_reads_back_with_our_commands(lockstep_and_sim):
-    from apf_mav.link import mavlink
+    from apf_mav.mavlink.link import mavlink
 
     _, out = lockstep_and_sim
     mlog = mavlink().mavlink_connection(str(out / "sitl" / "flight.tlog"))

@@ -34,7 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402
 
-from apf_mav.sitl import free_udp_port  # noqa: E402
+from apf_mav.drivers.sitl import free_udp_port  # noqa: E402
 
 ECHO = r"""
 import socket, sys

@@ -3,13 +3,13 @@
 
     python tools/bench_fields.py [--fields 300] [--seed 7] [--jobs 2] [--set key=value ...] [--ablate]
 
-Draws ``--fields`` fields from :func:`apf_mav.fields.random_field`, flies each with the
-``apf-mav sim`` engine under every gain set and scores it with :func:`apf_mav.fields.score`.
+Draws ``--fields`` fields from :func:`random_fields.random_field`, flies each with the
+``apf-mav sim`` engine under every gain set and scores it with :func:`random_fields.score`.
 Prints, side by side, the success rate and the failure classes per gain set, the fields that
 the feasibility check flags, and fields/s. The gain sets:
 
-* ``default``: :class:`apf_mav.gains.Gains` (with any ``--set`` overrides);
-* ``paper``: :func:`apf_mav.gains.paper_form`, plain paper APF: eq. (13) unbounded, eq. (14)
+* ``default``: :class:`apf_mav.core.gains.Gains` (with any ``--set`` overrides);
+* ``paper``: :func:`apf_mav.core.gains.paper_form`, plain paper APF: eq. (13) unbounded, eq. (14)
   radial, U = R / lambda, every apf-mav addition off;
 * with ``--ablate``: the default with one fix switched off at a time, and the paper's radial
   repulsion with every other default fix on.
@@ -27,9 +27,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from apf_mav.feasibility import check_scenario  # noqa: E402
-from apf_mav.fields import FAILURE_CLASSES, FieldScore, random_field, run_sets  # noqa: E402
-from apf_mav.gains import Gains, paper_form  # noqa: E402
+from random_fields import FAILURE_CLASSES, FieldScore, random_field, run_sets  # noqa: E402
+
+from apf_mav.core.feasibility import check_scenario  # noqa: E402
+from apf_mav.core.gains import Gains, paper_form  # noqa: E402
 
 # one fix off at a time: (label, overrides of the default)
 ABLATIONS: tuple[tuple[str, dict[str, object]], ...] = (

@@ -12,7 +12,7 @@ Measured, best of ``--repeat``, messages per second of wall time:
 
 * ``replay (cli)``: ``apf-mav replay LOG --mission log`` as a subprocess, start to finish (interpreter,
   imports, both passes, every guidance step, replay.csv and summary.json written);
-* ``replay (api)``: :func:`apf_mav.replay.replay` in this process (reading and stepping only);
+* ``replay (api)``: :func:`apf_mav.drivers.replay.replay` in this process (reading and stepping only);
 * ``mavlogdump.py LOG`` as a subprocess, output to /dev/null: pymavlink decoding and printing every message;
 * ``mavlogdump.py --types ...`` with the types replay decodes, for reference.
 
@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests" / "fixtures" / "logs"))
 
-SHIM = "import sys; from apf_mav.replay import _main; sys.exit(_main(sys.argv[1:]))"
+SHIM = "import sys; from apf_mav.drivers.replay import _main; sys.exit(_main(sys.argv[1:]))"
 REPLAY_TYPES = "HEARTBEAT,ATTITUDE,LOCAL_POSITION_NED,GLOBAL_POSITION_INT,VFR_HUD,SET_ATTITUDE_TARGET"
 
 
@@ -65,7 +65,7 @@ def main() -> int:
 
     import make_fixtures
 
-    from apf_mav.replay import ReplayOptions, replay
+    from apf_mav.drivers.replay import ReplayOptions, replay
 
     with tempfile.TemporaryDirectory() as tmp:
         work = args.keep if args.keep is not None else Path(tmp)

@@ -22,11 +22,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from apf_mav.field import Obstacle  # noqa: E402
-from apf_mav.guidance import Guidance  # noqa: E402
-from apf_mav.law import VehicleEstimate  # noqa: E402
-from apf_mav.scenario import load_scenario  # noqa: E402
-from apf_mav.sim import fly  # noqa: E402
+from apf_mav.core.field import Obstacle  # noqa: E402
+from apf_mav.core.guidance import Guidance  # noqa: E402
+from apf_mav.core.law import VehicleEstimate  # noqa: E402
+from apf_mav.drivers.sim import fly  # noqa: E402
+from apf_mav.formats.scenario import load_scenario  # noqa: E402
 
 
 def best_of(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]

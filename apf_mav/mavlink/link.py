@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from .airframe import Airframe
-from .errors import InputError
-from .frames import euler_to_quaternion, thrust_fraction
-from .geo import GeoOrigin, geodetic_to_ned
-from .law import Command, VehicleEstimate
+from ..core.airframe import Airframe
+from ..core.frames import euler_to_quaternion, thrust_fraction
+from ..core.geo import GeoOrigin, geodetic_to_ned
+from ..core.law import Command, VehicleEstimate
+from ..errors import InputError
 from .modes import Autopilot, autopilot_of_heartbeat, mode_name
 
 # SET_ATTITUDE_TARGET type_mask bits (set = ignore)
@@ -162,7 +162,7 @@ class Telemetry:
         """(vehicle time, NED position, NED velocity) of the newest position message.
 
         With an ``origin`` (a geodetic mission), GLOBAL_POSITION_INT converted by
-        :func:`apf_mav.geo.geodetic_to_ned`, the very conversion the mission files go through, so
+        :func:`apf_mav.core.geo.geodetic_to_ned`, the very conversion the mission files go through, so
         waypoints and aircraft share one frame (ArduPilot's own LOCAL_POSITION_NED uses a spherical
         earth and differs by ~0.3 % of the distance from the origin), with LOCAL_POSITION_NED's float
         velocity when it is from the same moment; without one (a mission in local metres),
@@ -229,7 +229,7 @@ class Observer:
       origin given with :meth:`set_origin`); until then from LOCAL_POSITION_NED, and the filter
       restarts when the origin arrives (the two frames differ).
 
-    With ``use_filter`` every new position fix goes through :class:`apf_mav.estimator.Estimator`
+    With ``use_filter`` every new position fix goes through :class:`apf_mav.core.estimator.Estimator`
     (innovation gating against glitches, prediction across gaps).
     """
 
@@ -259,7 +259,7 @@ class Observer:
             fix = self.tel.fix(self.origin)
             if fix is not None:
                 if self.kf is None:
-                    from .estimator import Estimator
+                    from ..core.estimator import Estimator
 
                     self.kf = Estimator(self.filter_config)
                 self.kf.update(*fix)

@@ -3,7 +3,7 @@
 Inside apf-mav positions are local NED (north, east, down) in metres about the
 mission origin and angles are radians. The paper's z (and every file people
 type) is altitude, up. Heading psi is measured from north, positive toward east,
-which makes it MAVLink's yaw. Geodetic <-> local NED lives in :mod:`apf_mav.geo`.
+which makes it MAVLink's yaw. Geodetic <-> local NED lives in :mod:`apf_mav.core.geo`.
 """
 
 from __future__ import annotations

@@ -13,11 +13,11 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .airframe import Airframe
-from .field import Obstacle
-from .frames import alt_from_down
-from .gains import Gains
-from .mission import Mission
+from ..core.airframe import Airframe
+from ..core.field import Obstacle
+from ..core.frames import alt_from_down
+from ..core.gains import Gains
+from ..core.mission import Mission
 
 COLUMNS = (
     "t_s",

@@ -24,8 +24,8 @@ position older than ``--telemetry-timeout`` (wall seconds) -> stop commanding an
 on-exit mode; without ``--resume`` the bridge then exits, with it the bridge waits for the link
 to come back (fresh telemetry for a second) and for GUIDED (re-selecting it itself with
 ``--engage``) and flies on. A non-finite or out-of-range command is never sent
-(:func:`apf_mav.link.attitude_target` refuses it). The pilot's mode change always wins. Short gaps
-in the telemetry are bridged by the Kalman filter's prediction (:mod:`apf_mav.estimator`): while the
+(:func:`apf_mav.mavlink.link.attitude_target` refuses it). The pilot's mode change always wins. Short gaps
+in the telemetry are bridged by the Kalman filter's prediction (:mod:`apf_mav.core.estimator`): while the
 position is late by more than 2.5 command periods but younger than the telemetry timeout, commands
 go on from the predicted state at the vehicle's estimated time.
 
@@ -49,13 +49,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from .airframe import Airframe
-from .errors import InputError
-from .field import Obstacle
-from .gains import Gains
-from .guidance import Guidance, GuidanceState
-from .law import Command, VehicleEstimate
-from .link import (
+from ..core.airframe import Airframe
+from ..core.field import Obstacle
+from ..core.gains import Gains
+from ..core.guidance import Guidance, GuidanceState
+from ..core.law import Command, VehicleEstimate
+from ..core.mission import Mission
+from ..errors import InputError
+from ..mavlink.link import (
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -75,8 +76,7 @@ from .link import (
     mavlink,
     record_outgoing,
 )
-from .mission import Mission
-from .modes import Autopilot, guided_mode, mode_number
+from ..mavlink.modes import Autopilot, guided_mode, mode_number
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -110,7 +110,7 @@ class BridgeConfig:
     telemetry_timeout_s: float = 2.0  # position older than this (wall time) while flying -> failsafe
     heartbeat_timeout_s: float = 5.0  # peers count a component lost after 4-5 missed heartbeats
     estimator: bool = True  # the Kalman filter (filterpy) between telemetry and guidance
-    signing_key: bytes | None = None  # MAVLink 2 signing secret (see apf_mav.link.load_signing_key)
+    signing_key: bytes | None = None  # MAVLink 2 signing secret (see apf_mav.mavlink.link.load_signing_key)
     target_system: int | None = None  # follow only this vehicle (default: the first vehicle heartbeat)
     max_flight_s: float | None = None  # vehicle time limit for the guided flight
     lockstep: bool = False  # answer the plant's lockstep markers (sitl-plant --lockstep)
@@ -380,7 +380,7 @@ class Bridge:
                 ready_since = now if ready_since is None else ready_since
                 if self.tel.home is not None and now - ready_since > 3.0:
                     self.say("no GPS_GLOBAL_ORIGIN from the vehicle: using HOME_POSITION as the local origin")
-                    from .geo import GeoOrigin
+                    from ..core.geo import GeoOrigin
 
                     self.obs.set_origin(GeoOrigin(*self.tel.home))
                     return
@@ -394,7 +394,7 @@ class Bridge:
             self._setup_lockstep(self._pump(0.05))
 
     def _load_mission(self) -> None:
-        from .geo import GeoOrigin
+        from ..core.geo import GeoOrigin
 
         origin_t = self.tel.origin or self.tel.home
         origin = GeoOrigin(*origin_t) if origin_t is not None else None
@@ -406,7 +406,7 @@ class Bridge:
         elif self.cfg.mission == "vehicle":
             mission = self._download_mission(origin, home)
         else:
-            from .missionfiles import read_mission
+            from ..formats.missionfiles import read_mission
 
             read = read_mission(self.cfg.mission)
             for note in read.notes:
@@ -414,19 +414,19 @@ class Bridge:
             mission = read.to_mission(origin)
         obstacles = self.cfg.obstacles
         if self.cfg.obstacles_path is not None:
-            from .missionfiles import read_obstacles
+            from ..formats.missionfiles import read_obstacles
 
             obstacles = read_obstacles(self.cfg.obstacles_path, origin, home)
         self.guidance = Guidance(self.cfg.airframe, self.cfg.gains, mission, obstacles)
         self.gstate = self.guidance.initial_state()
         self.say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
-        from .feasibility import check
+        from ..core.feasibility import check
 
         for finding in check(self.cfg.airframe, self.cfg.gains, mission, obstacles):
             self.say(f"warning: {finding}")
 
     def _download_mission(self, origin: Any, home: Any) -> Mission:
-        from .missionfiles import mission_from_items
+        from ..formats.missionfiles import mission_from_items
 
         items = download_mission_items(self, timeout_s=self.cfg.wait_s)
         return mission_from_items(items, origin, home=home, first_is_home=self.autopilot == "ardupilot",
@@ -687,7 +687,7 @@ class Bridge:
 
     def _hold_message(self, est: VehicleEstimate) -> Any:
         """A wings-level, level-flight SET_ATTITUDE_TARGET for the time of ``est`` (not a guidance step)."""
-        from .law import safe_command
+        from ..core.law import safe_command
 
         cmd = safe_command(self.cfg.airframe, self.cfg.gains, est)
         mask, q, thrust = attitude_target(cmd, self.cfg.airframe, self.autopilot, est.heading_rad)

@@ -11,7 +11,7 @@ names the field and the value. The file format::
     [mission]                     # waypoints = [[north_m, east_m, alt_m], ...], acceptance_radius_m
     [[obstacles]]                 # shape = sphere | hemisphere | cylinder, north_m, east_m, radius_m,
                                   # alt_m (sphere centre) or base_alt_m (hemisphere, cylinder), height_m (cylinder)
-    [gains]                       # any field of apf_mav.gains.Gains
+    [gains]                       # any field of apf_mav.core.gains.Gains
     [wind]                        # north_mps, east_mps, down_mps (constant)
     [success]                     # min_clearance_m (default 5), min_speed_mps (default V_min), speed_check_after_s
 """
@@ -24,12 +24,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .airframe import Airframe, airframe_from_mapping, builtin_airframe, load_airframe, load_toml
-from .errors import InputError
-from .field import Obstacle
-from .frames import down_from_alt
-from .gains import Gains, gains_from_mapping
-from .mission import Mission
+from ..core.airframe import Airframe, airframe_from_mapping, builtin_airframe, load_airframe, load_toml
+from ..core.field import Obstacle
+from ..core.frames import down_from_alt
+from ..core.gains import Gains, gains_from_mapping
+from ..core.mission import Mission
+from ..errors import InputError
 
 BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere")
 

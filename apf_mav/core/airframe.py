@@ -1,7 +1,7 @@
 """The airframe: the paper's Table 1 and the values it leaves out.
 
 One :class:`Airframe` is shared by the plant (``sitl_plant.dynamics``) and the
-guidance (``apf_mav.law``), so both sides of the loop always use the same numbers.
+guidance (``apf_mav.core.law``), so both sides of the loop always use the same numbers.
 The built-in ``aerosonde`` lives in ``apf_mav/airframes/aerosonde.toml`` with a
 comment on the source of every value; a user's TOML file overrides any of them.
 """
@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
+from ..errors import InputError
 
 
 @dataclass(frozen=True, slots=True)

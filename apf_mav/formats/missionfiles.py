@@ -69,11 +69,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from .airframe import load_toml
-from .errors import InputError
-from .field import Obstacle
-from .geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned
-from .mission import Mission
+from ..core.airframe import load_toml
+from ..core.field import Obstacle
+from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned
+from ..core.mission import Mission
+from ..errors import InputError
 from .scenario import _check_keys, _num, _obstacle, _waypoints
 
 # MAV_FRAME

@@ -1,7 +1,7 @@
 """``apf-mav sitl``: the local SITL loop in one command.
 
 Starts ``sitl-plant`` as a subprocess on a free loopback port (flying level at the scenario's
-start state, in GUIDED), runs the live bridge (:mod:`apf_mav.bridge`) against it over real
+start state, in GUIDED), runs the live bridge (:mod:`apf_mav.drivers.bridge`) against it over real
 MAVLink/UDP until the mission ends, stops the plant, and writes what ``apf-mav sim`` writes --
 ``trajectory.csv`` (the plant's true state, from its truth file), ``summary.json``, the figures
 -- plus ``flight.tlog`` (the bridge's session) and ``plant.log`` (the plant's messages).
@@ -22,11 +22,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
+from ..formats.scenario import Scenario
+from ..formats.trajectory import INDEX, Row, read_csv
 from .bridge import Bridge, BridgeConfig, BridgeResult
-from .errors import InputError
-from .scenario import Scenario
 from .sim import SimResult, scenario_summary, write_outputs
-from .trajectory import INDEX, Row, read_csv
 
 
 @dataclass
@@ -117,7 +117,7 @@ def run_sitl(
         telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
     )
     if signing_key_file is not None:
-        from .link import load_signing_key
+        from ..mavlink.link import load_signing_key
 
         cfg.signing_key = load_signing_key(signing_key_file)
         plant_args = (*plant_args, "--signing-key", signing_key_file)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .errors import InputError
+from ..errors import InputError
 
 WGS84_A_M = 6378137.0  # semi-major axis
 WGS84_F = 1.0 / 298.257223563  # flattening

@@ -11,7 +11,7 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
-from .errors import InputError
+from ..errors import InputError
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,7 +24,7 @@ class Gains:
     repulsion_n: float = 150.0  # K_rep: repulsion magnitude at the surface
     repulsion_decay_per_m: float = 0.05  # k_rep: exponential decay with surface distance
     influence_m: float = 40.0  # d0: no repulsion beyond this surface distance
-    repulsion: Literal["swirl", "paper"] = "swirl"  # see apf_mav.field
+    repulsion: Literal["swirl", "paper"] = "swirl"  # see apf_mav.core.field
     swirl: float = 0.2  # tangential / radial ratio of the "swirl" form
     # eq. (16): R - lambda V = m dV/dt
     damping_n_s_per_m: float = 2.0  # lambda; |U| = |R| / lambda at equilibrium
@@ -36,7 +36,7 @@ class Gains:
     omega_gamma_per_s: float = 1.0  # flight-path loop bandwidth
     omega_psi_per_s: float = 0.8  # heading loop bandwidth
     speed_margin_mps: float = 1.0  # the speed command never goes below V_min + this margin
-    # issue 7: guidance that does not get stuck (each switchable; apf_mav.guidance documents them)
+    # issue 7: guidance that does not get stuck (each switchable; apf_mav.core.guidance documents them)
     goal_repulsion_m: float = 60.0  # GNRON: repulsion times min(1, d_goal / this)^power; 0 = off
     goal_repulsion_power: float = 2.0  # n of Ge & Cui's rho_goal^n
     rotation_latch: bool = True  # swirl sense chosen once per encounter, shared by a cluster of obstacles
@@ -99,7 +99,7 @@ def paper_form() -> Gains:
     Every addition of apf-mav that can be switched off is off: the attraction cap, the
     swirl (``repulsion="paper"``), the speed cap from the attraction and the turn-circle
     hold. What stays is what any flyable implementation needs: the command law's
-    saturations, the speed floor V_min + margin and the safe fallback (:mod:`apf_mav.law`).
+    saturations, the speed floor V_min + margin and the safe fallback (:mod:`apf_mav.core.law`).
     """
     return Gains(
         attraction_cap_m=0.0,

@@ -24,13 +24,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..formats.scenario import Scenario
 from .airframe import Airframe
 from .field import Obstacle
 from .frames import alt_from_down
 from .gains import Gains
 from .law import turn_radius_m
 from .mission import Mission
-from .scenario import Scenario
 
 Point = tuple[float, float, float]
 

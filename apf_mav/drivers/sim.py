@@ -1,7 +1,7 @@
 """The offline driver: the guidance core flying the plant's dynamics in one process.
 
 Each control step (``Scenario.control_rate_hz``, 25 Hz by default, the bridge's rate)
-reads the true state as the estimate, asks :class:`~apf_mav.guidance.Guidance` for a
+reads the true state as the estimate, asks :class:`~apf_mav.core.guidance.Guidance` for a
 command and holds it over ``plant_substeps`` RK4 steps of the plant. The run ends when
 the last waypoint is reached or at ``duration_s``.
 """
@@ -16,10 +16,10 @@ from typing import Any
 
 from sitl_plant.dynamics import Dynamics, PlantState
 
-from .guidance import Guidance
-from .law import VehicleEstimate
-from .scenario import Scenario
-from .trajectory import Row, summarize, write_csv
+from ..core.guidance import Guidance
+from ..core.law import VehicleEstimate
+from ..formats.scenario import Scenario
+from ..formats.trajectory import Row, summarize, write_csv
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
 
 
 def fly(sc: Scenario) -> list[Row]:
-    """Fly the scenario; the trajectory rows (see :data:`apf_mav.trajectory.COLUMNS`)."""
+    """Fly the scenario; the trajectory rows (see :data:`apf_mav.formats.trajectory.COLUMNS`)."""
     dyn = Dynamics(sc.airframe, sc.wind_ned_mps)
     guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
     gs = guidance.initial_state()

@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from .errors import InputError
+from ..errors import InputError
 from .gains import Gains
 
 Shape = Literal["sphere", "hemisphere", "cylinder"]

@@ -1,23 +1,23 @@
 """The log driver: a flight log in, the guidance decisions and pictures out (``apf-mav replay``).
 
 Replay reconstructs the state series the guidance core consumes from a log and runs the same
-:class:`~apf_mav.guidance.Guidance` over it, open loop, beside the command the log holds.
+:class:`~apf_mav.core.guidance.Guidance` over it, open loop, beside the command the log holds.
 
 tlog (``.tlog``; ours from ``fly``/``sitl``, a ground station's, ArduPilot's or PX4's tools')
-    The state is rebuilt by the bridge's own :class:`~apf_mav.link.Telemetry` from the incoming
+    The state is rebuilt by the bridge's own :class:`~apf_mav.mavlink.link.Telemetry` from the incoming
     messages in log order (everything not sent by our component, ``--compid``, 191), with the
     local origin the bridge used: the vehicle's GPS_GLOBAL_ORIGIN (else HOME_POSITION) known at
     the first command. When do we step?
 
     * the log has SET_ATTITUDE_TARGET from our component (our own log): once per such command
       sent in GUIDED/OFFBOARD, with the telemetry received before it fed through the bridge's own
-      :class:`apf_mav.link.Observer` (its Kalman filter included) exactly as the bridge did,
+      :class:`apf_mav.mavlink.link.Observer` (its Kalman filter included) exactly as the bridge did,
       so the waypoint index evolves as in flight and the replayed command equals the flown one
       (``commands.exact_float32`` in the summary counts packets whose q and thrust match bit for
       bit after float32 rounding; ``time_aligned`` those whose time_boot_ms is the estimate's);
     * any other log: on each new position message, at most ``--rate`` per vehicle second
-      (:class:`apf_mav.link.CommandClock`, the bridge's rule), with the state predicted by the
-      bridge's Kalman filter (:class:`apf_mav.link.Observer`) to the newest ATTITUDE when the
+      (:class:`apf_mav.mavlink.link.CommandClock`, the bridge's rule), with the state predicted by the
+      bridge's Kalman filter (:class:`apf_mav.mavlink.link.Observer`) to the newest ATTITUDE when the
       position stream is the slower one.
 
     The log's command is the SET_ATTITUDE_TARGET sent, else the autopilot's ATTITUDE_TARGET, else
@@ -55,14 +55,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .airframe import Airframe
-from .errors import InputError
-from .field import Obstacle
-from .frames import alt_from_down, quaternion_to_euler, thrust_fraction, wrap_pi
-from .gains import Gains
-from .guidance import Guidance, GuidanceState
-from .law import Command, VehicleEstimate
-from .mission import Mission
+from ..core.airframe import Airframe
+from ..core.field import Obstacle
+from ..core.frames import alt_from_down, quaternion_to_euler, thrust_fraction, wrap_pi
+from ..core.gains import Gains
+from ..core.guidance import Guidance, GuidanceState
+from ..core.law import Command, VehicleEstimate
+from ..core.mission import Mission
+from ..errors import InputError
 
 COLUMNS = (
     "t_s",
@@ -118,7 +118,7 @@ POSITION_IDS = (ID_LOCAL_POSITION_NED, ID_GLOBAL_POSITION_INT)
 # ------------------------------------------------------------------------------------------ shared rule
 
 
-# the bridge's rule for when a command is computed lives in apf_mav.link.CommandClock; replay imports it
+# the bridge's rule for when a command is computed lives in apf_mav.mavlink.link.CommandClock; replay imports it
 
 
 # ------------------------------------------------------------------------------------------ set-up
@@ -172,8 +172,8 @@ class GuidanceSetup:
 
 
 def _load_gains(path: str, base: Gains) -> Gains:
-    from .airframe import load_toml
-    from .gains import gains_from_mapping
+    from ..core.airframe import load_toml
+    from ..core.gains import gains_from_mapping
 
     data = load_toml(Path(path))
     table = data.get("gains", data)
@@ -184,9 +184,9 @@ def _load_gains(path: str, base: Gains) -> Gains:
 
 def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
     """The guidance replay runs: mission, obstacles, gains and airframe from the options and the log."""
-    from .airframe import builtin_airframe, load_airframe
-    from .geo import GeoOrigin
-    from .scenario import BUILTIN_SCENARIOS, load_scenario
+    from ..core.airframe import builtin_airframe, load_airframe
+    from ..core.geo import GeoOrigin
+    from ..formats.scenario import BUILTIN_SCENARIOS, load_scenario
 
     airframe = load_airframe(opts.airframe) if opts.airframe else builtin_airframe()
     gains = Gains()
@@ -205,7 +205,7 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
     if spec == "log":
         if not setup.mission_items:
             raise InputError("--mission log", f"{opts.log} holds no complete mission (MISSION_ITEM_INT / CMD)")
-        from .missionfiles import geo_mission_from_items
+        from ..formats.missionfiles import geo_mission_from_items
 
         geo = geo_mission_from_items(setup.mission_items, home=home, first_is_home=setup.autopilot != "px4",
                                      source=f"{opts.log.name} mission")  # fmt: skip
@@ -218,7 +218,7 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
         source = f"scenario {sc.name}"
         local = True
     elif spec is not None:
-        from .missionfiles import read_mission
+        from ..formats.missionfiles import read_mission
 
         read = read_mission(spec)
         notes.extend(read.notes)
@@ -227,7 +227,7 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
             raise InputError(spec, "the log has no GPS_GLOBAL_ORIGIN or HOME_POSITION to place the mission")
         mission = read.to_mission(origin)
     if opts.obstacles is not None:
-        from .missionfiles import read_obstacles
+        from ..formats.missionfiles import read_obstacles
 
         obstacles = read_obstacles(opts.obstacles, origin, home)
     if opts.gains is not None:
@@ -315,11 +315,11 @@ def _row(
 def scan_tlog_setup(opts: ReplayOptions, index: Any = None) -> LogSetup:
     """First look at a tlog: the vehicle, its origin and home, its mission, whether we commanded it.
 
-    ``index``: a :class:`apf_mav.logs.TlogIndex` of the log holding at least :data:`SETUP_IDS`.
+    ``index``: a :class:`apf_mav.formats.logs.TlogIndex` of the log holding at least :data:`SETUP_IDS`.
     """
-    from .link import Telemetry
-    from .logs import index_tlog, iter_index
-    from .missionfiles import MissionItem
+    from ..formats.logs import index_tlog, iter_index
+    from ..formats.missionfiles import MissionItem
+    from ..mavlink.link import Telemetry
 
     tel = Telemetry()
     setup = LogSetup()
@@ -396,7 +396,7 @@ def _euler_of_q(q: Sequence[float]) -> tuple[float, float]:
 
 def replay_tlog(opts: ReplayOptions) -> ReplayResult:
     """Replay a tlog (see the module docstring); raises InputError for a log that cannot be replayed."""
-    from .logs import ReadStats
+    from ..formats.logs import ReadStats
 
     wall0 = time.perf_counter()
     stats = ReadStats(str(opts.log))
@@ -412,10 +412,10 @@ def replay_tlog(opts: ReplayOptions) -> ReplayResult:
 def _replay_tlog(
     opts: ReplayOptions, stats: Any, size: int, progress: Callable[[int], None] | None, wall0: float
 ) -> ReplayResult:
-    from .geo import GeoOrigin
-    from .link import CommandClock, Observer, attitude_target
-    from .logs import index_tlog, iter_index, pack_f32
-    from .modes import guided_mode
+    from ..core.geo import GeoOrigin
+    from ..formats.logs import index_tlog, iter_index, pack_f32
+    from ..mavlink.link import CommandClock, Observer, attitude_target
+    from ..mavlink.modes import guided_mode
 
     index = index_tlog(opts.log, SETUP_IDS | REPLAY_IDS, stats, progress)
     setup = scan_tlog_setup(opts, index)
@@ -621,8 +621,8 @@ DF_TYPES = ("ATT", "POS", "GPS", "CTUN", "NKF1", "XKF1", "ARSP", "ASPD", "MODE",
 
 
 def scan_dataflash_setup(opts: ReplayOptions) -> LogSetup:
-    from .logs import read_dataflash
-    from .missionfiles import MissionItem
+    from ..formats.logs import read_dataflash
+    from ..formats.missionfiles import MissionItem
 
     setup = LogSetup(autopilot="ardupilot")
     cmds: dict[int, Any] = {}
@@ -660,9 +660,9 @@ def scan_dataflash_setup(opts: ReplayOptions) -> LogSetup:
 
 
 def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
-    from .geo import GeoOrigin, geodetic_to_ned
-    from .logs import ReadStats, read_dataflash
-    from .modes import mode_name
+    from ..core.geo import GeoOrigin, geodetic_to_ned
+    from ..formats.logs import ReadStats, read_dataflash
+    from ..mavlink.modes import mode_name
 
     wall0 = time.perf_counter()
     setup = scan_dataflash_setup(opts)
@@ -672,7 +672,7 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
     gs = g.initial_state() if g is not None else None
     origin = GeoOrigin(*setup.origin) if setup.origin is not None else None
     stats = ReadStats(str(opts.log))
-    from .link import CommandClock
+    from ..mavlink.link import CommandClock
 
     clock = CommandClock(opts.rate_hz)
     diffs = _Diffs()
@@ -767,7 +767,7 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
 
 def replay(opts: ReplayOptions) -> ReplayResult:
     """Replay a tlog or a DataFlash log (told apart by their first bytes)."""
-    from .logs import log_format
+    from ..formats.logs import log_format
 
     if not (0.5 <= opts.rate_hz <= 200.0):
         raise InputError("--rate", f"must be within 0.5..200 Hz, got {opts.rate_hz!r}")
@@ -801,7 +801,7 @@ def write_outputs(result: ReplayResult, out_dir: Path) -> None:
 
 
 def trajectory_rows(result: ReplayResult) -> list[tuple[float, ...]]:
-    """The replay as rows of :data:`apf_mav.trajectory.COLUMNS` (NaN where a value is missing), for the plots."""
+    """The replay as rows of :data:`apf_mav.formats.trajectory.COLUMNS` (NaN where missing), for the plots."""
     af = result.setup.airframe
     nan = math.nan
     out = []
@@ -822,7 +822,7 @@ def trajectory_rows(result: ReplayResult) -> list[tuple[float, ...]]:
 
 def plot(result: ReplayResult, out_dir: Path) -> list[Path]:
     """The paper's figures of the replay, the logged commands overlaid (pitch less the pitch offset on gamma)."""
-    from .plots import plot_trajectory
+    from ..plots import plot_trajectory
 
     af = result.setup.airframe
     rows = result.rows
@@ -853,9 +853,9 @@ def refly(result: ReplayResult, out_dir: Path, duration_s: float | None = None) 
     The flight is ``apf-mav sitl --lockstep``: the bundled plant as a subprocess, started level at
     the logged position, heading and speed, flown over MAVLink by the live bridge with the guidance
     replay used (so ``--gains`` / ``--obstacles`` give the "what if"). Writes what ``apf-mav sitl``
-    writes; returns an :class:`apf_mav.sim.SimResult` of the flight.
+    writes; returns an :class:`apf_mav.drivers.sim.SimResult` of the flight.
     """
-    from .scenario import Scenario, StartState
+    from ..formats.scenario import Scenario, StartState
     from .sim import SimResult
     from .sitl import run_sitl
 
@@ -944,7 +944,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.refly:
         flown = refly(result, out_dir / "refly", args.refly_duration)
         if args.plot:
-            from .plots import plot_trajectory
+            from ..plots import plot_trajectory
 
             sc = flown.scenario
             plot_trajectory(flown.rows, out_dir / "refly", airframe=sc.airframe, mission=sc.mission,

@@ -1,6 +1,6 @@
 """Seeded random obstacle fields and their per-field score, shared by the tests and ``tools/bench_fields.py``.
 
-A field (issue 7) is a :class:`~apf_mav.scenario.Scenario` drawn from a seeded
+A field (issue 7) is a :class:`~apf_mav.formats.scenario.Scenario` drawn from a seeded
 :class:`random.Random` (stdlib, so the same ``(seed, index)`` gives the same field on
 every machine and Python version):
 
@@ -16,7 +16,7 @@ every machine and Python version):
 The start points at the first waypoint at 13 m/s (V_min + 1, as the paper scenarios), and
 the first 50 m straight ahead of it are also 10 m clear of every surface: the aircraft
 takes over in flight, and one spawned a turn radius in front of a wall is lost whatever
-the guidance does (that is what :mod:`apf_mav.feasibility` warns about).
+the guidance does (that is what :mod:`apf_mav.core.feasibility` warns about).
 
 :func:`score` judges one flight: every waypoint reached in order (within the 5 m
 acceptance radius), no contact with any surface, never below ground, commands and
@@ -31,13 +31,13 @@ import random
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from .airframe import Airframe, builtin_airframe
-from .field import Obstacle
-from .gains import Gains
-from .law import turn_radius_m
-from .mission import Mission
-from .scenario import Scenario, StartState, SuccessCriteria
-from .trajectory import INDEX, Row
+from apf_mav.core.airframe import Airframe, builtin_airframe
+from apf_mav.core.field import Obstacle
+from apf_mav.core.gains import Gains
+from apf_mav.core.law import turn_radius_m
+from apf_mav.core.mission import Mission
+from apf_mav.formats.scenario import Scenario, StartState, SuccessCriteria
+from apf_mav.formats.trajectory import INDEX, Row
 
 HALF_SIDE_M = 150.0
 LEG_MIN_M = 80.0
@@ -228,7 +228,7 @@ class FieldScore:
 
 
 def score(sc: Scenario, rows: Sequence[Row]) -> FieldScore:
-    """Judge one flight of ``sc`` (rows from :func:`apf_mav.sim.fly`) against the benchmark's bars."""
+    """Judge one flight of ``sc`` (rows from :func:`apf_mav.drivers.sim.fly`) against the benchmark's bars."""
     c = INDEX
     af = sc.airframe
     i_n, i_e, i_a, i_v, i_t, i_w = c["north_m"], c["east_m"], c["alt_m"], c["speed_mps"], c["t_s"], c["wp_index"]
@@ -283,7 +283,7 @@ def score(sc: Scenario, rows: Sequence[Row]) -> FieldScore:
 
 def fly_and_score(sc: Scenario) -> FieldScore:
     """Fly ``sc`` with the ``apf-mav sim`` engine and score it."""
-    from .sim import fly
+    from apf_mav.drivers.sim import fly
 
     return score(sc, fly(sc))
 

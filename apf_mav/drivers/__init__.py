@@ -1,0 +1,1 @@
+"""The drivers around the core: offline simulation, the live bridge, log replay, the local SITL loop."""
