@@ -210,9 +210,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 def _cmd_fly(args: argparse.Namespace) -> int:
     import time
 
-    from .core.airframe import builtin_airframe, load_airframe
     from .core.gains import Gains
     from .drivers.bridge import Bridge, BridgeConfig
+    from .formats.airframes import builtin_airframe, load_airframe
     from .formats.scenario import BUILTIN_SCENARIOS, load_scenario
 
     airframe = load_airframe(args.airframe) if args.airframe else builtin_airframe()
@@ -231,7 +231,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.target_system is not None and not 1 <= args.target_system <= 255:
         raise InputError("--target-system", f"must be 1..255, got {args.target_system}")
     if args.signing_key is not None:
-        from .mavlink.link import load_signing_key
+        from .mavlink.signing import load_signing_key
 
         cfg.signing_key = load_signing_key(args.signing_key)
     if args.mission in BUILTIN_SCENARIOS or args.mission.endswith(".toml"):

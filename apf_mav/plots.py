@@ -15,7 +15,7 @@ from .core.airframe import Airframe
 from .core.field import Obstacle
 from .core.frames import alt_from_down
 from .core.mission import Mission
-from .formats.trajectory import INDEX, Row
+from .formats.trajectory import Row
 
 
 def _pyplot():  # type: ignore[no-untyped-def]
@@ -63,8 +63,9 @@ def plot_trajectory(
     """
     plt = _pyplot()
     out_dir.mkdir(parents=True, exist_ok=True)
-    c = INDEX
-    col = lambda name: [r[c[name]] for r in rows]  # noqa: E731
+    def col(name: str) -> list[float]:
+        return [getattr(r, name) for r in rows]
+
     t = col("t_s")
     north, east, alt = col("north_m"), col("east_m"), col("alt_m")
     wps = mission.waypoints_ned

@@ -224,7 +224,7 @@ def _stop(signum: int, frame: FrameType | None) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        from apf_mav.core.airframe import load_airframe
+        from apf_mav.formats.airframes import load_airframe
 
         from .autopilot import AutopilotConfig
         from .vehicle import Stop, Vehicle, VehicleConfig, log, parse_endpoint
@@ -260,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
             resend_s = resend_ms / 1000
         signing_key = None
         if args.signing_key is not None:
-            from apf_mav.mavlink.link import load_signing_key
+            from apf_mav.mavlink.signing import load_signing_key
 
             signing_key = load_signing_key(args.signing_key)
         airframe = load_airframe(args.airframe)

@@ -96,8 +96,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from apf_mav.core.airframe import Airframe
 from apf_mav.core.frames import euler_to_quaternion
 from apf_mav.core.geo import GeoOrigin, geodetic_to_ned, ned_to_geodetic
+from apf_mav.core.types import TRAJECTORY_COLUMNS as COLUMNS
 from apf_mav.errors import InputError
-from apf_mav.formats.trajectory import COLUMNS
 
 from .autopilot import Autopilot, AutopilotConfig, Demand, NavTarget
 from .dynamics import PlantState

@@ -3,8 +3,8 @@ from pathlib import Path
 
 import pytest
 
-from apf_mav.core.airframe import builtin_airframe, load_airframe
 from apf_mav.errors import InputError
+from apf_mav.formats.airframes import airframe_to_toml, builtin_airframe, load_airframe
 
 
 def test_aerosonde_table1_values():
@@ -81,7 +81,7 @@ def test_to_toml_round_trip(tmp_path: Path):
 
     a = replace(builtin_airframe(), mass_kg=17.25, pitch_offset_rad=math.radians(2.5), induced_drag_k_override=0.05)
     f = tmp_path / "dumped.toml"
-    f.write_text(a.to_toml())
+    f.write_text(airframe_to_toml(a))
     b = load_airframe(f)
     for key in ("mass_kg", "cd0", "thrust_max_n", "tau_bank_s", "induced_drag_k", "stall_speed_mps"):
         assert getattr(b, key) == getattr(a, key)

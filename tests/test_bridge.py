@@ -11,10 +11,10 @@ from typing import Any
 import pytest
 from conftest_plant import free_udp_port, mavutil_link, plant
 
-from apf_mav.core.airframe import builtin_airframe
 from apf_mav.core.geo import GeoOrigin
 from apf_mav.core.mission import Mission
 from apf_mav.drivers.bridge import EXIT_TAKEOVER, Bridge, BridgeConfig
+from apf_mav.formats.airframes import builtin_airframe
 from apf_mav.formats.missionfiles import read_plan, read_waypoints
 from apf_mav.mavlink.link import mavlink
 

@@ -15,9 +15,9 @@ from conftest_plant import free_udp_port, plant
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from apf_mav.core.airframe import builtin_airframe
 from apf_mav.core.mission import Mission
 from apf_mav.drivers.bridge import Bridge, BridgeConfig
+from apf_mav.formats.airframes import builtin_airframe
 from apf_mav.mavlink.link import mavlink
 
 FAR = Mission(((3000.0, 0.0, -60.0), (3000.0, 3000.0, -60.0)))

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from apf_mav.core.airframe import builtin_airframe
 from apf_mav.core.frames import wrap_pi
+from apf_mav.formats.airframes import builtin_airframe
 from sitl_plant.dynamics import Dynamics, PlantState
 
 AF = builtin_airframe()

@@ -3,7 +3,7 @@ import math
 import pytest
 
 from apf_mav.core.estimator import Estimator
-from apf_mav.core.law import VehicleEstimate
+from apf_mav.core.types import VehicleEstimate
 
 
 def circle(t: float, v: float = 15.0, r: float = 60.0):  # a 15 m/s turn of radius 60 m, climbing 1 m/s

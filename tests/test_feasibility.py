@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import math
 
-from apf_mav.core.airframe import builtin_airframe
 from apf_mav.core.feasibility import check, check_scenario
 from apf_mav.core.field import Obstacle
 from apf_mav.core.gains import Gains
 from apf_mav.core.mission import Mission
+from apf_mav.formats.airframes import builtin_airframe
 from apf_mav.formats.scenario import load_scenario
 
 AF = builtin_airframe()

@@ -72,15 +72,13 @@ def test_score_names_the_failure_classes():
     rows = fly(sc)
     ok = score(sc, rows)
     assert ok.success and ok.failures == ()
-    i = next(k for k, r in enumerate(rows) if r[13] == 1)
+    i = next(k for k, r in enumerate(rows) if r.wp_index == 1)
     ob = sc.obstacles[0]
     crash = list(rows)
-    r = list(crash[i])
-    r[1], r[2], r[3] = ob.north_m, ob.east_m, 1.0 if ob.shape != "sphere" else -ob.down_m
-    crash[i] = tuple(r)
+    crash[i] = rows[i]._replace(north_m=ob.north_m, east_m=ob.east_m,
+                                alt_m=1.0 if ob.shape != "sphere" else -ob.down_m)  # fmt: skip
     assert "contact" in score(sc, crash).failures
-    r[3] = -2.0
-    crash[i] = tuple(r)
+    crash[i] = crash[i]._replace(alt_m=-2.0)
     assert "ground" in score(sc, crash).failures
     cut = rows[: len(rows) // 3]  # out of time on the way
     assert score(sc, cut).failures[-1] in ("orbit", "trapped")

@@ -6,13 +6,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apf_mav.core.airframe import builtin_airframe
 from apf_mav.core.field import Obstacle
 from apf_mav.core.frames import wrap_pi
 from apf_mav.core.gains import Gains
 from apf_mav.core.guidance import Guidance
-from apf_mav.core.law import VehicleEstimate, command_law, turn_radius_m
+from apf_mav.core.law import command_law, turn_radius_m
 from apf_mav.core.mission import Mission
+from apf_mav.core.types import VehicleEstimate
+from apf_mav.formats.airframes import builtin_airframe
 
 AF = builtin_airframe()
 finite = st.floats(allow_nan=False, allow_infinity=False)

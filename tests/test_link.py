@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from apf_mav.core.airframe import builtin_airframe
 from apf_mav.core.frames import quaternion_to_euler
-from apf_mav.core.law import Command
+from apf_mav.core.types import Command
+from apf_mav.formats.airframes import builtin_airframe
 from apf_mav.mavlink.link import Telemetry, attitude_target, mavlink
 
 AF = builtin_airframe()
@@ -103,7 +103,7 @@ def test_signing_key_forms(tmp_path):
     import hashlib
 
     from apf_mav.errors import InputError
-    from apf_mav.mavlink.link import load_signing_key
+    from apf_mav.mavlink.signing import load_signing_key
 
     raw = bytes(range(32))  # not printable: raw key bytes
     (tmp_path / "raw.key").write_bytes(raw)

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from apf_mav.core.airframe import builtin_airframe
 from apf_mav.core.frames import euler_to_quaternion
+from apf_mav.formats.airframes import builtin_airframe
 from sitl_plant.autopilot import (
     NAV_WAYPOINT,
     Autopilot,

@@ -255,7 +255,7 @@ def test_signed_lossy_late_lockstep_keeps_signing_timestamps_rising(tmp_path: Pa
     (the client holds the key, so its parser refuses replays) must still get every marker and the telemetry."""
     key_file = tmp_path / "key"
     key_file.write_text("correct horse battery staple")
-    from apf_mav.mavlink.link import load_signing_key
+    from apf_mav.mavlink.signing import load_signing_key
 
     key = load_signing_key(key_file)
     port = free_udp_port()

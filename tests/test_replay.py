@@ -150,7 +150,7 @@ def test_fast_decoder_gives_pymavlink_values(own_log: Path) -> None:
 
 
 def test_command_clock_is_the_bridge_rule() -> None:
-    from apf_mav.core.law import VehicleEstimate
+    from apf_mav.core.types import VehicleEstimate
 
     clock = CommandClock(25.0)
     est = lambda t: VehicleEstimate(t, 0, 0, 0, 0, 13, 0, 0)  # noqa: E731

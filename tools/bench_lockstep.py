@@ -98,7 +98,7 @@ def lockstep(steps: int, extra: list[str] | None = None) -> float:
     extra = extra or []
     key = None
     if "--signing-key" in extra:
-        from apf_mav.mavlink.link import load_signing_key
+        from apf_mav.mavlink.signing import load_signing_key
 
         key = load_signing_key(extra[extra.index("--signing-key") + 1])
     with LockstepClient(0, signing_key=key) as ctl:

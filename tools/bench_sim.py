@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from apf_mav.core.field import Obstacle  # noqa: E402
 from apf_mav.core.guidance import Guidance  # noqa: E402
-from apf_mav.core.law import VehicleEstimate  # noqa: E402
+from apf_mav.core.types import VehicleEstimate  # noqa: E402
 from apf_mav.drivers.sim import fly  # noqa: E402
 from apf_mav.formats.scenario import load_scenario  # noqa: E402
 

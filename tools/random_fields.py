@@ -31,13 +31,14 @@ import random
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from apf_mav.core.airframe import Airframe, builtin_airframe
+from apf_mav.core.airframe import Airframe
 from apf_mav.core.field import Obstacle
 from apf_mav.core.gains import Gains
 from apf_mav.core.law import turn_radius_m
 from apf_mav.core.mission import Mission
+from apf_mav.formats.airframes import builtin_airframe
 from apf_mav.formats.scenario import Scenario, StartState, SuccessCriteria
-from apf_mav.formats.trajectory import INDEX, Row
+from apf_mav.formats.trajectory import Row
 
 HALF_SIDE_M = 150.0
 LEG_MIN_M = 80.0
@@ -229,41 +230,39 @@ class FieldScore:
 
 def score(sc: Scenario, rows: Sequence[Row]) -> FieldScore:
     """Judge one flight of ``sc`` (rows from :func:`apf_mav.drivers.sim.fly`) against the benchmark's bars."""
-    c = INDEX
     af = sc.airframe
-    i_n, i_e, i_a, i_v, i_t, i_w = c["north_m"], c["east_m"], c["alt_m"], c["speed_mps"], c["t_s"], c["wp_index"]
     n_wp = len(sc.mission)
     failures: set[str] = set()
     min_clear = math.inf
     for r in rows:
         for ob in sc.obstacles:
-            d = ob.surface(r[i_n], r[i_e], -r[i_a])[0]
+            d = ob.surface(r.north_m, r.east_m, -r.alt_m)[0]
             if d < min_clear:
                 min_clear = d
     if min_clear <= 0.0:
         failures.add("contact")
-    min_alt = min(r[i_a] for r in rows)
+    min_alt = min(r.alt_m for r in rows)
     if min_alt < 0.0:
         failures.add("ground")
     tol = 1e-9
     bounds = (
-        (c["bank_rad"], af.bank_min_rad, af.bank_max_rad),
-        (c["bank_cmd_rad"], af.bank_min_rad, af.bank_max_rad),
-        (c["gamma_rad"], af.gamma_min_rad, af.gamma_max_rad),
-        (c["gamma_cmd_rad"], af.gamma_min_rad, af.gamma_max_rad),
-        (c["thrust_n"], af.thrust_min_n, af.thrust_max_n),
-        (c["thrust_cmd_n"], af.thrust_min_n, af.thrust_max_n),
+        ("bank_rad", af.bank_min_rad, af.bank_max_rad),
+        ("bank_cmd_rad", af.bank_min_rad, af.bank_max_rad),
+        ("gamma_rad", af.gamma_min_rad, af.gamma_max_rad),
+        ("gamma_cmd_rad", af.gamma_min_rad, af.gamma_max_rad),
+        ("thrust_n", af.thrust_min_n, af.thrust_max_n),
+        ("thrust_cmd_n", af.thrust_min_n, af.thrust_max_n),
     )
-    for i, lo, hi in bounds:
-        if any(not lo - tol <= r[i] <= hi + tol for r in rows):
+    for name, lo, hi in bounds:
+        if any(not lo - tol <= getattr(r, name) <= hi + tol for r in rows):
             failures.add("limits")
     speed_floor = sc.success.min_speed_mps if sc.success.min_speed_mps is not None else af.speed_min_mps
-    if any(r[i_v] < speed_floor for r in rows if r[i_t] >= sc.success.speed_check_after_s):
+    if any(r.speed_mps < speed_floor for r in rows if r.t_s >= sc.success.speed_check_after_s):
         failures.add("speed")
-    reached = int(rows[-1][i_w])
+    reached = int(rows[-1].wp_index)
     if reached < n_wp:
         wn, we, wd = sc.mission.waypoints_ned[reached]
-        closest = min(math.dist((r[i_n], r[i_e], -r[i_a]), (wn, we, wd)) for r in rows if int(r[i_w]) == reached)
+        closest = min(math.dist((r.north_m, r.east_m, -r.alt_m), (wn, we, wd)) for r in rows if r.wp_index == reached)
         near = 2.0 * turn_radius_m(af, af.speed_min_mps + sc.gains.speed_margin_mps)
         failures.add("orbit" if closest <= near else "trapped")
     ordered = tuple(f for f in FAILURE_CLASSES if f in failures)
@@ -275,7 +274,7 @@ def score(sc: Scenario, rows: Sequence[Row]) -> FieldScore:
         waypoints=n_wp,
         min_clearance_m=min_clear,
         min_alt_m=min_alt,
-        flight_time_s=rows[-1][i_t],
+        flight_time_s=rows[-1].t_s,
         time_limit_s=sc.duration_s,
         on_leg="on-leg" in " ".join(ob.name for ob in sc.obstacles),
     )

@@ -9,10 +9,7 @@ comment on the source of every value; a user's TOML file overrides any of them.
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import asdict, dataclass, field, fields, replace
-from importlib import resources
-from pathlib import Path
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from ..errors import InputError
@@ -77,22 +74,6 @@ class Airframe:
         q_s = 0.5 * self.air_density_kgpm3 * speed_mps * speed_mps * self.wing_area_m2
         return q_s * self.cd0 + self.induced_drag_k * (load_factor * self.weight_n) ** 2 / q_s
 
-    def to_toml(self) -> str:
-        """This airframe as an airframe TOML file (angles in degrees), which :func:`load_airframe` reads back."""
-        lines = [f"name = {self.name!r}".replace("'", '"')]
-        for f in fields(self):
-            if not f.init or f.name == "name":
-                continue
-            value = getattr(self, f.name)
-            if f.name == "induced_drag_k_override":
-                if value is not None:
-                    lines.append(f"induced_drag_k = {value!r}")
-            elif f.name.endswith("_rad"):
-                lines.append(f"{f.name[:-4]}_deg = {math.degrees(value)!r}")
-            else:
-                lines.append(f"{f.name} = {float(value)!r}")
-        return "\n".join(lines) + "\n"
-
     def to_dict(self) -> dict[str, Any]:
         """All values, derived ones included, for summaries (radians, SI)."""
         d = asdict(self)
@@ -100,7 +81,6 @@ class Airframe:
         return d
 
 
-_ANGLE_FIELDS = ("gamma_min", "gamma_max", "bank_min", "bank_max", "pitch_offset")
 _POSITIVE = (
     "mass_kg",
     "wing_area_m2",
@@ -146,87 +126,15 @@ def _validate(a: Airframe) -> None:
         raise InputError(where, "bank limits must satisfy -90 < bank_min_deg < 0 < bank_max_deg < 90")
 
 
-def airframe_from_mapping(data: dict[str, Any], where: str, base: Airframe | None = None) -> Airframe:
-    """Build an airframe from TOML-style keys (angles in ``*_deg``), over ``base`` if given."""
-    known = {f.name for f in fields(Airframe) if f.init}
-    values: dict[str, Any] = {}
-    data = dict(data)
-    if "stall_speed_mps" in data:  # people know their stall speed better than their C_L max: invert eq. (8)
-        if "cl_max" in data:
-            raise InputError(where, "give cl_max or stall_speed_mps, not both")
-        vs = data.pop("stall_speed_mps")
-        if not isinstance(vs, (int, float)) or isinstance(vs, bool) or not math.isfinite(vs) or vs <= 0:
-            raise InputError(where, f"stall_speed_mps must be a positive number, got {vs!r}")
-        ref = base or builtin_airframe()
-        mass = data.get("mass_kg", ref.mass_kg)
-        area = data.get("wing_area_m2", ref.wing_area_m2)
-        rho = data.get("air_density_kgpm3", ref.air_density_kgpm3)
-        g = data.get("gravity_mps2", ref.gravity_mps2)
-        try:
-            data["cl_max"] = 2.0 * mass * g / (rho * area * vs * vs)
-        except TypeError:
-            raise InputError(where, "mass_kg, wing_area_m2 and air_density_kgpm3 must be numbers") from None
-    for key, value in data.items():
-        if key == "base":
-            continue
-        if key.endswith("_deg") and key[:-4] in _ANGLE_FIELDS:
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise InputError(where, f"{key} must be a number, got {value!r}")
-            values[key[:-4] + "_rad"] = math.radians(value)
-        elif key == "induced_drag_k":
-            values["induced_drag_k_override"] = value
-        elif key in known and not key.endswith("_rad"):
-            values[key] = value
-        else:
-            raise InputError(where, f"unknown airframe field {key!r}")
-    if base is not None:
-        return replace(base, **values)
-    missing = sorted(known - set(values) - {"pitch_offset_rad", "gravity_mps2", "induced_drag_k_override"})
-    if missing:
-        raise InputError(where, f"missing airframe field {missing[0]!r}")
-    return Airframe(**values)
+def pitch_from_gamma(airframe: Airframe, gamma_rad: float) -> float:
+    """The pitch attitude that flies flight-path angle ``gamma_rad``: gamma + the airframe's pitch offset.
 
-
-BUILTIN_AIRFRAMES = ("aerosonde",)
-
-
-def builtin_airframe(name: str = "aerosonde") -> Airframe:
-    """A built-in airframe by name (``aerosonde``)."""
-    if name not in BUILTIN_AIRFRAMES:
-        raise InputError("airframe", f"unknown built-in airframe {name!r} (known: {', '.join(BUILTIN_AIRFRAMES)})")
-    text = resources.files("apf_mav").joinpath(f"airframes/{name}.toml").read_text(encoding="utf-8")
-    return airframe_from_mapping(tomllib.loads(text), f"built-in airframe {name!r}")
-
-
-def load_toml(path: Path) -> dict[str, Any]:
-    """Read a TOML file, turning every failure into one :class:`InputError` line."""
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(str(path), "no such file") from None
-    except IsADirectoryError:
-        raise InputError(str(path), "is a directory, not a TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(str(path), f"malformed TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(str(path), f"cannot read: {exc}") from None
-
-
-def load_airframe(spec: str | Path) -> Airframe:
-    """An airframe from a built-in name or a TOML file.
-
-    A file may name ``base = "aerosonde"`` and override only what differs; without
-    ``base`` it must give every field.
+    The one conversion between the point-mass model's flight-path angle and an autopilot's pitch,
+    used by the bridge (SET_ATTITUDE_TARGET), replay and the plant (ATTITUDE, GUIDED pitch).
     """
-    text = str(spec)
-    if text in BUILTIN_AIRFRAMES:
-        return builtin_airframe(text)
-    path = Path(text)
-    data = load_toml(path)
-    base_name = data.get("base")
-    base = builtin_airframe(base_name) if isinstance(base_name, str) else None
-    if base_name is not None and base is None:
-        raise InputError(str(path), f"base must be a built-in airframe name, got {base_name!r}")
-    data.setdefault("name", path.stem)
-    return airframe_from_mapping(data, str(path), base)
+    return gamma_rad + airframe.pitch_offset_rad
+
+
+def gamma_from_pitch(airframe: Airframe, pitch_rad: float) -> float:
+    """The flight-path angle a pitch attitude flies: the inverse of :func:`pitch_from_gamma`."""
+    return pitch_rad - airframe.pitch_offset_rad

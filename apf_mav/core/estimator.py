@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .law import VehicleEstimate
+from .types import VehicleEstimate
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,27 +10,16 @@ eq. (16) when that equation is integrated (``Gains.velocity_tau_s > 0``).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 from .airframe import Airframe
 from .field import Obstacle, attraction, min_clearance_m, obstacle_params, repulsion_and_senses, surfaces_at
 from .frames import wrap_pi
 from .gains import Gains
-from .law import Command, VehicleEstimate, command_law, safe_command, turn_radius_m
+from .law import command_law, safe_command, turn_radius_m
 from .mission import Mission
+from .types import Command, GuidanceState, LegProgress, Vector, VehicleEstimate
 
-
-class GuidanceState(NamedTuple):
-    wp_index: int  # the waypoint being flown to; == len(mission) once all are reached
-    best_dist_m: float  # closest approach to the active waypoint so far
-    desired_velocity_ned: tuple[float, float, float] | None  # U of eq. (16), None before the first step
-    t_last_s: float | None  # time of the previous step
-    senses: tuple[int, ...] = ()  # swirl rotation sense latched per obstacle for this waypoint (0: none yet)
-    progress_best_m: float = math.inf  # distance to the goal at the last progress mark
-    progress_t_s: float | None = None  # time of the last progress mark (None: not started)
-    escape_wp_ned: tuple[float, float, float] | None = None  # temporary virtual waypoint of an orbit escape
-    escape_t_s: float | None = None  # when the current escape started
-    escapes: int = 0  # escapes so far for the active waypoint
+NO_PROGRESS = LegProgress()
 
 
 class Guidance:
@@ -63,7 +52,7 @@ class Guidance:
 
     def _step(self, gs: GuidanceState, est: VehicleEstimate) -> tuple[Command, GuidanceState]:
         wps = self.mission.waypoints_ned
-        idx, best, u_prev, t_prev, senses, p_best, p_t, esc_wp, esc_t, escapes = gs
+        idx, best, u_prev, t_prev, senses, progress = gs  # unpacked once: this is the hot path
         pos = (est.north_m, est.east_m, est.down_m)
         isfinite = math.isfinite
         if not (isfinite(pos[0]) and isfinite(pos[1]) and isfinite(pos[2]) and isfinite(est.t_s)):
@@ -83,13 +72,13 @@ class Guidance:
         if idx >= len(wps):
             return safe_command(self.airframe, self.gains, est), GuidanceState(idx, best, u_prev, est.t_s)
         if idx != idx0:  # a new leg: rotation senses, progress and escapes start afresh
-            senses, p_best, p_t, esc_wp, esc_t, escapes = (), math.inf, None, None, None, 0
+            senses, progress = (), None
         g = self.gains
+        goal = wps[idx]
         if g.escape_after_s > 0.0:
-            senses, p_best, p_t, esc_wp, esc_t, escapes = self._progress(
-                est, wps[idx], senses, p_best, p_t, esc_wp, esc_t, escapes
-            )
-        goal = esc_wp if esc_wp is not None else wps[idx]
+            senses, progress = self._progress(est, goal, senses, progress or NO_PROGRESS)
+            if progress.escape_wp_ned is not None:
+                goal = progress.escape_wp_ned
         gn, ge, gd = goal
         att = attraction(g, pos[0], pos[1], pos[2], gn, ge, gd)  # eq. (13)
         if self.obstacles:
@@ -124,11 +113,11 @@ class Guidance:
             if u[2] > max_down:
                 u = (u[0], u[1], max_down)
         cmd = command_law(self.airframe, g, est, u, goal if g.turn_circle_hold else None)  # eqs. (17)-(24)
-        return cmd, GuidanceState(idx, best, u, est.t_s, senses, p_best, p_t, esc_wp, esc_t, escapes)
+        return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress)
 
     def _lookahead_point(
-        self, est: VehicleEstimate, pos: tuple[float, float, float]
-    ) -> tuple[tuple[float, float, float], list[tuple[float, float, float, float]]]:
+        self, est: VehicleEstimate, pos: Vector
+    ) -> tuple[Vector, list[tuple[float, float, float, float]]]:
         """Where the repulsion is taken, and the obstacles' surfaces seen from there: the point
         ``lookahead_s`` ahead on the velocity, if nearer a surface.
 
@@ -152,38 +141,29 @@ class Guidance:
         return pos, at_pos
 
     def _progress(
-        self,
-        est: VehicleEstimate,
-        wp: tuple[float, float, float],
-        senses: tuple[int, ...],
-        p_best: float,
-        p_t: float | None,
-        esc_wp: tuple[float, float, float] | None,
-        esc_t: float | None,
-        escapes: int,
-    ) -> tuple[tuple[int, ...], float, float | None, tuple[float, float, float] | None, float | None, int]:
-        """Orbit and local-minimum detection, and the escape (see the module docs)."""
+        self, est: VehicleEstimate, wp: Vector, senses: tuple[int, ...], p: LegProgress
+    ) -> tuple[tuple[int, ...], LegProgress]:
+        """Orbit and local-minimum detection, and the escape (see the module docs): the new senses and progress."""
         g = self.gains
         t = est.t_s
         pos = (est.north_m, est.east_m, est.down_m)
         r_turn = self.turn_radius_m
-        if esc_wp is not None and esc_t is not None:
-            if math.dist(pos, esc_wp) < 1.5 * r_turn or t - esc_t > g.escape_after_s:
-                return senses, math.inf, t, None, None, escapes  # escape over: back to the waypoint
-            return senses, p_best, p_t, esc_wp, esc_t, escapes
+        if p.escape_wp_ned is not None and p.escape_t_s is not None:
+            if math.dist(pos, p.escape_wp_ned) < 1.5 * r_turn or t - p.escape_t_s > g.escape_after_s:
+                return senses, LegProgress(math.inf, t, None, None, p.escapes)  # escape over: back to the waypoint
+            return senses, p
         dist = math.dist(pos, wp)
-        if p_t is None or dist < p_best - g.escape_progress_m:
-            return senses, min(dist, p_best) if p_t is not None else dist, t, None, None, escapes
-        if t - p_t <= g.escape_after_s:
-            return senses, p_best, p_t, None, None, escapes
+        if p.t_s is None or dist < p.best_m - g.escape_progress_m:
+            return senses, LegProgress(min(dist, p.best_m) if p.t_s is not None else dist, t, None, None, p.escapes)
+        if t - p.t_s <= g.escape_after_s:
+            return senses, p
         # stuck: switch the rotation sense of every obstacle met on this leg, and near the goal fly a run-up
         senses = tuple(-s for s in senses)
         if dist < 3.0 * r_turn:
-            esc_wp = self._run_up_point(est, wp)
-            return senses, math.inf, t, esc_wp, t, escapes + 1
-        return senses, dist, t, None, None, escapes + 1
+            return senses, LegProgress(math.inf, t, self._run_up_point(est, wp), t, p.escapes + 1)
+        return senses, LegProgress(dist, t, None, None, p.escapes + 1)
 
-    def _run_up_point(self, est: VehicleEstimate, wp: tuple[float, float, float]) -> tuple[float, float, float]:
+    def _run_up_point(self, est: VehicleEstimate, wp: Vector) -> Vector:
         """A virtual waypoint 3 turn radii from ``wp`` with a clear straight line back to it.
 
         Of twelve bearings about the waypoint, those whose line to the waypoint clears every

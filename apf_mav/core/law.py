@@ -25,38 +25,14 @@ falls back to wings level, level flight and trim thrust: no non-finite command l
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 from .airframe import Airframe
 from .frames import wrap_pi
 from .gains import Gains
+from .types import Command, VehicleEstimate
 
 _MIN_LAW_SPEED_MPS = 1.0
 _MAX_LAW_SPEED_MPS = 1000.0
-
-
-class VehicleEstimate(NamedTuple):
-    """What the guidance knows of the aircraft (NED metres, radians, m/s)."""
-
-    t_s: float
-    north_m: float
-    east_m: float
-    down_m: float
-    heading_rad: float
-    airspeed_mps: float
-    gamma_rad: float
-    bank_rad: float
-
-
-class Command(NamedTuple):
-    """A saturated guidance command and the intermediate values that produced it."""
-
-    thrust_n: float  # T_rc
-    bank_rad: float  # phi_c
-    gamma_rad: float  # gamma_c (flight-path angle; pitch = gamma + the airframe's pitch offset)
-    heading_rad: float  # psi_c
-    speed_mps: float  # v_c
-    load_factor: float  # n_c, bounded
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:

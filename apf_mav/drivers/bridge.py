@@ -52,9 +52,9 @@ from typing import Any, TextIO
 from ..core.airframe import Airframe
 from ..core.field import Obstacle
 from ..core.gains import Gains
-from ..core.guidance import Guidance, GuidanceState
-from ..core.law import Command, VehicleEstimate
+from ..core.guidance import Guidance
 from ..core.mission import Mission
+from ..core.types import Command, GuidanceState, VehicleEstimate
 from ..errors import InputError
 from ..mavlink.link import (
     MAV_CMD_DO_SET_MODE,

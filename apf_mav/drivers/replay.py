@@ -59,9 +59,9 @@ from ..core.airframe import Airframe
 from ..core.field import Obstacle
 from ..core.frames import alt_from_down, quaternion_to_euler, thrust_fraction, wrap_pi
 from ..core.gains import Gains
-from ..core.guidance import Guidance, GuidanceState
-from ..core.law import Command, VehicleEstimate
+from ..core.guidance import Guidance
 from ..core.mission import Mission
+from ..core.types import Command, GuidanceState, TrajectoryRow, VehicleEstimate
 from ..errors import InputError
 
 COLUMNS = (
@@ -172,8 +172,8 @@ class GuidanceSetup:
 
 
 def _load_gains(path: str, base: Gains) -> Gains:
-    from ..core.airframe import load_toml
     from ..core.gains import gains_from_mapping
+    from ..formats.files import load_toml
 
     data = load_toml(Path(path))
     table = data.get("gains", data)
@@ -184,8 +184,8 @@ def _load_gains(path: str, base: Gains) -> Gains:
 
 def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
     """The guidance replay runs: mission, obstacles, gains and airframe from the options and the log."""
-    from ..core.airframe import builtin_airframe, load_airframe
     from ..core.geo import GeoOrigin
+    from ..formats.airframes import builtin_airframe, load_airframe
     from ..formats.scenario import BUILTIN_SCENARIOS, load_scenario
 
     airframe = load_airframe(opts.airframe) if opts.airframe else builtin_airframe()
@@ -800,7 +800,7 @@ def write_outputs(result: ReplayResult, out_dir: Path) -> None:
         fh.write("\n")
 
 
-def trajectory_rows(result: ReplayResult) -> list[tuple[float, ...]]:
+def trajectory_rows(result: ReplayResult) -> list[TrajectoryRow]:
     """The replay as rows of :data:`apf_mav.formats.trajectory.COLUMNS` (NaN where missing), for the plots."""
     af = result.setup.airframe
     nan = math.nan
@@ -814,9 +814,11 @@ def trajectory_rows(result: ReplayResult) -> list[tuple[float, ...]]:
         thrust_log = f("log_thrust_cmd") * af.thrust_max_n
         cmd_thrust = f("thrust_cmd") * af.thrust_max_n
         load = math.cos(f("gamma_rad")) / math.cos(f("bank_rad"))
-        out.append((f("t_s"), f("north_m"), f("east_m"), f("alt_m"), f("heading_rad"), f("speed_mps"), f("gamma_rad"),
-                    f("bank_rad"), thrust_log, load, f("gamma_cmd_rad"), f("bank_cmd_rad"), cmd_thrust,
-                    f("wp_index"), f("heading_cmd_rad"), f("speed_cmd_mps"), nan))  # fmt: skip
+        wp = r[COL["wp_index"]]
+        out.append(TrajectoryRow(f("t_s"), f("north_m"), f("east_m"), f("alt_m"), f("heading_rad"), f("speed_mps"),
+                                 f("gamma_rad"), f("bank_rad"), thrust_log, load, f("gamma_cmd_rad"), f("bank_cmd_rad"),
+                                 cmd_thrust, -1 if wp is None else int(wp), f("heading_cmd_rad"), f("speed_cmd_mps"),
+                                 nan))  # fmt: skip
     return out
 
 

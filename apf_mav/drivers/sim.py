@@ -17,7 +17,7 @@ from typing import Any
 from sitl_plant.dynamics import Dynamics, PlantState
 
 from ..core.guidance import Guidance
-from ..core.law import VehicleEstimate
+from ..core.types import VehicleEstimate
 from ..formats.scenario import Scenario
 from ..formats.trajectory import Row, summarize, write_csv
 
@@ -34,6 +34,11 @@ def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
     thrust = s.thrust_n if s.thrust_n is not None else dyn.trim_thrust_n(s.airspeed_mps, s.gamma_rad, s.bank_rad)
     thrust = min(max(thrust, sc.airframe.thrust_min_n), sc.airframe.thrust_max_n)
     return PlantState(s.north_m, s.east_m, s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad, thrust)
+
+
+def estimate_of(s: PlantState, t_s: float) -> VehicleEstimate:
+    """The true state as the guidance's estimate (the offline loop has perfect knowledge)."""
+    return VehicleEstimate(t_s, s.north_m, s.east_m, s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad)
 
 
 def fly(sc: Scenario) -> list[Row]:
@@ -53,15 +58,16 @@ def fly(sc: Scenario) -> list[Row]:
     step = dyn.step
     for k in range(steps + 1):
         t = k * dt
-        cmd, gs = guidance.step(gs, VehicleEstimate(t, s[0], s[1], s[2], s[3], s[4], s[5], s[6]))
+        cmd, gs = guidance.step(gs, estimate_of(s, t))
         append(
-            (t, s[0], s[1], -s[2], s[3], s[4], s[5], s[6], s[7], cos(s[5]) / cos(s[6]),
-             cmd[2], cmd[1], cmd[0], gs.wp_index, cmd[3], cmd[4], cmd[5])
+            Row(t, s.north_m, s.east_m, -s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad, s.thrust_n,
+                cos(s.gamma_rad) / cos(s.bank_rad), cmd.gamma_rad, cmd.bank_rad, cmd.thrust_n, gs.wp_index,
+                cmd.heading_rad, cmd.speed_mps, cmd.load_factor)
         )  # fmt: skip
         if gs.wp_index >= n_wp:
             break
         for _ in range(sub):
-            s = step(s, cmd[0], cmd[1], cmd[2], h)
+            s = step(s, cmd.thrust_n, cmd.bank_rad, cmd.gamma_rad, h)
     return rows
 
 

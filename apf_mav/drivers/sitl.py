@@ -23,8 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..formats.airframes import airframe_to_toml
 from ..formats.scenario import Scenario
-from ..formats.trajectory import INDEX, Row, read_csv
+from ..formats.trajectory import Row, read_csv
 from .bridge import Bridge, BridgeConfig, BridgeResult
 from .sim import SimResult, scenario_summary, write_outputs
 
@@ -58,7 +59,7 @@ def plant_command(
             "start", "the SITL plant starts level with level-flight thrust: drop gamma_deg, bank_deg, thrust_n"
         )
     airframe_file = out_dir / "airframe.toml"
-    airframe_file.write_text(sc.airframe.to_toml(), encoding="utf-8")
+    airframe_file.write_text(airframe_to_toml(sc.airframe), encoding="utf-8")
     start = f"{s.north_m!r},{s.east_m!r},{-s.down_m!r},{math.degrees(s.heading_rad)!r},{s.airspeed_mps!r}"
     cmd = [
         sys.executable, "-m", "sitl_plant.cli",
@@ -117,7 +118,7 @@ def run_sitl(
         telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
     )
     if signing_key_file is not None:
-        from ..mavlink.link import load_signing_key
+        from ..mavlink.signing import load_signing_key
 
         cfg.signing_key = load_signing_key(signing_key_file)
         plant_args = (*plant_args, "--signing-key", signing_key_file)
@@ -187,16 +188,13 @@ def _flown_rows(truth: Path, history: list[tuple[float, int]]) -> list[Row]:
         return []
     rows = read_csv(truth)
     t0, t_end = history[0][0], history[-1][0]
-    wp_col = INDEX["wp_index"]
     out: list[Row] = []
     k = 0
     for r in rows:
-        t = r[0]
+        t = r.t_s
         if t < t0 - 1e-9 or t > t_end + 1e-9:
             continue
         while k + 1 < len(history) and history[k + 1][0] <= t + 1e-9:
             k += 1
-        row = list(r)
-        row[wp_col] = float(history[k][1])
-        out.append(tuple(row))
+        out.append(r._replace(wp_index=history[k][1]))
     return out

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from .files import read_bytes
 
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
@@ -234,7 +235,7 @@ def index_tlog(
     Raises :class:`InputError` for a file that is missing, empty or holds no tlog record.
     """
     path = Path(path)
-    buf = _read_bytes(path)
+    buf = read_bytes(path)
     st = stats if stats is not None else ReadStats(str(path))
     st.bytes_total = len(buf)
     wanted = set(ids)
@@ -400,34 +401,10 @@ def _resync(buf: bytes, start: int, last_us: int | None) -> int:
             return q
 
 
-def _read_bytes(path: Path) -> bytes:
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(str(path), "no such file") from None
-    except IsADirectoryError:
-        raise InputError(str(path), "is a directory, not a log file") from None
-    except OSError as exc:
-        raise InputError(str(path), f"cannot read: {exc.strerror}") from None
-    if not data:
-        raise InputError(str(path), "empty file: nothing to replay")
-    return data
-
-
 def log_format(path: str | Path) -> str:
     """``"tlog"`` or ``"dataflash"``, from the file's first bytes (not its name)."""
     path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(16)
-    except FileNotFoundError:
-        raise InputError(str(path), "no such file") from None
-    except IsADirectoryError:
-        raise InputError(str(path), "is a directory, not a log file") from None
-    except OSError as exc:
-        raise InputError(str(path), f"cannot read: {exc.strerror}") from None
-    if not head:
-        raise InputError(str(path), "empty file: nothing to replay")
+    head = read_bytes(path, limit=16)
     if head.startswith(DATAFLASH_HEAD):
         return "dataflash"
     if head.startswith(b"FMT,") or head.startswith(b"FMT, "):

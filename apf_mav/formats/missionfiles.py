@@ -62,18 +62,17 @@ Every mistake is one :class:`InputError` line naming the file, the item or line,
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from ..core.airframe import load_toml
 from ..core.field import Obstacle
 from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned
 from ..core.mission import Mission
 from ..errors import InputError
+from .files import load_json, load_toml, read_text
 from .scenario import _check_keys, _num, _obstacle, _waypoints
 
 # MAV_FRAME
@@ -343,27 +342,6 @@ def mission_from_items(
 # ---------------------------------------------------------------------------------------- files
 
 
-def _read_text(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(str(path), "no such file") from None
-    except IsADirectoryError:
-        raise InputError(str(path), "is a directory, not a file") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(str(path), f"not UTF-8 text: {exc.reason} at byte {exc.start}") from None
-    except OSError as exc:
-        raise InputError(str(path), f"cannot read: {exc.strerror}") from None
-
-
-def _load_json(path: Path) -> Any:
-    text = _read_text(path)
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(str(path), f"malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
-
-
 def _finite(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -378,7 +356,7 @@ def read_plan(path: str | Path) -> GeoMission:
     """A QGroundControl ``.plan`` file (see the module docstring)."""
     path = Path(path)
     src = str(path)
-    data = _load_json(path)
+    data = load_json(path)
     if not isinstance(data, dict):
         raise InputError(src, f"must be a JSON object (a QGroundControl plan), got {type(data).__name__}")
     if data.get("fileType") != "Plan":
@@ -459,7 +437,7 @@ def read_waypoints(path: str | Path) -> GeoMission:
     """A ``QGC WPL 110`` text file; its first item (seq 0) is home."""
     path = Path(path)
     src = str(path)
-    lines = _read_text(path).splitlines()
+    lines = read_text(path).splitlines()
     if not lines or lines[0].strip() != "QGC WPL 110":
         first = lines[0].strip() if lines else ""
         raise InputError(f"{src}:1", f"expected the header 'QGC WPL 110', got {first[:40]!r}")
@@ -523,7 +501,7 @@ def read_mission(path: str | Path) -> GeoMission | LocalMission:
         return read_waypoints(path)
     if suffix == ".toml":
         return read_mission_toml(path)
-    head = _read_text(path).lstrip()[:16]
+    head = read_text(path).lstrip()[:16]
     if head.startswith("{"):
         return read_plan(path)
     if head.startswith("QGC WPL"):
@@ -607,7 +585,7 @@ def _obstacles_toml(path: Path, origin: GeoOrigin | None, home: GeoOrigin | None
 
 def _obstacles_geojson(path: Path, origin: GeoOrigin | None, home: GeoOrigin | None) -> tuple[Obstacle, ...]:
     src = str(path)
-    data = _load_json(path)
+    data = load_json(path)
     if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
         got = data.get("type") if isinstance(data, dict) else type(data).__name__
         raise InputError(f"{src}: type", f"must be 'FeatureCollection', got {got!r}")

@@ -24,12 +24,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..core.airframe import Airframe, airframe_from_mapping, builtin_airframe, load_airframe, load_toml
+from ..core.airframe import Airframe
 from ..core.field import Obstacle
 from ..core.frames import down_from_alt
 from ..core.gains import Gains, gains_from_mapping
 from ..core.mission import Mission
 from ..errors import InputError
+from ..formats.airframes import airframe_from_mapping, builtin_airframe, load_airframe
+from ..formats.files import load_toml
 
 BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere")
 

@@ -18,33 +18,16 @@ from ..core.field import Obstacle
 from ..core.frames import alt_from_down
 from ..core.gains import Gains
 from ..core.mission import Mission
+from ..core.types import TRAJECTORY_COLUMNS, TrajectoryRow
 
-COLUMNS = (
-    "t_s",
-    "north_m",
-    "east_m",
-    "alt_m",
-    "heading_rad",
-    "speed_mps",
-    "gamma_rad",
-    "bank_rad",
-    "thrust_n",
-    "load_factor",
-    "gamma_cmd_rad",
-    "bank_cmd_rad",
-    "thrust_cmd_n",
-    "wp_index",
-    "heading_cmd_rad",
-    "speed_cmd_mps",
-    "load_factor_cmd",
-)
+COLUMNS = TRAJECTORY_COLUMNS
 INDEX = {name: i for i, name in enumerate(COLUMNS)}
 
-Row = tuple[float, ...]
+Row = TrajectoryRow
 
 
 def write_csv(path: Path, rows: Iterable[Row]) -> None:
-    """Write rows (tuples in ``COLUMNS`` order) with a header; floats in full precision."""
+    """Write rows (:class:`~apf_mav.core.types.TrajectoryRow`) with a header; floats in full precision."""
     wp = INDEX["wp_index"]
     with open(path, "w", newline="", encoding="utf-8") as fh:
         fh.write(",".join(COLUMNS) + "\n")
@@ -53,12 +36,14 @@ def write_csv(path: Path, rows: Iterable[Row]) -> None:
 
 
 def read_csv(path: Path) -> list[Row]:
-    """Rows of a trajectory CSV as float tuples in ``COLUMNS`` order (extra columns ignored)."""
+    """Rows of a trajectory CSV (extra columns ignored)."""
     with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
         header = next(reader)
         where = [header.index(c) for c in COLUMNS]
-        return [tuple(float(r[i]) for i in where) for r in reader if r]
+        wp = INDEX["wp_index"]
+        conv = [int if k == wp else float for k in range(len(COLUMNS))]
+        return [TrajectoryRow(*(f(r[i]) for f, i in zip(conv, where))) for r in reader if r]
 
 
 def summarize(
@@ -77,12 +62,11 @@ def summarize(
     """The mission summary: waypoints, clearances, limits, speed range and the verdict."""
     if not rows:
         raise ValueError("no trajectory rows to summarize")
-    c = INDEX
-    t = [r[c["t_s"]] for r in rows]
-    n = [r[c["north_m"]] for r in rows]
-    e = [r[c["east_m"]] for r in rows]
-    alt = [r[c["alt_m"]] for r in rows]
-    wpi = [int(r[c["wp_index"]]) for r in rows]
+    t = [r.t_s for r in rows]
+    n = [r.north_m for r in rows]
+    e = [r.east_m for r in rows]
+    alt = [r.alt_m for r in rows]
+    wpi = [int(r.wp_index) for r in rows]
     failures: list[str] = []
 
     waypoints = []
@@ -115,8 +99,8 @@ def summarize(
             failures.append(f"clearance to {ob.name or ob.shape} {clear[k_min]:.2f} m < {min_clearance_m} m")
 
     path = sum(math.dist((n[k], e[k], alt[k]), (n[k + 1], e[k + 1], alt[k + 1])) for k in range(len(rows) - 1))
-    speeds = [r[c["speed_mps"]] for r in rows]
-    late = [r[c["speed_mps"]] for r in rows if r[c["t_s"]] >= speed_check_after_s]
+    speeds = [r.speed_mps for r in rows]
+    late = [r.speed_mps for r in rows if r.t_s >= speed_check_after_s]
     min_late = min(late) if late else None
     if min_late is not None and min_late < min_speed_mps:
         failures.append(f"speed {min_late:.2f} m/s < {min_speed_mps} m/s after {speed_check_after_s} s")
@@ -172,6 +156,5 @@ def summarize(
 
 
 def _range(rows: Sequence[Row], column: str) -> tuple[float, float]:
-    i = INDEX[column]
-    values = [r[i] for r in rows]
+    values = [getattr(r, column) for r in rows]
     return min(values), max(values)

@@ -18,8 +18,7 @@ from typing import Any, BinaryIO
 from ..core.airframe import Airframe
 from ..core.frames import euler_to_quaternion, thrust_fraction
 from ..core.geo import GeoOrigin, geodetic_to_ned
-from ..core.law import Command, VehicleEstimate
-from ..errors import InputError
+from ..core.types import Command, VehicleEstimate
 from .modes import Autopilot, autopilot_of_heartbeat, mode_name
 
 # SET_ATTITUDE_TARGET type_mask bits (set = ignore)
@@ -271,40 +270,6 @@ class Observer:
         if measured is None or self.kf is None or self.kf.t_s is None:
             return measured
         return self.kf.apply(measured, t_s)
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """A MAVLink 2 signing secret (32 bytes) from a file.
-
-    The file holds the 32 raw bytes (binary: not all printable), or 64 hex digits, or a passphrase
-    (any other text, stripped), which is hashed with SHA-256 to 32 bytes as MAVProxy's
-    ``signing setup`` and QGroundControl do.
-    The key never appears in messages, logs or output.
-    """
-    import hashlib
-
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError("--signing-key", f"no such file: {p}") from None
-    except OSError as exc:
-        raise InputError("--signing-key", f"cannot read {p}: {exc.strerror}") from None
-    printable = all(32 <= b < 127 or b in (9, 10, 13) for b in raw)
-    if len(raw) == 32 and not printable:  # random key bytes; a 32-character text is a passphrase
-        return raw
-    try:
-        text = raw.decode("utf-8").strip()
-    except UnicodeDecodeError:
-        raise InputError("--signing-key", f"{p}: not 32 raw bytes, hex or a text passphrase") from None
-    if not text:
-        raise InputError("--signing-key", f"{p} is empty")
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 class Tlog:
