@@ -152,7 +152,7 @@ def _parser() -> argparse.ArgumentParser:
     faults.add_argument("--seed", default=None, metavar="N", help="the faults' random seed")
     sitl.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
-    from .drivers.replay import add_replay_parser  # light: replay imports its heavy modules only when it runs
+    from .drivers.replay.cli import add_replay_parser  # light: replay imports its heavy modules only when it runs
 
     add_replay_parser(sub)
     return p
@@ -211,18 +211,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     import time
 
     from .core.gains import Gains
-    from .drivers.bridge import Bridge, BridgeConfig
+    from .drivers.bridge import fly
+    from .drivers.session import SessionConfig
     from .formats.airframes import builtin_airframe, load_airframe
-    from .formats.scenario import BUILTIN_SCENARIOS, load_scenario
+    from .formats.resolve import resolve_mission, resolve_obstacles
 
-    airframe = load_airframe(args.airframe) if args.airframe else builtin_airframe()
-    cfg = BridgeConfig(url=args.connect, mission=args.mission, airframe=airframe, gains=Gains(),
-                       obstacles_path=args.obstacles, autopilot=args.autopilot, engage=args.engage,
-                       resume=args.resume, rate_hz=args.rate, on_exit=args.on_exit, sysid=args.sysid,
-                       compid=args.compid, wait_s=args.wait_s, max_flight_s=args.max_flight_s,
-                       status=not args.quiet, estimator=args.estimator, target_system=args.target_system,
-                       telemetry_timeout_s=args.telemetry_timeout,
-                       heartbeat_timeout_s=args.heartbeat_timeout)  # fmt: skip
     timeouts = (("--telemetry-timeout", args.telemetry_timeout), ("--heartbeat-timeout", args.heartbeat_timeout),
                 ("--wait-s", args.wait_s))  # fmt: skip
     for name, value in timeouts:
@@ -230,17 +223,23 @@ def _cmd_fly(args: argparse.Namespace) -> int:
             raise InputError(name, f"must be a positive number of seconds, got {value!r}")
     if args.target_system is not None and not 1 <= args.target_system <= 255:
         raise InputError("--target-system", f"must be 1..255, got {args.target_system}")
+    signing_key = None
     if args.signing_key is not None:
         from .mavlink.signing import load_signing_key
 
-        cfg.signing_key = load_signing_key(args.signing_key)
-    if args.mission in BUILTIN_SCENARIOS or args.mission.endswith(".toml"):
-        # a scenario file: its local waypoints, obstacles, gains (and airframe unless --airframe)
-        sc = load_scenario(args.mission, airframe=args.airframe)
-        cfg.local_mission, cfg.obstacles, cfg.gains, cfg.airframe = sc.mission, sc.obstacles, sc.gains, sc.airframe
-    cfg.tlog_path = args.tlog if args.tlog is not None else Path(time.strftime("apf-mav-%Y%m%d-%H%M%S.tlog"))
-    result = Bridge(cfg).run()
-    return result.exit_code
+        signing_key = load_signing_key(args.signing_key)
+    mission = resolve_mission(args.mission, airframe=args.airframe, allow=("local", "geodetic", "vehicle"))
+    sc = mission.scenario  # a scenario brings its obstacles, gains (and airframe unless --airframe)
+    airframe = sc.airframe if sc is not None else load_airframe(args.airframe) if args.airframe else builtin_airframe()
+    cfg = SessionConfig(airframe=airframe, mission=mission, gains=sc.gains if sc is not None else Gains(),
+                        obstacles=resolve_obstacles(args.obstacles, sc.obstacles if sc is not None else ()),
+                        autopilot=args.autopilot, engage=args.engage, resume=args.resume, rate_hz=args.rate,
+                        on_exit=args.on_exit, sysid=args.sysid, compid=args.compid, wait_s=args.wait_s,
+                        max_flight_s=args.max_flight_s, estimator=args.estimator, target_system=args.target_system,
+                        telemetry_timeout_s=args.telemetry_timeout, heartbeat_timeout_s=args.heartbeat_timeout,
+                        link_name=args.connect)  # fmt: skip
+    tlog = args.tlog if args.tlog is not None else Path(time.strftime("apf-mav-%Y%m%d-%H%M%S.tlog"))
+    return fly(args.connect, cfg, tlog_path=tlog, signing_key=signing_key, status=not args.quiet).exit_code
 
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
@@ -279,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "sitl":
             return _cmd_sitl(args)
         if args.command == "replay":
-            from .drivers.replay import cmd_replay
+            from .drivers.replay.cli import cmd_replay
 
             return cmd_replay(args)
     except InputError as exc:

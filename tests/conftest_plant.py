@@ -19,7 +19,7 @@ from apf_mav.drivers.sitl import free_udp_port  # one helper for a free loopback
 
 ROOT = Path(__file__).resolve().parent.parent
 
-__all__ = ["free_udp_port", "mavutil_link", "plant", "plant_env"]
+__all__ = ["free_udp_port", "mavutil_link", "plant", "plant_env", "pymavlink_mavutil"]
 
 
 def plant_env() -> dict[str, str]:
@@ -49,12 +49,18 @@ def plant(*args: str, port: int, quiet: bool = True) -> Iterator[subprocess.Pope
                 stream.close()
 
 
-def mavutil_link(port: int):  # type: ignore[no-untyped-def]
-    """A pymavlink ``udpin:127.0.0.1:PORT`` connection as a ground station (255/190), MAVLink 2."""
+def pymavlink_mavutil():  # type: ignore[no-untyped-def]
+    """pymavlink's mavutil (MAVLink 2, ardupilotmega): the tests' third-party ground station and log reader."""
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
-    return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    mavutil.set_dialect("ardupilotmega")
+    return mavutil
+
+
+def mavutil_link(port: int):  # type: ignore[no-untyped-def]
+    """A pymavlink ``udpin:127.0.0.1:PORT`` connection as a ground station (255/190), MAVLink 2."""
+    return pymavlink_mavutil().mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
 
 
 def answer_until_exit(ctl: Any, proc: subprocess.Popen[bytes], wall_s: float = 10.0) -> int:

@@ -9,26 +9,28 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest_plant import free_udp_port, mavutil_link, plant
+from conftest_plant import free_udp_port, mavutil_link, plant, pymavlink_mavutil
 
 from apf_mav.core.geo import GeoOrigin
 from apf_mav.core.mission import Mission
-from apf_mav.drivers.bridge import EXIT_TAKEOVER, Bridge, BridgeConfig
+from apf_mav.drivers.bridge import Bridge
+from apf_mav.drivers.session import EXIT_TAKEOVER, FlightSession, SessionConfig
 from apf_mav.formats.airframes import builtin_airframe
-from apf_mav.formats.missionfiles import read_plan, read_waypoints
-from apf_mav.mavlink.link import mavlink
+from apf_mav.formats.missions import read_plan, read_waypoints
+from apf_mav.formats.resolve import MissionSpec
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "missions"
 FAR = Mission(((2000.0, 0.0, -50.0), (2000.0, 2000.0, -50.0)))  # never reached in these tests
-ml = mavlink().mavlink
+ml = pymavlink_mavutil().mavlink
 
 
-def start_bridge(cfg: BridgeConfig) -> tuple[Bridge, threading.Thread, list[Any]]:
-    bridge = Bridge(cfg)
+def start_bridge(url: str, cfg: SessionConfig, tlog: Path) -> tuple[FlightSession, threading.Thread, list[Any]]:
+    session = FlightSession(cfg)
+    bridge = Bridge(url, [session], tlog_path=tlog, status=False)
     out: list[Any] = []
-    th = threading.Thread(target=lambda: out.append(bridge.run()), daemon=True)
+    th = threading.Thread(target=lambda: out.extend(bridge.run()), daemon=True)
     th.start()
-    return bridge, th, out
+    return session, th, out
 
 
 def wait_until(cond, wall_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
@@ -46,7 +48,7 @@ def set_mode(gcs: Any, number: int) -> None:
 
 def commands_after_mode(tlog: Path, mode: int) -> tuple[int, int]:
     """(commands before, commands after) the first logged heartbeat of the vehicle in ``mode``."""
-    log = mavlink().mavlink_connection(str(tlog))
+    log = pymavlink_mavutil().mavlink_connection(str(tlog))
     before = after = 0
     seen = False
     while (m := log.recv_match(type=["HEARTBEAT", "SET_ATTITUDE_TARGET"])) is not None:
@@ -65,10 +67,9 @@ def test_pilot_takeover_stops_commands_at_once_and_resume_only_if_asked(tmp_path
     gcs = mavutil_link(pg)
     args = ("--out", f"udpout:127.0.0.1:{pg}", "--start=0,0,60,0,15", "--start-mode", "GUIDED", "--speedup", "4")
     with plant(*args, port=pb):
-        cfg = BridgeConfig(url=f"udpin:127.0.0.1:{pb}", mission="scenario", airframe=builtin_airframe(),
-                           local_mission=FAR, resume=resume, tlog_path=tmp_path / "s.tlog", wait_s=10.0,
-                           max_flight_s=25.0, status=False)  # fmt: skip
-        bridge, th, out = start_bridge(cfg)
+        cfg = SessionConfig(airframe=builtin_airframe(), mission=MissionSpec.of(FAR), resume=resume, wait_s=10.0,
+                            max_flight_s=25.0)  # fmt: skip
+        bridge, th, out = start_bridge(f"udpin:127.0.0.1:{pb}", cfg, tmp_path / "s.tlog")
         assert gcs.wait_heartbeat(timeout=10) is not None
         wait_until(lambda: bridge.commands_sent > 25, 10.0, "the bridge to command")
         set_mode(gcs, 12)  # the pilot selects LOITER
@@ -123,18 +124,13 @@ def test_mission_vehicle_gives_the_same_local_waypoints_as_the_files() -> None:
     with plant("--out", f"udpout:127.0.0.1:{pg}", "--airborne", "60", "--speedup", "4", port=pb):
         assert gcs.wait_heartbeat(timeout=10) is not None
         upload(gcs, waypoints_file_items(FIXTURES / "figure8.waypoints"))
-        cfg = BridgeConfig(url=f"udpin:127.0.0.1:{pb}", mission="vehicle", airframe=builtin_airframe(), wait_s=10.0,
-                           status=False)  # fmt: skip
-        bridge = Bridge(cfg)
-        bridge.open()
-        try:
-            bridge._wait_vehicle()
-            bridge._wait_position()
-            bridge._load_mission()
-        finally:
-            bridge.close()
-    assert bridge.guidance is not None
-    got = bridge.guidance.mission.waypoints_ned
+        cfg = SessionConfig(airframe=builtin_airframe(), mission=MissionSpec("vehicle", "vehicle"), wait_s=10.0)
+        session = FlightSession(cfg)
+        deadline = time.monotonic() + 20.0
+        Bridge(f"udpin:127.0.0.1:{pb}", [session], status=False).run(
+            until=lambda: session.guidance is not None or time.monotonic() > deadline)
+    assert session.guidance is not None, session.result
+    got = session.guidance.mission.waypoints_ned
     origin = GeoOrigin(-35.363261, 149.165230, 584.0)  # the plant's home = its EKF origin
     for reader, name in ((read_plan, "figure8.plan"), (read_waypoints, "figure8.waypoints")):
         want = reader(FIXTURES / name).to_mission(origin).waypoints_ned

@@ -11,17 +11,18 @@ import time
 from typing import Any
 
 import pytest
-from conftest_plant import free_udp_port, plant
+from conftest_plant import free_udp_port, plant, pymavlink_mavutil
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from apf_mav.core.mission import Mission
-from apf_mav.drivers.bridge import Bridge, BridgeConfig
+from apf_mav.drivers.bridge import Bridge
+from apf_mav.drivers.session import FlightSession, SessionConfig
 from apf_mav.formats.airframes import builtin_airframe
-from apf_mav.mavlink.link import mavlink
+from apf_mav.formats.resolve import MissionSpec
 
 FAR = Mission(((3000.0, 0.0, -60.0), (3000.0, 3000.0, -60.0)))
-ml = mavlink().mavlink
+ml = pymavlink_mavutil().mavlink
 
 
 FLOODER = """
@@ -84,18 +85,17 @@ def flying_bridge(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("hardening")
     port = free_udp_port()
     with plant("--start=0,0,60,0,15", "--start-mode", "GUIDED", "--speedup", "2", "--duration", "400", port=port):
-        cfg = BridgeConfig(url=f"udpin:127.0.0.1:{port}", mission="scenario", airframe=builtin_airframe(),
-                           local_mission=FAR, tlog_path=tmp / "b.tlog", wait_s=10.0, status=False,
-                           max_flight_s=300.0)  # fmt: skip
-        bridge = Bridge(cfg)
+        cfg = SessionConfig(airframe=builtin_airframe(), mission=MissionSpec.of(FAR), wait_s=10.0, max_flight_s=300.0)
+        session = FlightSession(cfg)
+        bridge = Bridge(f"udpin:127.0.0.1:{port}", [session], tlog_path=tmp / "b.tlog", status=False)
         out: list[Any] = []
-        th = threading.Thread(target=lambda: out.append(bridge.run()), daemon=True)
+        th = threading.Thread(target=lambda: out.extend(bridge.run()), daemon=True)
         th.start()
         end = time.monotonic() + 10
-        while bridge.commands_sent < 20 and time.monotonic() < end:
+        while session.commands_sent < 20 and time.monotonic() < end:
             time.sleep(0.01)
-        assert bridge.commands_sent >= 20, "the bridge never started commanding"
-        yield bridge, port, th, out
+        assert session.commands_sent >= 20, "the bridge never started commanding"
+        yield session, bridge, port, th, out
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -108,7 +108,7 @@ def flying_bridge(tmp_path_factory):
     )
 )
 def test_fuzzed_datagrams_change_nothing(flying_bridge, datagram: bytes) -> None:
-    bridge, port, th, _ = flying_bridge
+    bridge, _, port, th, _ = flying_bridge
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.sendto(datagram, ("127.0.0.1", port))
@@ -117,21 +117,22 @@ def test_fuzzed_datagrams_change_nothing(flying_bridge, datagram: bytes) -> None
     assert th.is_alive(), "the bridge died"
     assert bridge.tel.target_system == 1
     assert bridge.tel.mode == "GUIDED"  # neither a stranger's LOITER heartbeat nor a broken forged one counts
-    assert bridge.tel.attitude is not None and abs(bridge.tel.attitude[1]) < 0.6  # the forged 1 rad roll never landed
+    att = bridge.tel.attitude
+    assert att is not None and abs(att.roll_rad) < 0.6  # the forged 1 rad roll never landed
 
 
 def test_fuzzing_left_the_bridge_flying(flying_bridge) -> None:
-    bridge, _, th, _ = flying_bridge
+    bridge, link, _, th, _ = flying_bridge
     n = bridge.commands_sent
     time.sleep(0.5)
     assert th.is_alive() and bridge.commands_sent > n + 5
-    assert bridge.tel.rejected > 0  # the garbage was seen, counted and dropped
+    assert link.rejected > 0  # the garbage was seen, counted and dropped
     est = bridge.obs.estimate()
     assert est is not None and abs(est.north_m) < 1000.0  # nobody moved our aircraft to 500, 500
 
 
 def test_a_flood_does_not_stall_the_command_stream(flying_bridge) -> None:
-    bridge, port, th, _ = flying_bridge
+    bridge, _, port, th, _ = flying_bridge
     rate_pps = int(os.environ.get("APF_FLOOD_PPS", "20000"))
     seconds = 3.0
 

@@ -10,9 +10,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest_plant import pymavlink_mavutil
 
 from apf_mav.formats.trajectory import read_csv
-from apf_mav.mavlink.link import mavlink
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["paper-figure8", "paper-figure8-hemisphere"]
@@ -57,7 +57,7 @@ def test_blackout_5_s_failsafe_then_resume(tmp_path: Path) -> None:
     assert "failsafe: no position for" in p.stderr and "link back after the failsafe" in p.stderr
     bars(summary, 5.0)
     # in the bridge's log: no command in the dark, then LOITER seen, then GUIDED and commands again
-    log = mavlink().mavlink_connection(str(tmp_path / "flight.tlog"))
+    log = pymavlink_mavutil().mavlink_connection(str(tmp_path / "flight.tlog"))
     last_pos_t = None
     gap = 0.0
     modes: list[int] = []
@@ -103,7 +103,7 @@ def test_a_signed_link_flies_the_mission(tmp_path: Path) -> None:
     bars(summary, 5.0)
     # every packet the bridge sent is signed (MAVLink 2 incompat flag 0x01 and a 13-byte signature)
     raw = (tmp_path / "o" / "flight.tlog").read_bytes()
-    log = mavlink().mavlink_connection(str(tmp_path / "o" / "flight.tlog"))
+    log = pymavlink_mavutil().mavlink_connection(str(tmp_path / "o" / "flight.tlog"))
     n = 0
     while (m := log.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
         header = m.get_header()

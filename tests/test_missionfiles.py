@@ -11,7 +11,7 @@ import pytest
 
 from apf_mav.core.geo import GeoOrigin, e7_from_deg
 from apf_mav.errors import InputError
-from apf_mav.formats.missionfiles import (
+from apf_mav.formats.missions import (
     GeoMission,
     LocalMission,
     MissionItem,
@@ -19,10 +19,10 @@ from apf_mav.formats.missionfiles import (
     load_mission,
     mission_from_items,
     read_mission,
-    read_obstacles,
     read_plan,
     read_waypoints,
 )
+from apf_mav.formats.obstacles import read_obstacles
 from apf_mav.formats.scenario import load_scenario
 
 FIXTURES = Path(__file__).parent / "fixtures" / "missions"

@@ -21,19 +21,13 @@ DATAFLASH_BIN = Path(__file__).resolve().parent / "fixtures" / "logs" / "ardupla
 sys.path.insert(0, str(FIXTURES))
 import make_fixtures  # noqa: E402
 
+from apf_mav.drivers.observer import CommandClock  # noqa: E402
 from apf_mav.drivers.replay import COLUMNS, ReplayOptions, read_csv, replay  # noqa: E402
-from apf_mav.mavlink.link import CommandClock  # noqa: E402
-
-SHIM = "import sys; from apf_mav.drivers.replay import _main; sys.exit(_main(sys.argv[1:]))"
-
-
-def _cli_has_replay() -> bool:
-    return "add_replay_parser" in (REPO / "apf_mav" / "cli.py").read_text(encoding="utf-8")
 
 
 def run_replay(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    """``apf-mav replay ARGS`` as a subprocess (through the main command line once it has replay)."""
-    cmd = [sys.executable, "-m", "apf_mav.cli", "replay"] if _cli_has_replay() else [sys.executable, "-c", SHIM]
+    """``apf-mav replay ARGS`` as a subprocess."""
+    cmd = [sys.executable, "-m", "apf_mav.cli", "replay"]
     return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO)
 
 
@@ -123,27 +117,28 @@ def test_replay_of_own_log_with_mission_from_log(own_log: Path, tmp_path: Path) 
     assert r.summary["steps_from"].startswith("logged SET_ATTITUDE_TARGET")
 
 
-def test_fast_decoder_gives_pymavlink_values(own_log: Path) -> None:
-    from apf_mav.formats.logs import FastDecoder
-    from apf_mav.mavlink.link import mavlink
+def test_fast_decoder_gives_the_records_of_pymavlinks_messages(own_log: Path) -> None:
+    from pymavlink.dialects.v20 import ardupilotmega
 
-    mav = mavlink().mavlink.MAVLink(None)
-    ids = {0, 30, 32, 33, 74, 82, 83, 62, 1, 2, 24, 73, 44}
+    from apf_mav.mavlink.fastdecode import FastDecoder
+    from apf_mav.mavlink.messages import DECODED_IDS, decode
+
+    mav = ardupilotmega.MAVLink(None)
+    ids = set(DECODED_IDS) | {1, 2, 24}  # and some it has no record for
     dec = FastDecoder(ids)
     seen = set()
     for path in (own_log, ARDUPILOT_TLOG):
         for rec in records(path.read_bytes()):
             pkt = rec[8:]
-            ref = mav.decode(bytearray(pkt))
             if msg_id(rec) not in ids:
                 continue
+            ref = mav.decode(bytearray(pkt))
             got = dec.decode(pkt)
-            assert got.get_type() == ref.get_type()
-            assert (got.get_srcSystem(), got.get_srcComponent()) == (ref.get_srcSystem(), ref.get_srcComponent())
-            for name in ref.get_fieldnames():
-                assert getattr(got, name) == getattr(ref, name), (ref.get_type(), name)
-            seen.add(ref.get_type())
-    assert {"ATTITUDE", "GLOBAL_POSITION_INT", "SET_ATTITUDE_TARGET", "MISSION_ITEM_INT", "VFR_HUD"} <= seen
+            assert got == decode(ref), ref.get_type()  # the same record, field for field, sender included
+            if got is not None:
+                seen.add(ref.get_type())
+    assert {"ATTITUDE", "GLOBAL_POSITION_INT", "SET_ATTITUDE_TARGET", "MISSION_ITEM_INT", "VFR_HUD", "HEARTBEAT",
+            "GPS_GLOBAL_ORIGIN", "HOME_POSITION", "MISSION_COUNT"} <= seen  # fmt: skip
     bad = bytearray(records(own_log.read_bytes())[5][8:])
     bad[12] ^= 0xFF
     assert dec.decode(bytes(bad)) is None  # a bad CRC is refused

@@ -65,10 +65,10 @@ def test_lockstep_matches_sim_within_half_a_metre(lockstep_and_sim):
 
 
 def test_the_tlog_reads_back_with_our_commands(lockstep_and_sim):
-    from apf_mav.mavlink.link import mavlink
+    from conftest_plant import pymavlink_mavutil
 
     _, out = lockstep_and_sim
-    mlog = mavlink().mavlink_connection(str(out / "sitl" / "flight.tlog"))
+    mlog = pymavlink_mavutil().mavlink_connection(str(out / "sitl" / "flight.tlog"))
     n_cmd = n_pos = 0
     while (m := mlog.recv_match(type=["SET_ATTITUDE_TARGET", "LOCAL_POSITION_NED"])) is not None:
         if m.get_type() == "SET_ATTITUDE_TARGET":

@@ -33,7 +33,6 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests" / "fixtures" / "logs"))
 
-SHIM = "import sys; from apf_mav.drivers.replay import _main; sys.exit(_main(sys.argv[1:]))"
 REPLAY_TYPES = "HEARTBEAT,ATTITUDE,LOCAL_POSITION_NED,GLOBAL_POSITION_INT,VFR_HUD,SET_ATTITUDE_TARGET"
 
 
@@ -77,8 +76,6 @@ def main() -> int:
         print(f"generated {log.name}: {n} messages, {size_mb:.1f} MB in {time.perf_counter() - t0:.1f} s")
 
         cli = [sys.executable, "-m", "apf_mav.cli", "replay"]
-        if "add_replay_parser" not in (REPO / "apf_mav" / "cli.py").read_text(encoding="utf-8"):
-            cli = [sys.executable, "-c", SHIM]
         t_cli = _timed([*cli, str(log), "--mission", "log", "--out", str(work / "replay"), "--quiet"], args.repeat)
         t_api = float("inf")
         summary = None

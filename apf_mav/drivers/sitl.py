@@ -24,15 +24,17 @@ from typing import Any
 
 from ..errors import InputError
 from ..formats.airframes import airframe_to_toml
+from ..formats.resolve import MissionSpec, ObstacleSpec
 from ..formats.scenario import Scenario
 from ..formats.trajectory import Row, read_csv
-from .bridge import Bridge, BridgeConfig, BridgeResult
+from .bridge import Bridge
+from .session import FlightSession, SessionConfig, SessionResult
 from .sim import SimResult, scenario_summary, write_outputs
 
 
 @dataclass
 class SitlResult:
-    bridge: BridgeResult
+    bridge: SessionResult
     rows: list[Row]
     summary: dict[str, Any]
 
@@ -99,30 +101,30 @@ def run_sitl(
         raise InputError("--speedup", f"must be within 0.1..100, got {speedup!r}")
     out_dir.mkdir(parents=True, exist_ok=True)
     port = free_udp_port()
-    cfg = BridgeConfig(
-        url=f"udpin:127.0.0.1:{port}",
-        mission="scenario",
+    cfg = SessionConfig(
         airframe=sc.airframe,
+        mission=MissionSpec(f"scenario {sc.name}", "local", mission=sc.mission, scenario=sc),
         gains=sc.gains,
-        obstacles=sc.obstacles,
-        local_mission=sc.mission,
+        obstacles=ObstacleSpec("scenario", sc.obstacles),
         autopilot="px4" if autopilot == "px4" else "ardupilot",
         rate_hz=sc.control_rate_hz,
-        tlog_path=out_dir / "flight.tlog",
         wait_s=20.0,
         max_flight_s=sc.duration_s,
         lockstep=lockstep,
         engage=True,  # PX4 cannot start in OFFBOARD (setpoints first); and after a failsafe with --resume
         resume=resume,
-        status=status,
         telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
+        link_name=f"udpin:127.0.0.1:{port}",
     )
+    signing_key = None
     if signing_key_file is not None:
         from ..mavlink.signing import load_signing_key
 
-        cfg.signing_key = load_signing_key(signing_key_file)
+        signing_key = load_signing_key(signing_key_file)
         plant_args = (*plant_args, "--signing-key", signing_key_file)
-    bridge = Bridge(cfg)
+    session = FlightSession(cfg)
+    bridge = Bridge(cfg.link_name, [session], tlog_path=out_dir / "flight.tlog", signing_key=signing_key,
+                    status=status)  # fmt: skip
     bridge.open()  # bind the port before the plant starts sending to it
     log_path = out_dir / "plant.log"
     with open(log_path, "w", encoding="utf-8") as log:
@@ -136,14 +138,14 @@ def run_sitl(
         )
         bridge.abort_if = lambda: None if plant.poll() is None else f"the plant exited with status {plant.returncode}"
         try:
-            result = bridge.run()
+            (result,) = bridge.run()
         finally:
             bridge.close()
             stop_process(plant)
     if plant.returncode not in (0, -15) and result.exit_code != 0:
         tail = log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()[-3:]
         result.reason += f" (plant exited {plant.returncode}: {' / '.join(tail)})"
-    rows = _flown_rows(out_dir / "truth.csv", bridge.history)
+    rows = _flown_rows(out_dir / "truth.csv", session.history)
     if not rows:
         raise InputError("sitl", f"the plant wrote no trajectory ({result.reason}); see {log_path}")
     summary = scenario_summary(

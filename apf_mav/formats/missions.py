@@ -40,40 +40,23 @@ Altitudes: local down is relative to the ORIGIN's altitude AMSL (the EKF origin,
 so a relative-altitude waypoint of alt 50 lands at ``down = -(50 + home_amsl - origin_amsl)``,
 an AMSL one at ``down = -(alt - origin_amsl)``. The origin defaults to home.
 
-Obstacles
----------
-:func:`read_obstacles` reads
-
-* TOML ``[[obstacles]]`` tables (other top-level tables are ignored, so a scenario works),
-  each either LOCAL like the scenario's (``north_m``, ``east_m``, ``alt_m`` for a sphere's
-  centre or ``base_alt_m`` for a hemisphere's or cylinder's base, above the origin) or
-  GEODETIC: ``lat_deg``, ``lon_deg`` and exactly one of ``alt_amsl_m`` / ``alt_rel_m``
-  (sphere centre, AMSL / above home) or ``base_alt_amsl_m`` / ``base_alt_rel_m`` (hemisphere
-  or cylinder base; required, because the ground under an obstacle is rarely at home's
-  height). Both take ``shape``, ``radius_m``, ``height_m`` (cylinder) and ``name``.
-* GeoJSON (``.geojson`` / ``.json``): a FeatureCollection of Point features, coordinates
-  ``[lon, lat]`` (GeoJSON's order) and the same geodetic keys as ``properties``; other
-  properties (styling) are ignored. A third coordinate is refused: RFC 7946 makes it a
-  height above the ellipsoid, not AMSL (they differ by tens of metres).
-
-Relative obstacle altitudes are above ``home``, which defaults to the origin.
 Every mistake is one :class:`InputError` line naming the file, the item or line, and the field.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from ..core.field import Obstacle
+from ..core.frames import down_from_alt
 from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned
 from ..core.mission import Mission
 from ..errors import InputError
 from .files import load_json, load_toml, read_text
-from .scenario import _check_keys, _num, _obstacle, _waypoints
+from .tables import check_keys, finite, number
 
 # MAV_FRAME
 FRAMES_AMSL = frozenset({0, 5})  # GLOBAL, GLOBAL_INT
@@ -124,11 +107,11 @@ def _command_name(command: int) -> str:
 def _as_item(raw: Any, i: int, source: str) -> MissionItem:
     if isinstance(raw, MissionItem):
         item = raw
-    elif isinstance(raw, tuple):
+    elif isinstance(raw, tuple) and not hasattr(raw, "frame"):  # a plain tuple, not a MISSION_ITEM_INT record
         if len(raw) not in (6, 7):
             raise InputError(f"{source} item {i}", f"must be (seq, frame, command, x, y, z), got {raw!r}")
         item = MissionItem(*raw)
-    else:  # a pymavlink MISSION_ITEM_INT message, or anything with its fields
+    else:  # a MISSION_ITEM_INT record (apf_mav.mavlink.messages), a pymavlink message, anything with its fields
         try:
             item = MissionItem(raw.seq, raw.frame, raw.command, raw.x, raw.y, raw.z)
         except AttributeError:
@@ -339,11 +322,26 @@ def mission_from_items(
     return geo.to_mission(origin, acceptance_radius_m)
 
 
+def waypoints_from_table(mission: dict[str, Any]) -> tuple[tuple[float, float, float], ...]:
+    wps = mission.get("waypoints")
+    if wps is None:
+        raise InputError("mission.waypoints", "missing")
+    if not isinstance(wps, list):
+        raise InputError("mission.waypoints", f"must be a list of [north_m, east_m, alt_m], got {wps!r}")
+    if not wps:
+        raise InputError("mission.waypoints", "the waypoint list is empty")
+    out = []
+    for i, wp in enumerate(wps):
+        ok = isinstance(wp, list) and len(wp) == 3
+        ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in wp)
+        if not ok:
+            raise InputError(f"mission.waypoints[{i}]", f"must be [north_m, east_m, alt_m], got {wp!r}")
+        out.append((float(wp[0]), float(wp[1]), down_from_alt(float(wp[2]))))
+    return tuple(out)
+
+
+
 # ---------------------------------------------------------------------------------------- files
-
-
-def _finite(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _int_field(value: Any, where: str) -> int:
@@ -371,7 +369,7 @@ def read_plan(path: str | Path) -> GeoMission:
     home = None
     if "plannedHomePosition" in mission:
         hp = mission["plannedHomePosition"]
-        if not (isinstance(hp, list) and len(hp) == 3 and all(_finite(v) for v in hp)):
+        if not (isinstance(hp, list) and len(hp) == 3 and all(finite(v) for v in hp)):
             raise InputError(f"{src}: mission.plannedHomePosition", f"must be [lat, lon, alt AMSL], got {hp!r}")
         if (hp[0], hp[1]) != (0, 0):
             try:
@@ -402,10 +400,10 @@ def read_plan(path: str | Path) -> GeoMission:
             raise InputError(f"{where}.params", f"must be a list of 7 values, got {params!r}")
         lat, lon, alt = params[4], params[5], params[6]
         # QGroundControl writes NaN (unused) params as null; a position command needs real numbers.
-        if _finite(lat) and _finite(lon):
+        if finite(lat) and finite(lon):
             x, y = e7_from_deg(lat), e7_from_deg(lon)
         elif command in WAYPOINT_COMMANDS or command in LOITER_COMMANDS:
-            bad = 4 if not _finite(lat) else 5
+            bad = 4 if not finite(lat) else 5
             raise InputError(f"{where}.params[{bad}]", f"({'lat' if bad == 4 else 'lon'}) must be a finite number, "
                              f"got {params[bad]!r}")
         else:
@@ -481,9 +479,9 @@ def read_mission_toml(path: str | Path) -> LocalMission:
         table = data.get("mission")
         if not isinstance(table, dict):
             raise InputError("mission", "missing [mission] table (waypoints = [[north_m, east_m, alt_m], ...])")
-        _check_keys(table, {"waypoints", "acceptance_radius_m"}, "mission")
-        wps = _waypoints(table)
-        radius = _num(table, "acceptance_radius_m", "mission", DEFAULT_ACCEPTANCE_RADIUS_M)
+        check_keys(table, {"waypoints", "acceptance_radius_m"}, "mission")
+        wps = waypoints_from_table(table)
+        radius = number(table, "acceptance_radius_m", "mission", DEFAULT_ACCEPTANCE_RADIUS_M)
         if radius <= 0:
             raise InputError("mission.acceptance_radius_m", f"must be positive, got {radius!r}")
     except InputError as exc:
@@ -514,128 +512,3 @@ def load_mission(
 ) -> Mission:
     """:func:`read_mission` then ``to_mission(origin)``: the local mission in one call."""
     return read_mission(path).to_mission(origin, acceptance_radius_m)
-
-
-# ------------------------------------------------------------------------------------ obstacles
-
-_GEO_KEYS = {"shape", "name", "lat_deg", "lon_deg", "alt_amsl_m", "alt_rel_m", "base_alt_amsl_m", "base_alt_rel_m",
-             "radius_m", "height_m"}
-
-
-def _geo_obstacle(
-    props: Mapping[str, Any], lat: Any, lon: Any, i: int, where: str, origin: GeoOrigin | None, home: GeoOrigin | None
-) -> Obstacle:
-    """A geodetic obstacle turned into a scenario-style local table, then built by the scenario's own parser."""
-    shape = props.get("shape")
-    if shape not in ("sphere", "hemisphere", "cylinder"):
-        raise InputError(f"{where}.shape", f"must be sphere, hemisphere or cylinder, got {shape!r}")
-    if origin is None:
-        raise InputError(where, "a geodetic obstacle (lat_deg/lon_deg) needs an origin for the local frame")
-    for key, v, lim in (("lat_deg", lat, 90.0), ("lon_deg", lon, 180.0)):
-        if not _finite(v):
-            raise InputError(f"{where}.{key}", f"must be a finite number, got {v!r}")
-        if abs(v) > lim:
-            raise InputError(f"{where}.{key}", f"must be within -{lim:g}..{lim:g}, got {v!r}")
-    prefix = "alt" if shape == "sphere" else "base_alt"
-    given = [k for k in (f"{prefix}_amsl_m", f"{prefix}_rel_m") if k in props]
-    all_alt = ("alt_amsl_m", "alt_rel_m", "base_alt_amsl_m", "base_alt_rel_m")
-    wrong = [k for k in all_alt if k in props and k not in given]
-    if wrong:
-        raise InputError(f"{where}.{wrong[0]}", f"does not apply to a {shape}; use {prefix}_amsl_m or {prefix}_rel_m")
-    if len(given) != 1:
-        raise InputError(where, f"give exactly one of {prefix}_amsl_m (AMSL) or {prefix}_rel_m (above home)")
-    alt = _num(dict(props), given[0], where)
-    alt_amsl = alt + (home or origin).alt_m if given[0].endswith("_rel_m") else alt
-    n, e, d = geodetic_to_ned(float(lat), float(lon), alt_amsl, origin)
-    _check_range((n, e, d), where, origin)
-    table: dict[str, Any] = {"shape": shape, "north_m": n, "east_m": e, f"{prefix}_m": -d}
-    for key in ("name", "radius_m", "height_m"):
-        if key in props:
-            table[key] = props[key]
-    try:
-        return _obstacle(table, i)
-    except InputError as exc:  # the scenario parser names "obstacles[i]"; name this file's item instead
-        text = str(exc)
-        if text.startswith(f"obstacles[{i}]"):
-            text = where + text[len(f"obstacles[{i}]") :]
-        raise InputError(text.split(": ", 1)[0], text.split(": ", 1)[1]) from None
-
-
-def _obstacles_toml(path: Path, origin: GeoOrigin | None, home: GeoOrigin | None) -> tuple[Obstacle, ...]:
-    data = load_toml(path)
-    raw = data.get("obstacles")
-    if not isinstance(raw, list):
-        raise InputError(f"{path}: obstacles", f"must be an array of tables ([[obstacles]]), got {raw!r}")
-    out = []
-    for i, item in enumerate(raw):
-        where = f"obstacles[{i}]"
-        try:
-            if isinstance(item, dict) and ("lat_deg" in item or "lon_deg" in item):
-                _check_keys(item, _GEO_KEYS, where)
-                for key in ("lat_deg", "lon_deg"):
-                    if key not in item:
-                        raise InputError(where, f"missing field {key!r}")
-                out.append(_geo_obstacle(item, item["lat_deg"], item["lon_deg"], i, where, origin, home))
-            else:
-                out.append(_obstacle(item, i))
-        except InputError as exc:
-            raise InputError(str(path), str(exc)) from None
-    return tuple(out)
-
-
-def _obstacles_geojson(path: Path, origin: GeoOrigin | None, home: GeoOrigin | None) -> tuple[Obstacle, ...]:
-    src = str(path)
-    data = load_json(path)
-    if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
-        got = data.get("type") if isinstance(data, dict) else type(data).__name__
-        raise InputError(f"{src}: type", f"must be 'FeatureCollection', got {got!r}")
-    features = data.get("features")
-    if not isinstance(features, list):
-        raise InputError(f"{src}: features", f"must be a list, got {features!r}")
-    out = []
-    for i, feat in enumerate(features):
-        where = f"features[{i}]"
-        try:
-            if not isinstance(feat, dict) or feat.get("type") != "Feature":
-                raise InputError(where, "must be a GeoJSON Feature")
-            geom = feat.get("geometry")
-            if not isinstance(geom, dict) or geom.get("type") != "Point":
-                got = geom.get("type") if isinstance(geom, dict) else geom
-                raise InputError(f"{where}.geometry.type", f"must be 'Point', got {got!r}")
-            coords = geom.get("coordinates")
-            if not isinstance(coords, list) or len(coords) != 2:
-                if isinstance(coords, list) and len(coords) == 3:
-                    raise InputError(
-                        f"{where}.geometry.coordinates",
-                        "a third coordinate is a height above the WGS-84 ellipsoid (RFC 7946), not AMSL; "
-                        "give [lon, lat] and the altitude in properties (alt_amsl_m, base_alt_amsl_m, ...)",
-                    )
-                raise InputError(f"{where}.geometry.coordinates", f"must be [lon, lat], got {coords!r}")
-            props = feat.get("properties")
-            if not isinstance(props, dict):
-                raise InputError(f"{where}.properties", f"must be an object, got {props!r}")
-            for key in ("lat_deg", "lon_deg", "north_m", "east_m"):
-                if key in props:
-                    raise InputError(f"{where}.properties.{key}", "the position is the geometry's coordinates")
-            known = {k: v for k, v in props.items() if k in _GEO_KEYS}
-            out.append(_geo_obstacle(known, coords[1], coords[0], i, f"{where}.properties", origin, home))
-        except InputError as exc:
-            raise InputError(src, str(exc)) from None
-    return tuple(out)
-
-
-def read_obstacles(
-    path: str | Path, origin: GeoOrigin | None = None, home: GeoOrigin | None = None
-) -> tuple[Obstacle, ...]:
-    """Obstacles in local NED about ``origin`` from TOML or GeoJSON (see the module docstring).
-
-    ``origin`` is needed only for geodetic obstacles; relative altitudes are above ``home``
-    (default: the origin).
-    """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".toml":
-        return _obstacles_toml(path, origin, home)
-    if suffix in (".geojson", ".json"):
-        return _obstacles_geojson(path, origin, home)
-    raise InputError(str(path), "unknown obstacle file type: expected .toml, .geojson or .json")

@@ -1,14 +1,14 @@
-"""Flight logs in: MAVLink telemetry logs (``.tlog``) and ArduPilot DataFlash logs (``.bin``).
+"""MAVLink telemetry logs (``.tlog``): reading them fast and damaged, writing them.
 
-tlog reader
-    A tlog is a sequence of records, each an 8-byte big-endian microsecond Unix time and one
-    raw MAVLink 1 or 2 packet. :func:`read_tlog` walks the records itself: it reads the
-    message id from the packet header and decodes only the ids asked for, so a log is read
-    at the speed of its framing, not of pymavlink's full decode. The hot message types
-    (those without character fields) are decoded by :class:`FastDecoder` into small tuples
-    that answer ``get_type()``, ``get_srcSystem()``, ``get_srcComponent()`` and carry the
-    fields by name with exactly the values pymavlink gives (the same ``struct`` unpacking of
-    the same bytes, the same CRC check); the others go through pymavlink's own decoder.
+A tlog is a sequence of records, each an 8-byte big-endian microsecond Unix time and one raw
+MAVLink 1 or 2 packet (what MAVProxy, QGroundControl, pymavlink and ``apf-mav fly`` write).
+
+Reading
+    :func:`index_tlog` frames the records itself: it reads the message id from the packet
+    header and keeps only the ids asked for, so a log is read at the speed of its framing, not
+    of pymavlink's full decode; :func:`iter_index` decodes the kept packets into the edge's
+    typed records (:class:`apf_mav.mavlink.fastdecode.FastDecoder`: the same ``struct``
+    unpacking of the same bytes and the same CRC check as pymavlink).
 
 Damage
     A record is accepted when its packet starts with a MAVLink magic byte, its length fits
@@ -19,20 +19,17 @@ Damage
     (``crc_errors``); a packet cut short by the end of the file is counted as ``truncated``.
     Packets that are skipped by id are framed and counted but not checksummed.
 
-DataFlash
-    :func:`read_dataflash` wraps pymavlink's DFReader (its messages carry scaled fields:
-    degrees, metres), asking only for the types replay uses.
+:func:`log_format` tells a tlog from a DataFlash log (:mod:`apf_mav.formats.dataflash`) by its first bytes.
 """
 
 from __future__ import annotations
 
-import math
 import struct
-from collections import namedtuple
+import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from ..errors import InputError
 from .files import read_bytes
@@ -43,6 +40,7 @@ DATAFLASH_HEAD = b"\xa3\x95"
 _MAX_STEP_US = 86_400 * 1_000_000  # a record more than a day away from the last good one is not a record
 _MIN_UNIX_US = 946_684_800 * 1_000_000  # 2000-01-01: the first record's time must look like a date
 _MAX_UNIX_US = 4_102_444_800 * 1_000_000  # 2100-01-01
+
 
 
 @dataclass
@@ -66,7 +64,9 @@ class ReadStats:
         """Counts by message name (tlog ids resolved with the ardupilotmega dialect)."""
         if self.counts_by_name:
             return dict(sorted(self.counts_by_name.items()))
-        names = _message_names()
+        from ..mavlink.dialect import ARDUPILOTMEGA
+
+        names = ARDUPILOTMEGA.message_names
         out: dict[str, int] = {}
         for mid, n in self.counts_by_id.items():
             name = names.get(mid, f"UNKNOWN_{mid}")
@@ -76,127 +76,6 @@ class ReadStats:
     def skipped(self) -> dict[str, Any]:
         return {"bytes_skipped": self.bytes_skipped, "resyncs": self.resyncs, "crc_errors": self.crc_errors,
                 "truncated_tail": self.truncated}  # fmt: skip
-
-
-def _dialect() -> Any:
-    """pymavlink's ardupilotmega dialect module, MAVLink 2 (without mavutil, which pulls in numpy)."""
-    import os
-
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink.dialects.v20 import ardupilotmega
-
-    return ardupilotmega
-
-
-def _message_names() -> dict[int, str]:
-    return {mid: cls.msgname for mid, cls in _dialect().mavlink_map.items()}
-
-
-def message_id(name: str) -> int:
-    """The MAVLink id of a message name (ardupilotmega dialect)."""
-    for mid, cls in _dialect().mavlink_map.items():
-        if cls.msgname == name:
-            return int(mid)
-    raise KeyError(name)
-
-
-class _FastMessage(tuple):  # type: ignore[type-arg]
-    """Base of the tuples :class:`FastDecoder` makes: the pymavlink message methods replay uses."""
-
-    __slots__ = ()
-    msgname = ""
-
-    def get_type(self) -> str:
-        return self.msgname
-
-    def get_srcSystem(self) -> int:  # noqa: N802 (pymavlink's name)
-        return self[-2]  # type: ignore[no-any-return]
-
-    def get_srcComponent(self) -> int:  # noqa: N802
-        return self[-1]  # type: ignore[no-any-return]
-
-
-class FastDecoder:
-    """Decodes MAVLink packets of chosen ids into tuples with named fields, as pymavlink would.
-
-    ``decode(packet)`` returns the message, or None when the CRC is wrong or the id is not
-    one it decodes. Fields come in the packet's (wire) order; arrays as lists, like pymavlink.
-    Messages with character fields are left to pymavlink (``pymavlink_decode``).
-    """
-
-    def __init__(self, ids: Iterable[int]) -> None:
-        dialect = _dialect()
-        from pymavlink.dialects.v20.ardupilotmega import x25crc
-
-        self._x25 = x25crc
-        try:
-            import fastcrc
-
-            self._crc: Callable[[bytes], int] | None = fastcrc.crc16.mcrf4xx
-        except ImportError:  # pragma: no cover - fastcrc is a pymavlink dependency
-            self._crc = None
-        self._mav = dialect.MAVLink(None)
-        self._specs: dict[int, tuple[Any, ...]] = {}
-        self.slow_ids: set[int] = set()
-        for mid in ids:
-            cls = dialect.mavlink_map.get(mid)
-            if cls is None:
-                continue
-            if any(t == "char" for t in cls.fieldtypes):
-                self.slow_ids.add(mid)
-                continue
-            names = list(cls.ordered_fieldnames)
-            lengths = list(cls.lengths)
-            has_arrays = any(n != 1 for n in lengths)
-            tup = namedtuple(cls.msgname.title().replace("_", ""), [*names, "src_system_", "src_component_"])  # type: ignore[misc]  # noqa: PYI024
-            fast = type(tup.__name__, (_FastMessage, tup), {"__slots__": (), "msgname": cls.msgname})
-            self._specs[mid] = (fast, cls.unpacker, cls.unpacker.size, bytes([cls.crc_extra]), has_arrays, lengths)
-
-    def decode(self, pkt: bytes) -> Any:
-        """``pkt``: one whole packet (magic to checksum, signature included)."""
-        v2 = pkt[0] == MAGIC_V2
-        if v2:
-            hlen = 10
-            mid = pkt[7] | (pkt[8] << 8) | (pkt[9] << 16)
-            sig = 13 if pkt[2] & 1 else 0
-            sysid, compid = pkt[5], pkt[6]
-        else:
-            hlen = 6
-            mid = pkt[5]
-            sig = 0
-            sysid, compid = pkt[3], pkt[4]
-        spec = self._specs.get(mid)
-        if spec is None:
-            if mid in self.slow_ids:
-                return self.pymavlink_decode(pkt)
-            return None
-        fast, unpacker, size, crc_extra, has_arrays, lengths = spec
-        end = len(pkt) - 2 - sig
-        crc = pkt[end] | (pkt[end + 1] << 8)
-        body = pkt[1:end] + crc_extra
-        if (self._crc(body) if self._crc is not None else self._x25(body).crc) != crc:
-            return None
-        payload = pkt[hlen:end]
-        n = len(payload)
-        if n < size:
-            payload = payload + bytes(size - n)  # MAVLink 2 drops trailing zero bytes
-        elif n > size:
-            payload = payload[:size]
-        t = unpacker.unpack(payload)
-        if has_arrays:
-            vals: list[Any] = []
-            k = 0
-            for ln in lengths:
-                vals.append(t[k] if ln == 1 else list(t[k : k + ln]))
-                k += ln
-            return fast._make((*vals, sysid, compid))
-        return fast._make((*t, sysid, compid))
-
-    def pymavlink_decode(self, pkt: bytes) -> Any:
-        try:
-            return self._mav.decode(bytearray(pkt))
-        except Exception:  # pymavlink raises MAVError and struct errors for a damaged packet
-            return None
 
 
 def _packet_len(buf: bytes, p: int) -> int:
@@ -324,10 +203,13 @@ def iter_index(
     progress: Callable[[int], None] | None = None,
     progress_every: int = 4096,
 ) -> Iterator[tuple[float, Any]]:
-    """Yield ``(unix_time_s, message)`` for the indexed records of ``ids``; bad CRCs are counted and dropped.
+    """Yield ``(unix_time_s, record)`` for the indexed packets of ``ids`` (:mod:`apf_mav.mavlink.messages`
+    records); bad CRCs are counted and dropped.
 
     ``progress(byte_offset)`` is called every ``progress_every`` records.
     """
+    from ..mavlink.fastdecode import FastDecoder
+
     wanted = set(ids)
     decode = FastDecoder(wanted).decode
     buf = idx.buf
@@ -347,23 +229,6 @@ def iter_index(
         if stats is not None:
             stats.decoded += 1
         yield us * 1e-6, msg
-
-
-def read_tlog(
-    path: str | Path,
-    ids: Iterable[int],
-    stats: ReadStats | None = None,
-    progress: Callable[[int], None] | None = None,
-) -> Iterator[tuple[float, Any]]:
-    """Yield ``(unix_time_s, message)`` for the records of the ids in ``ids``, in log order.
-
-    Every record is counted in ``stats``. Raises :class:`InputError` for a file that is missing,
-    empty or holds no tlog record.
-    """
-    st = stats if stats is not None else ReadStats(str(path))
-    ids = set(ids)
-    idx = index_tlog(path, ids, st, progress)
-    yield from iter_index(idx, ids, st)
 
 
 def _resync(buf: bytes, start: int, last_us: int | None) -> int:
@@ -412,64 +277,21 @@ def log_format(path: str | Path) -> str:
     return "tlog"
 
 
-# ---------------------------------------------------------------------------------------- DataFlash
 
 
-def read_dataflash(
-    path: str | Path,
-    types: Iterable[str],
-    stats: ReadStats | None = None,
-    progress: Callable[[int], None] | None = None,
-) -> Iterator[Any]:
-    """Yield the DataFlash messages of ``types`` in log order (pymavlink DFReader, scaled fields).
+class TlogWriter:
+    """A telemetry log being written: each record an 8-byte big-endian microsecond Unix time, then the packet."""
 
-    Damage is DFReader's to skip; whatever it cannot read ends the log there (counted as truncated).
-    """
-    path = Path(path)
-    st = stats if stats is not None else ReadStats(str(path))
-    try:
-        st.bytes_total = path.stat().st_size
-    except OSError:
-        raise InputError(str(path), "no such file") from None
-    from pymavlink import DFReader
-
-    try:
-        reader = DFReader.DFReader_binary(str(path), zero_time_base=True)
-    except Exception as exc:  # DFReader raises many kinds for a file that is not DataFlash
-        raise InputError(str(path), f"not a readable DataFlash log ({type(exc).__name__}: {exc})") from None
-    wanted = list(types)
-    counts = st.counts_by_name
-    k = 0
-    while True:
+    def __init__(self, path: Path) -> None:
+        self.path = path
         try:
-            msg = reader.recv_msg()
-        except Exception:  # a damaged block DFReader cannot step over
-            st.truncated = True
-            break
-        if msg is None:
-            break
-        kind = msg.get_type()
-        counts[kind] = counts.get(kind, 0) + 1
-        st.records += 1
-        k += 1
-        if progress is not None and k % 4096 == 0:
-            progress(int(getattr(reader, "offset", 0)))
-        if kind in wanted:
-            st.decoded += 1
-            yield msg
-    remaining = getattr(reader, "remaining", 0)
-    if isinstance(remaining, int) and remaining > 0:
-        st.bytes_skipped += remaining
-    if progress is not None:
-        progress(st.bytes_total)
-    if st.records == 0:
-        raise InputError(str(path), "not a DataFlash log: no message could be read")
+            self._fh: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise InputError(str(path), f"cannot write: {exc.strerror}") from None
 
+    def write(self, packet: bytes, t_unix_s: float | None = None) -> None:
+        usec = int((time.time() if t_unix_s is None else t_unix_s) * 1e6)
+        self._fh.write(struct.pack(">Q", usec) + packet)
 
-def finite(*values: float) -> bool:
-    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
-
-
-def pack_f32(x: float) -> float:
-    """``x`` rounded to float32, as it travels in a MAVLink float field."""
-    return struct.unpack("<f", struct.pack("<f", x))[0]  # type: ignore[no-any-return]
+    def close(self) -> None:
+        self._fh.close()

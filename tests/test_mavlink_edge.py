@@ -1,20 +1,21 @@
-"""The MAVLink edge with real pymavlink encoding: commands out, telemetry in."""
+"""The MAVLink edge with real pymavlink encoding: commands out, records and telemetry in."""
 
 import math
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as ml
 
 from apf_mav.core.frames import quaternion_to_euler
 from apf_mav.core.types import Command
+from apf_mav.drivers.observer import Telemetry
 from apf_mav.formats.airframes import builtin_airframe
-from apf_mav.mavlink.link import Telemetry, attitude_target, mavlink
+from apf_mav.mavlink import messages as mm
+from apf_mav.mavlink.setpoints import attitude_target
 
 AF = builtin_airframe()
-mavutil = mavlink()
-ml = mavutil.mavlink
 
 
-def codec(srcsys: int = 1, srccomp: int = 1):  # a real MAVLink 2 encoder/decoder pair
+def codec(srcsys: int = 1, srccomp: int = 1):  # a real MAVLink 2 encoder/decoder pair (pymavlink's own)
     enc = ml.MAVLink(None, srcSystem=srcsys, srcComponent=srccomp)
     enc.robust_parsing = True
     dec = ml.MAVLink(None)
@@ -23,11 +24,14 @@ def codec(srcsys: int = 1, srccomp: int = 1):  # a real MAVLink 2 encoder/decode
 
 
 def roundtrip(msg, srcsys: int = 1, srccomp: int = 1):
+    """The record the edge makes of ``msg`` packed and parsed by pymavlink."""
     enc, dec = codec(srcsys, srccomp)
     buf = msg.pack(enc)
     out = dec.parse_buffer(buf)
     assert out and len(out) == 1
-    return out[0]
+    rec = mm.decode(out[0])
+    assert rec is not None
+    return rec
 
 
 CMD = Command(thrust_n=100.0, bank_rad=math.radians(25.0), gamma_rad=math.radians(3.0), heading_rad=1.0,
@@ -39,7 +43,7 @@ def test_ardupilot_attitude_target_mask_and_quaternion():
     assert mask == 132  # roll and pitch from q, yaw left to ArduPlane (no rudder)
     assert thrust == pytest.approx(0.5)
     msg = roundtrip(ml.MAVLink_set_attitude_target_message(1000, 1, 1, mask, q, 0, 0, 0, thrust))
-    roll, pitch, yaw = quaternion_to_euler(tuple(msg.q))
+    roll, pitch, yaw = quaternion_to_euler(msg.q)
     assert math.degrees(roll) == pytest.approx(25.0, abs=1e-4)
     assert math.degrees(pitch) == pytest.approx(3.0, abs=1e-4)
     assert yaw == pytest.approx(0.0, abs=1e-6)

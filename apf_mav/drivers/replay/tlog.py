@@ -1,0 +1,296 @@
+"""Replay of a tlog: the bridge's own path from messages to estimates, the same guidance, open loop.
+
+The state is rebuilt by the bridge's :class:`~apf_mav.drivers.observer.Observer` (telemetry and
+Kalman filter) from the incoming records in log order (everything not sent by our component,
+``--compid``, 191), with the local origin the bridge used: the vehicle's GPS_GLOBAL_ORIGIN (else
+HOME_POSITION) known at the first command. When do we step?
+
+* the log has SET_ATTITUDE_TARGET from our component (our own log): once per such command sent in
+  GUIDED/OFFBOARD, with the estimate at the command's own time, so the waypoint index evolves as in
+  flight and the replayed command equals the flown one (``commands.exact_float32`` counts packets
+  whose q and thrust match bit for bit after float32 rounding; ``time_aligned`` those whose
+  time_boot_ms is the estimate's);
+* any other log: on each new position message, at most ``--rate`` per vehicle second
+  (:class:`~apf_mav.drivers.observer.CommandClock`, the bridge's rule), with the state predicted by
+  the filter to the newest ATTITUDE when the position stream is the slower one.
+
+The log's command is the SET_ATTITUDE_TARGET sent, else the autopilot's ATTITUDE_TARGET, else its
+NAV_CONTROLLER_OUTPUT (nav_roll, nav_pitch; thrust from VFR_HUD throttle), the newest within a second.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from ...core.frames import quaternion_to_euler
+from ...core.geo import GeoOrigin
+from ...core.types import VehicleEstimate
+from ...errors import InputError
+from ...formats.missions import MissionItem
+from ...formats.tlog import ReadStats, TlogIndex, index_tlog, iter_index
+from ...mavlink.messages import (
+    IGNORE_ATTITUDE,
+    Attitude,
+    AttitudeTarget,
+    GlobalPositionInt,
+    GpsGlobalOrigin,
+    Heartbeat,
+    HomePosition,
+    LocalPositionNed,
+    MissionCount,
+    MissionItemInt,
+    NavControllerOutput,
+    SetAttitudeTarget,
+    VfrHud,
+    f32,
+)
+from ...mavlink.messages import MSG_ID_MISSION_ITEM as MISSION_ITEM_ID
+from ...mavlink.modes import guided_mode
+from ...mavlink.setpoints import attitude_target, time_boot_ms
+from ..observer import CommandClock, Observer, Telemetry
+from .outputs import Diffs, LogCommand, ReplayRow, make_row, origin_report, summarize
+from .setup import (
+    LOG_COMMAND_MAX_AGE_S,
+    PREDICT_MAX_S,
+    LogSetup,
+    ReplayOptions,
+    ReplayResult,
+    build_guidance,
+    progress_bar,
+)
+
+TELEMETRY = (Heartbeat, Attitude, LocalPositionNed, GlobalPositionInt, VfrHud, GpsGlobalOrigin, HomePosition)
+REPLAY_IDS = frozenset({r.MSG_ID for r in (*TELEMETRY, SetAttitudeTarget, AttitudeTarget, NavControllerOutput)})
+SETUP_IDS = frozenset({r.MSG_ID for r in (Heartbeat, GpsGlobalOrigin, HomePosition, SetAttitudeTarget, MissionCount,
+                                         MissionItemInt)} | {MISSION_ITEM_ID})  # fmt: skip
+POSITION_IDS = (LocalPositionNed.MSG_ID, GlobalPositionInt.MSG_ID)
+
+
+def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogSetup:
+    """First look at a tlog: the vehicle, its origin and home, its mission, whether we commanded it.
+
+    ``index``: a :class:`apf_mav.formats.tlog.TlogIndex` of the log holding at least :data:`SETUP_IDS`.
+    """
+    tel = Telemetry()
+    setup = LogSetup()
+    if index is None:
+        index = index_tlog(opts.log, SETUP_IDS)
+    items: dict[int, MissionItem] = {}
+    count: int | None = None
+    complete: list[tuple[float, list[MissionItem]]] = []
+    first_cmd_origin: tuple[Any, Any] | None = None
+    for t, rec in iter_index(index, SETUP_IDS):
+        kind = type(rec)
+        if kind is SetAttitudeTarget:
+            if rec.compid == opts.compid:
+                setup.own_commands += 1
+                if first_cmd_origin is None:
+                    first_cmd_origin = (tel.origin, tel.home)
+            continue
+        if kind in (Heartbeat, GpsGlobalOrigin, HomePosition):
+            tel.update(rec, t)
+            continue
+        if rec.mission_type != 0:
+            continue  # fence and rally points
+        if kind is MissionCount:
+            count, items = rec.count, {}
+        elif count is not None and rec.seq < count:
+            items[rec.seq] = MissionItem(rec.seq, rec.frame, rec.command, rec.x, rec.y, float(rec.z))
+            if len(items) == count:
+                complete.append((t, [items[i] for i in range(count)]))
+                count, items = None, {}
+    setup.autopilot = tel.autopilot
+    origin, home = first_cmd_origin if first_cmd_origin is not None else (tel.origin, tel.home)
+    origin_source = "GPS_GLOBAL_ORIGIN"
+    if origin is None:
+        origin, origin_source = home, "HOME_POSITION"
+    if origin is None:
+        origin, origin_source = tel.origin or tel.home, "GPS_GLOBAL_ORIGIN" if tel.origin else "HOME_POSITION"
+    setup.origin = origin
+    setup.origin_source = origin_source if origin is not None else "none (LOCAL_POSITION_NED as it is)"
+    setup.home = home or tel.home
+    if complete:
+        setup.mission_items_t_s, setup.mission_items = complete[0]
+        if len(complete) > 1 and any(c[1] != complete[0][1] for c in complete[1:]):
+            setup.mission_items_t_s, setup.mission_items = complete[-1] if setup.own_commands else complete[0]
+    return setup
+
+
+class _LogCommand:
+    """The newest command the log holds, from the best source that is fresh."""
+
+    def __init__(self) -> None:
+        self.sat: tuple[float, float, float, float] | None = None  # unix_t, roll, pitch, thrust
+        self.att_target: tuple[float, float, float, float] | None = None
+        self.nav: tuple[float, float, float] | None = None  # unix_t, roll, pitch
+        self.throttle: tuple[float, float] | None = None  # unix_t, 0..1
+
+    def current(self, now: float) -> LogCommand:
+        for name, rec in (("SET_ATTITUDE_TARGET", self.sat), ("ATTITUDE_TARGET", self.att_target)):
+            if rec is not None and now - rec[0] <= LOG_COMMAND_MAX_AGE_S:
+                return rec[1], rec[2], rec[3], name
+        if self.nav is not None and now - self.nav[0] <= LOG_COMMAND_MAX_AGE_S:
+            thr = self.throttle[1] if self.throttle is not None and now - self.throttle[0] <= 1.0 else None
+            return self.nav[1], self.nav[2], thr, "NAV_CONTROLLER_OUTPUT" + ("+VFR_HUD" if thr is not None else "")
+        return None, None, None, ""
+
+
+def _roll_pitch(q: Sequence[float]) -> tuple[float, float]:
+    roll, pitch, _ = quaternion_to_euler((q[0], q[1], q[2], q[3]))
+    return roll, pitch
+
+
+def replay_tlog(opts: ReplayOptions) -> ReplayResult:
+    """Replay a tlog (see the module docstring); raises InputError for a log that cannot be replayed."""
+    wall0 = time.perf_counter()
+    stats = ReadStats(str(opts.log))
+    size = opts.log.stat().st_size
+    progress, bar = progress_bar(opts, 2 * size)  # framing the log, then stepping through it
+    try:
+        return _replay(opts, stats, size, progress, wall0)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable[[int], None] | None,
+            wall0: float) -> ReplayResult:  # fmt: skip
+    index = index_tlog(opts.log, SETUP_IDS | REPLAY_IDS, stats, progress)
+    setup = scan_tlog_setup(opts, index)
+    gsetup = build_guidance(opts, setup)
+    af = gsetup.airframe
+    own = opts.steps == "commands" or (opts.steps == "auto" and setup.own_commands > 0)
+    # the bridge flies a geodetic mission in GLOBAL_POSITION_INT about the origin, a local one in LOCAL_POSITION_NED
+    origin = GeoOrigin(*setup.origin) if setup.origin is not None and not gsetup.local_mission else None
+    autopilot = setup.autopilot or "ardupilot"
+    guided = guided_mode(autopilot)  # type: ignore[arg-type]
+    g = gsetup.guidance
+    gs = g.initial_state() if g is not None else None
+    # the bridge's own path from messages to estimates (Telemetry + Kalman filter), fed in log order
+    obs = Observer(geodetic=not gsetup.local_mission, use_filter=opts.estimator)
+    if origin is not None and setup.origin_source != "GPS_GLOBAL_ORIGIN":
+        obs.set_origin(origin)  # the bridge fell back to HOME_POSITION; it set it before flying
+    tel = obs.tel
+    clock = CommandClock(opts.rate_hz)
+    logcmd = _LogCommand()
+    diffs = Diffs()
+    rows: list[ReplayRow] = []
+    modes: list[dict[str, Any]] = []
+    exact = aligned = holds = own_seen = resent = 0
+    last_own_ms: int | None = None
+    compid = opts.compid
+    start: VehicleEstimate | None = None
+    last_att_t = -math.inf
+    step_progress = (lambda pos: progress(size + pos)) if progress is not None else None  # noqa: E731
+    for t, rec in iter_index(index, REPLAY_IDS, stats, step_progress):
+        kind = type(rec)
+        if rec.compid == compid:
+            if kind is not SetAttitudeTarget:
+                continue
+            own_seen += 1
+            roll, pitch = _roll_pitch(rec.q)
+            logcmd.sat = (t, roll, pitch, rec.thrust)
+            if not own:
+                continue
+            if tel.mode != guided:
+                holds += 1  # a setpoint sent before GUIDED/OFFBOARD (PX4's proof of life), not a guidance step
+                continue
+            if rec.time_boot_ms == last_own_ms:
+                resent += 1  # the same command again (a lockstep answer the plant asked for twice)
+                continue
+            last_own_ms = rec.time_boot_ms
+            # the estimate at the command's own time: the fix it was made on, or the filter's prediction
+            # across a telemetry gap (to the millisecond the command carries)
+            est = obs.estimate(rec.time_boot_ms / 1000.0)
+            if est is None:
+                continue
+            cmd = None
+            if g is not None and gs is not None:
+                cmd, gs = g.step(gs, est)
+                _, q, thrust = attitude_target(cmd, af, autopilot, est.heading_rad)  # type: ignore[arg-type]
+                if all(f32(a) == b for a, b in zip(q, rec.q)) and f32(thrust) == rec.thrust:
+                    exact += 1
+            if time_boot_ms(est.t_s) == rec.time_boot_ms:
+                aligned += 1
+            start = start or est
+            row = make_row(est, cmd, gs, af, (roll, pitch, rec.thrust, "SET_ATTITUDE_TARGET"), tel.mode)
+            diffs.add_row(row)
+            rows.append(row)
+            continue
+        if kind is SetAttitudeTarget:  # someone else's (a ground station's) setpoint
+            roll, pitch = _roll_pitch(rec.q)
+            logcmd.sat = (t, roll, pitch, rec.thrust)
+            continue
+        if kind is AttitudeTarget:
+            if rec.type_mask & IGNORE_ATTITUDE == 0:
+                roll, pitch = _roll_pitch(rec.q)
+                logcmd.att_target = (t, roll, pitch, rec.thrust)
+            continue
+        if kind is NavControllerOutput:
+            logcmd.nav = (t, rec.nav_roll_rad, rec.nav_pitch_rad)
+            continue
+        prev_mode = tel.mode
+        obs.update(rec, t)
+        if kind is Heartbeat:
+            if (tel.mode != prev_mode or not modes) and tel.heartbeat_rx_s == t:
+                modes.append({"mode": tel.mode, "unix_time_s": t})
+            continue
+        if kind is VfrHud:
+            logcmd.throttle = (t, rec.throttle_pct / 100.0)
+            continue
+        if kind is Attitude:
+            last_att_t = rec.t_s
+            continue
+        if own or kind is not tel.position_type(origin):
+            continue
+        est = obs.estimate()
+        if not clock.due(est):
+            continue
+        assert est is not None
+        clock.fired(est)
+        if obs.kf is not None and 0.0 < last_att_t - est.t_s <= PREDICT_MAX_S:
+            est = obs.estimate(last_att_t)  # the filter's prediction to the newest attitude
+        else:
+            est = _carried_forward(est, tel, origin, last_att_t)
+        cmd = None
+        if g is not None and gs is not None:
+            cmd, gs = g.step(gs, est)
+        start = start or est
+        row = make_row(est, cmd, gs, af, logcmd.current(t), tel.mode)
+        diffs.add_row(row)
+        rows.append(row)
+    wall = time.perf_counter() - wall0
+    if not any(stats.counts_by_id.get(i) for i in POSITION_IDS):
+        raise InputError(str(opts.log), "no position messages (LOCAL_POSITION_NED or GLOBAL_POSITION_INT): "
+                         f"nothing to replay ({stats.records} messages read)")  # fmt: skip
+    if not rows:
+        raise InputError(str(opts.log), "no complete vehicle state (position + ATTITUDE + VFR_HUD from one vehicle): "
+                         "nothing to replay")  # fmt: skip
+    summary = summarize(opts, "tlog", stats, rows, wall, modes, gsetup, diffs)
+    summary["origin"] = origin_report(setup.origin, setup.origin_source)
+    summary["autopilot"] = setup.autopilot
+    pos_kind = "GLOBAL_POSITION_INT" if obs.position_type is GlobalPositionInt else "LOCAL_POSITION_NED"
+    summary["steps_from"] = (f"logged SET_ATTITUDE_TARGET from component {compid} in {guided}" if own
+                             else f"position messages ({pos_kind}), at most {opts.rate_hz:g} Hz")  # fmt: skip
+    if own:
+        summary["commands"]["exact_float32"] = {"matches": exact, "of": len(rows) if g is not None else 0}
+        summary["commands"]["time_aligned"] = {"matches": aligned, "of": len(rows)}
+        summary["commands"]["setpoints_outside_guided"] = holds
+        summary["commands"]["resent"] = resent  # repeats of a command already stepped (same time_boot_ms)
+    summary["commands"]["own_set_attitude_target"] = own_seen
+    return ReplayResult(rows, summary, gsetup, start)
+
+
+def _carried_forward(est: VehicleEstimate, tel: Telemetry, origin: GeoOrigin | None, att_t: float) -> VehicleEstimate:
+    """The estimate with its position moved along the NED velocity to the newest ATTITUDE time, when newer."""
+    dt = att_t - est.t_s
+    if not 0.0 < dt <= PREDICT_MAX_S:
+        return est
+    pos = tel.global_pos if tel.position_type(origin) is GlobalPositionInt else tel.local
+    if pos is None:
+        return est
+    return est._replace(t_s=att_t, north_m=est.north_m + pos.vn_mps * dt, east_m=est.east_m + pos.ve_mps * dt,
+                        down_m=est.down_m + pos.vd_mps * dt)  # fmt: skip

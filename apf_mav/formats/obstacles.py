@@ -1,0 +1,213 @@
+"""Obstacle files: TOML and GeoJSON in, obstacles in local NED out.
+
+:func:`read_obstacles` reads (or :func:`load_obstacle_file` reads now and :meth:`ObstacleFile.place` places
+later, once the origin is known)
+
+* TOML ``[[obstacles]]`` tables (other top-level tables are ignored, so a scenario works),
+  each either LOCAL like the scenario's (``north_m``, ``east_m``, ``alt_m`` for a sphere's
+  centre or ``base_alt_m`` for a hemisphere's or cylinder's base, above the origin) or
+  GEODETIC: ``lat_deg``, ``lon_deg`` and exactly one of ``alt_amsl_m`` / ``alt_rel_m``
+  (sphere centre, AMSL / above home) or ``base_alt_amsl_m`` / ``base_alt_rel_m`` (hemisphere
+  or cylinder base; required, because the ground under an obstacle is rarely at home's
+  height). Both take ``shape``, ``radius_m``, ``height_m`` (cylinder) and ``name``.
+* GeoJSON (``.geojson`` / ``.json``): a FeatureCollection of Point features, coordinates
+  ``[lon, lat]`` (GeoJSON's order) and the same geodetic keys as ``properties``; other
+  properties (styling) are ignored. A third coordinate is refused: RFC 7946 makes it a
+  height above the ellipsoid, not AMSL (they differ by tens of metres).
+
+Relative obstacle altitudes are above ``home``, which defaults to the origin.
+Every mistake is one :class:`InputError` line naming the file, the item or line, and the field.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..core.field import Obstacle
+from ..core.frames import down_from_alt
+from ..core.geo import GeoOrigin, geodetic_to_ned
+from ..errors import InputError
+from .files import load_json, load_toml
+from .missions import _check_range
+from .tables import check_keys, finite, number
+
+
+def obstacle_from_table(item: Any, i: int) -> Obstacle:
+    where = f"obstacles[{i}]"
+    if not isinstance(item, dict):
+        raise InputError(where, f"must be a table, got {item!r}")
+    check_keys(item, {"shape", "name", "north_m", "east_m", "alt_m", "base_alt_m", "radius_m", "height_m"}, where)
+    shape = item.get("shape")
+    if shape not in ("sphere", "hemisphere", "cylinder"):
+        raise InputError(f"{where}.shape", f"must be sphere, hemisphere or cylinder, got {shape!r}")
+    alt_key = "alt_m" if shape == "sphere" else "base_alt_m"
+    name = item.get("name", f"{shape}-{i}")
+    if not isinstance(name, str):
+        raise InputError(f"{where}.name", f"must be a string, got {name!r}")
+    radius = number(item, "radius_m", where)
+    if radius <= 0:
+        raise InputError(f"{where}.radius_m", f"must be positive, got {radius!r}")
+    height = number(item, "height_m", where) if shape == "cylinder" else 0.0
+    if shape == "cylinder" and height <= 0:
+        raise InputError(f"{where}.height_m", f"must be positive, got {height!r}")
+    return Obstacle(
+        shape=shape,
+        north_m=number(item, "north_m", where),
+        east_m=number(item, "east_m", where),
+        down_m=down_from_alt(number(item, alt_key, where, 0.0 if shape != "sphere" else None)),
+        radius_m=radius,
+        height_m=height,
+        name=name,
+    )
+
+
+_GEO_KEYS = {"shape", "name", "lat_deg", "lon_deg", "alt_amsl_m", "alt_rel_m", "base_alt_amsl_m", "base_alt_rel_m",
+             "radius_m", "height_m"}
+
+
+def _geo_obstacle(
+    props: Mapping[str, Any], lat: Any, lon: Any, i: int, where: str, origin: GeoOrigin | None, home: GeoOrigin | None
+) -> Obstacle:
+    """A geodetic obstacle turned into a scenario-style local table, then built by the scenario's own parser."""
+    shape = props.get("shape")
+    if shape not in ("sphere", "hemisphere", "cylinder"):
+        raise InputError(f"{where}.shape", f"must be sphere, hemisphere or cylinder, got {shape!r}")
+    if origin is None:
+        raise InputError(where, "a geodetic obstacle (lat_deg/lon_deg) needs an origin for the local frame")
+    for key, v, lim in (("lat_deg", lat, 90.0), ("lon_deg", lon, 180.0)):
+        if not finite(v):
+            raise InputError(f"{where}.{key}", f"must be a finite number, got {v!r}")
+        if abs(v) > lim:
+            raise InputError(f"{where}.{key}", f"must be within -{lim:g}..{lim:g}, got {v!r}")
+    prefix = "alt" if shape == "sphere" else "base_alt"
+    given = [k for k in (f"{prefix}_amsl_m", f"{prefix}_rel_m") if k in props]
+    all_alt = ("alt_amsl_m", "alt_rel_m", "base_alt_amsl_m", "base_alt_rel_m")
+    wrong = [k for k in all_alt if k in props and k not in given]
+    if wrong:
+        raise InputError(f"{where}.{wrong[0]}", f"does not apply to a {shape}; use {prefix}_amsl_m or {prefix}_rel_m")
+    if len(given) != 1:
+        raise InputError(where, f"give exactly one of {prefix}_amsl_m (AMSL) or {prefix}_rel_m (above home)")
+    alt = number(dict(props), given[0], where)
+    alt_amsl = alt + (home or origin).alt_m if given[0].endswith("_rel_m") else alt
+    n, e, d = geodetic_to_ned(float(lat), float(lon), alt_amsl, origin)
+    _check_range((n, e, d), where, origin)
+    table: dict[str, Any] = {"shape": shape, "north_m": n, "east_m": e, f"{prefix}_m": -d}
+    for key in ("name", "radius_m", "height_m"):
+        if key in props:
+            table[key] = props[key]
+    try:
+        return obstacle_from_table(table, i)
+    except InputError as exc:  # the scenario parser names "obstacles[i]"; name this file's item instead
+        text = str(exc)
+        if text.startswith(f"obstacles[{i}]"):
+            text = where + text[len(f"obstacles[{i}]") :]
+        raise InputError(text.split(": ", 1)[0], text.split(": ", 1)[1]) from None
+
+
+def _obstacles_toml(data: dict[str, Any], path: str, origin: GeoOrigin | None,
+                    home: GeoOrigin | None) -> tuple[Obstacle, ...]:  # fmt: skip
+    raw = data.get("obstacles")
+    if not isinstance(raw, list):
+        raise InputError(f"{path}: obstacles", f"must be an array of tables ([[obstacles]]), got {raw!r}")
+    out = []
+    for i, item in enumerate(raw):
+        where = f"obstacles[{i}]"
+        try:
+            if isinstance(item, dict) and ("lat_deg" in item or "lon_deg" in item):
+                check_keys(item, _GEO_KEYS, where)
+                for key in ("lat_deg", "lon_deg"):
+                    if key not in item:
+                        raise InputError(where, f"missing field {key!r}")
+                out.append(_geo_obstacle(item, item["lat_deg"], item["lon_deg"], i, where, origin, home))
+            else:
+                out.append(obstacle_from_table(item, i))
+        except InputError as exc:
+            raise InputError(str(path), str(exc)) from None
+    return tuple(out)
+
+
+def _obstacles_geojson(data: Any, src: str, origin: GeoOrigin | None, home: GeoOrigin | None) -> tuple[Obstacle, ...]:
+    if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
+        got = data.get("type") if isinstance(data, dict) else type(data).__name__
+        raise InputError(f"{src}: type", f"must be 'FeatureCollection', got {got!r}")
+    features = data.get("features")
+    if not isinstance(features, list):
+        raise InputError(f"{src}: features", f"must be a list, got {features!r}")
+    out = []
+    for i, feat in enumerate(features):
+        where = f"features[{i}]"
+        try:
+            if not isinstance(feat, dict) or feat.get("type") != "Feature":
+                raise InputError(where, "must be a GeoJSON Feature")
+            geom = feat.get("geometry")
+            if not isinstance(geom, dict) or geom.get("type") != "Point":
+                got = geom.get("type") if isinstance(geom, dict) else geom
+                raise InputError(f"{where}.geometry.type", f"must be 'Point', got {got!r}")
+            coords = geom.get("coordinates")
+            if not isinstance(coords, list) or len(coords) != 2:
+                if isinstance(coords, list) and len(coords) == 3:
+                    raise InputError(
+                        f"{where}.geometry.coordinates",
+                        "a third coordinate is a height above the WGS-84 ellipsoid (RFC 7946), not AMSL; "
+                        "give [lon, lat] and the altitude in properties (alt_amsl_m, base_alt_amsl_m, ...)",
+                    )
+                raise InputError(f"{where}.geometry.coordinates", f"must be [lon, lat], got {coords!r}")
+            props = feat.get("properties")
+            if not isinstance(props, dict):
+                raise InputError(f"{where}.properties", f"must be an object, got {props!r}")
+            for key in ("lat_deg", "lon_deg", "north_m", "east_m"):
+                if key in props:
+                    raise InputError(f"{where}.properties.{key}", "the position is the geometry's coordinates")
+            known = {k: v for k, v in props.items() if k in _GEO_KEYS}
+            out.append(_geo_obstacle(known, coords[1], coords[0], i, f"{where}.properties", origin, home))
+        except InputError as exc:
+            raise InputError(src, str(exc)) from None
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class ObstacleFile:
+    """An obstacle file read and parsed as TOML or JSON, its obstacles placed in the local frame on demand."""
+
+    source: str
+    geojson: bool
+    data: Any
+
+    @property
+    def needs_origin(self) -> bool:
+        """True when any obstacle is geodetic (placing it needs the local origin)."""
+        if self.geojson:
+            return True
+        raw = self.data.get("obstacles") if isinstance(self.data, dict) else None
+        return isinstance(raw, list) and any(isinstance(i, dict) and ("lat_deg" in i or "lon_deg" in i) for i in raw)
+
+    def place(self, origin: GeoOrigin | None = None, home: GeoOrigin | None = None) -> tuple[Obstacle, ...]:
+        """The obstacles in local NED about ``origin``; relative altitudes above ``home`` (default: the origin)."""
+        if self.geojson:
+            return _obstacles_geojson(self.data, self.source, origin, home)
+        return _obstacles_toml(self.data, self.source, origin, home)
+
+
+def load_obstacle_file(path: str | Path) -> ObstacleFile:
+    """Read an obstacle file (TOML, or GeoJSON as ``.geojson`` / ``.json``); see the module docstring."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".toml":
+        return ObstacleFile(str(path), False, load_toml(path))
+    if suffix in (".geojson", ".json"):
+        return ObstacleFile(str(path), True, load_json(path))
+    raise InputError(str(path), "unknown obstacle file type: expected .toml, .geojson or .json")
+
+
+def read_obstacles(
+    path: str | Path, origin: GeoOrigin | None = None, home: GeoOrigin | None = None
+) -> tuple[Obstacle, ...]:
+    """Obstacles in local NED about ``origin`` from TOML or GeoJSON (see the module docstring).
+
+    ``origin`` is needed only for geodetic obstacles; relative altitudes are above ``home``
+    (default: the origin).
+    """
+    return load_obstacle_file(path).place(origin, home)

@@ -1,0 +1,406 @@
+"""MAVLink messages as typed records: what the guidance side receives and sends.
+
+The edge turns pymavlink's messages into these records (:func:`decode`) and records into
+pymavlink's messages (:func:`encode`); nothing beyond it sees a MAVLink message. Each record
+is a NamedTuple whose fields are the message's, in SI units and degrees where MAVLink uses
+integers (the conversion is written once, in the decoder of that message), followed by the
+sender (``sysid``, ``compid``; 0 in records we send: the codec that packs them knows who we are).
+``MSG_ID`` is the message's id in the ardupilotmega dialect (a superset of common).
+
+Units on the wire, for the record: ``time_boot_ms`` -> ``t_s`` (s); lat/lon degE7 -> degrees
+(``* 1e-7``); altitudes mm -> m; GLOBAL_POSITION_INT velocities cm/s -> m/s; NAV_CONTROLLER_OUTPUT
+degrees -> radians. Mission items keep MISSION_ITEM_INT's integers (x, y degE7), as the vehicle
+stores them; MISSION_ITEM (float degrees) is decoded into the same record.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+# ------------------------------------------------------------------------------------ protocol constants
+# MAV_TYPE, MAV_AUTOPILOT, MAV_COMPONENT, MAV_MODE_FLAG, MAV_STATE
+MAV_TYPE_FIXED_WING = 1
+MAV_TYPE_GCS = 6
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+NOT_A_VEHICLE = frozenset({MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER, 26, 27, 30})  # GCS, onboard, gimbal, ADSB, camera
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_INVALID = 8
+MAV_AUTOPILOT_PX4 = 12
+MAV_COMP_ID_AUTOPILOT1 = 1
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_STATE_ACTIVE = 4
+# MAV_CMD
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+# MAV_MISSION_TYPE, MAV_MISSION_RESULT
+MAV_MISSION_TYPE_MISSION = 0
+MAV_MISSION_ACCEPTED = 0
+# MAV_FRAME of mission items whose x, y are latitude and longitude
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+# SET_ATTITUDE_TARGET type_mask bits (set = ignore)
+IGNORE_ROLL_RATE = 1
+IGNORE_PITCH_RATE = 2
+IGNORE_YAW_RATE = 4
+IGNORE_THROTTLE = 64
+IGNORE_ATTITUDE = 128
+
+
+# ------------------------------------------------------------------------------------ records
+class Heartbeat(NamedTuple):
+    MSG_ID = 0
+    type: int  # MAV_TYPE
+    autopilot: int  # MAV_AUTOPILOT
+    base_mode: int
+    custom_mode: int
+    system_status: int
+    sysid: int = 0
+    compid: int = 0
+
+
+class Attitude(NamedTuple):
+    MSG_ID = 30
+    t_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    sysid: int = 0
+    compid: int = 0
+
+
+class LocalPositionNed(NamedTuple):
+    MSG_ID = 32
+    t_s: float
+    north_m: float
+    east_m: float
+    down_m: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    sysid: int = 0
+    compid: int = 0
+
+
+class GlobalPositionInt(NamedTuple):
+    MSG_ID = 33
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # AMSL
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    sysid: int = 0
+    compid: int = 0
+
+
+class VfrHud(NamedTuple):
+    MSG_ID = 74
+    airspeed_mps: float
+    groundspeed_mps: float
+    throttle_pct: int
+    sysid: int = 0
+    compid: int = 0
+
+
+class GpsGlobalOrigin(NamedTuple):
+    MSG_ID = 49
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # AMSL
+    sysid: int = 0
+    compid: int = 0
+
+
+class HomePosition(NamedTuple):
+    MSG_ID = 242
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # AMSL
+    sysid: int = 0
+    compid: int = 0
+
+
+class Timesync(NamedTuple):
+    MSG_ID = 111
+    tc1: int
+    ts1: int
+    sysid: int = 0
+    compid: int = 0
+
+
+class SetAttitudeTarget(NamedTuple):
+    MSG_ID = 82
+    time_boot_ms: int
+    target_system: int
+    target_component: int
+    type_mask: int
+    q: tuple[float, float, float, float]  # w, x, y, z: LOCAL_NED -> BODY_FRD
+    thrust: float  # 0..1
+    sysid: int = 0
+    compid: int = 0
+
+
+class AttitudeTarget(NamedTuple):
+    MSG_ID = 83
+    time_boot_ms: int
+    type_mask: int
+    q: tuple[float, float, float, float]
+    thrust: float
+    sysid: int = 0
+    compid: int = 0
+
+
+class NavControllerOutput(NamedTuple):
+    MSG_ID = 62
+    nav_roll_rad: float
+    nav_pitch_rad: float
+    sysid: int = 0
+    compid: int = 0
+
+
+class CommandLong(NamedTuple):
+    MSG_ID = 76
+    target_system: int
+    target_component: int
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    sysid: int = 0
+    compid: int = 0
+
+
+class SetMode(NamedTuple):
+    MSG_ID = 11
+    target_system: int
+    base_mode: int
+    custom_mode: int
+    sysid: int = 0
+    compid: int = 0
+
+
+class MissionRequestList(NamedTuple):
+    MSG_ID = 43
+    target_system: int
+    target_component: int
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+    sysid: int = 0
+    compid: int = 0
+
+
+class MissionCount(NamedTuple):
+    MSG_ID = 44
+    target_system: int
+    target_component: int
+    count: int
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+    sysid: int = 0
+    compid: int = 0
+
+
+class MissionRequestInt(NamedTuple):
+    MSG_ID = 51
+    target_system: int
+    target_component: int
+    seq: int
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+    sysid: int = 0
+    compid: int = 0
+
+
+class MissionItemInt(NamedTuple):
+    """MISSION_ITEM_INT (and MISSION_ITEM, decoded into it): x, y degE7 for global frames, z metres."""
+
+    MSG_ID = 73
+    target_system: int
+    target_component: int
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+    sysid: int = 0
+    compid: int = 0
+
+
+class MissionAck(NamedTuple):
+    MSG_ID = 47
+    target_system: int
+    target_component: int
+    type: int  # MAV_MISSION_RESULT
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+    sysid: int = 0
+    compid: int = 0
+
+
+Record = Any  # one of the records above
+
+
+# ------------------------------------------------------------------------------------ decoding
+def _heartbeat(m: Any, s: int, c: int) -> Heartbeat:
+    return Heartbeat(m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status, s, c)
+
+
+def _attitude(m: Any, s: int, c: int) -> Attitude:
+    return Attitude(m.time_boot_ms / 1000.0, m.roll, m.pitch, m.yaw, s, c)
+
+
+def _local_position_ned(m: Any, s: int, c: int) -> LocalPositionNed:
+    return LocalPositionNed(m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz, s, c)
+
+
+def _global_position_int(m: Any, s: int, c: int) -> GlobalPositionInt:
+    return GlobalPositionInt(m.time_boot_ms / 1000.0, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.vx * 0.01,
+                             m.vy * 0.01, m.vz * 0.01, s, c)  # fmt: skip
+
+
+def _vfr_hud(m: Any, s: int, c: int) -> VfrHud:
+    return VfrHud(m.airspeed, m.groundspeed, m.throttle, s, c)
+
+
+def _gps_global_origin(m: Any, s: int, c: int) -> GpsGlobalOrigin:
+    return GpsGlobalOrigin(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3, s, c)
+
+
+def _home_position(m: Any, s: int, c: int) -> HomePosition:
+    return HomePosition(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3, s, c)
+
+
+def _timesync(m: Any, s: int, c: int) -> Timesync:
+    return Timesync(m.tc1, m.ts1, s, c)
+
+
+def _set_attitude_target(m: Any, s: int, c: int) -> SetAttitudeTarget:
+    return SetAttitudeTarget(m.time_boot_ms, m.target_system, m.target_component, m.type_mask, tuple(m.q), m.thrust,
+                             s, c)  # fmt: skip
+
+
+def _attitude_target(m: Any, s: int, c: int) -> AttitudeTarget:
+    return AttitudeTarget(m.time_boot_ms, m.type_mask, tuple(m.q), m.thrust, s, c)
+
+
+def _nav_controller_output(m: Any, s: int, c: int) -> NavControllerOutput:
+    return NavControllerOutput(math.radians(m.nav_roll), math.radians(m.nav_pitch), s, c)
+
+
+def _command_long(m: Any, s: int, c: int) -> CommandLong:
+    return CommandLong(m.target_system, m.target_component, m.command,
+                       (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7), s, c)  # fmt: skip
+
+
+def _set_mode(m: Any, s: int, c: int) -> SetMode:
+    return SetMode(m.target_system, m.base_mode, m.custom_mode, s, c)
+
+
+def _mission_request_list(m: Any, s: int, c: int) -> MissionRequestList:
+    return MissionRequestList(m.target_system, m.target_component, getattr(m, "mission_type", 0), s, c)
+
+
+def _mission_count(m: Any, s: int, c: int) -> MissionCount:
+    return MissionCount(m.target_system, m.target_component, m.count, getattr(m, "mission_type", 0), s, c)
+
+
+def _mission_request_int(m: Any, s: int, c: int) -> MissionRequestInt:
+    return MissionRequestInt(m.target_system, m.target_component, m.seq, getattr(m, "mission_type", 0), s, c)
+
+
+def _mission_item_int(m: Any, s: int, c: int) -> MissionItemInt:
+    return MissionItemInt(m.target_system, m.target_component, m.seq, m.frame, m.command, m.current, m.autocontinue,
+                          m.param1, m.param2, m.param3, m.param4, m.x, m.y, float(m.z), getattr(m, "mission_type", 0),
+                          s, c)  # fmt: skip
+
+
+def _mission_item(m: Any, s: int, c: int) -> MissionItemInt:
+    """MISSION_ITEM carries float degrees (global frames) or metres: into MISSION_ITEM_INT's integers."""
+    scale = 1e7 if m.frame in GLOBAL_FRAMES else 1e4
+    return MissionItemInt(m.target_system, m.target_component, m.seq, m.frame, m.command, m.current, m.autocontinue,
+                          m.param1, m.param2, m.param3, m.param4, int(round(m.x * scale)), int(round(m.y * scale)),
+                          float(m.z), getattr(m, "mission_type", 0), s, c)  # fmt: skip
+
+
+def _mission_ack(m: Any, s: int, c: int) -> MissionAck:
+    return MissionAck(m.target_system, m.target_component, m.type, getattr(m, "mission_type", 0), s, c)
+
+
+MSG_ID_MISSION_ITEM = 39
+DECODERS: dict[str, tuple[int, Callable[[Any, int, int], Record]]] = {  # message name: (id, decoder)
+    "HEARTBEAT": (Heartbeat.MSG_ID, _heartbeat),
+    "ATTITUDE": (Attitude.MSG_ID, _attitude),
+    "LOCAL_POSITION_NED": (LocalPositionNed.MSG_ID, _local_position_ned),
+    "GLOBAL_POSITION_INT": (GlobalPositionInt.MSG_ID, _global_position_int),
+    "VFR_HUD": (VfrHud.MSG_ID, _vfr_hud),
+    "GPS_GLOBAL_ORIGIN": (GpsGlobalOrigin.MSG_ID, _gps_global_origin),
+    "HOME_POSITION": (HomePosition.MSG_ID, _home_position),
+    "TIMESYNC": (Timesync.MSG_ID, _timesync),
+    "SET_ATTITUDE_TARGET": (SetAttitudeTarget.MSG_ID, _set_attitude_target),
+    "ATTITUDE_TARGET": (AttitudeTarget.MSG_ID, _attitude_target),
+    "NAV_CONTROLLER_OUTPUT": (NavControllerOutput.MSG_ID, _nav_controller_output),
+    "COMMAND_LONG": (CommandLong.MSG_ID, _command_long),
+    "SET_MODE": (SetMode.MSG_ID, _set_mode),
+    "MISSION_REQUEST_LIST": (MissionRequestList.MSG_ID, _mission_request_list),
+    "MISSION_COUNT": (MissionCount.MSG_ID, _mission_count),
+    "MISSION_REQUEST_INT": (MissionRequestInt.MSG_ID, _mission_request_int),
+    "MISSION_ITEM_INT": (MissionItemInt.MSG_ID, _mission_item_int),
+    "MISSION_ITEM": (MSG_ID_MISSION_ITEM, _mission_item),
+    "MISSION_ACK": (MissionAck.MSG_ID, _mission_ack),
+}
+DECODED_IDS = frozenset(mid for mid, _ in DECODERS.values())
+
+
+def decode(msg: Any) -> Record | None:
+    """The record of a pymavlink message (or anything with its fields and ``get_type``), None for other types."""
+    entry = DECODERS.get(msg.get_type())
+    return entry[1](msg, msg.get_srcSystem(), msg.get_srcComponent()) if entry is not None else None
+
+
+# ------------------------------------------------------------------------------------ encoding
+def encode(mav: Any, rec: Record) -> Any:
+    """The pymavlink message for a record we send; ``mav`` is a codec's encoder (:class:`dialect.Codec`)."""
+    kind = type(rec)
+    if kind is SetAttitudeTarget:
+        return mav.set_attitude_target_encode(rec.time_boot_ms, rec.target_system, rec.target_component,
+                                              rec.type_mask, rec.q, 0.0, 0.0, 0.0, rec.thrust)  # fmt: skip
+    if kind is Heartbeat:
+        return mav.heartbeat_encode(rec.type, rec.autopilot, rec.base_mode, rec.custom_mode, rec.system_status)
+    if kind is Timesync:
+        return mav.timesync_encode(rec.tc1, rec.ts1)
+    if kind is CommandLong:
+        return mav.command_long_encode(rec.target_system, rec.target_component, rec.command, 0, *rec.params)
+    if kind is SetMode:
+        return mav.set_mode_encode(rec.target_system, rec.base_mode, rec.custom_mode)
+    if kind is MissionRequestList:
+        return mav.mission_request_list_encode(rec.target_system, rec.target_component, rec.mission_type)
+    if kind is MissionRequestInt:
+        return mav.mission_request_int_encode(rec.target_system, rec.target_component, rec.seq, rec.mission_type)
+    if kind is MissionAck:
+        return mav.mission_ack_encode(rec.target_system, rec.target_component, rec.type, rec.mission_type)
+    if kind is MissionCount:
+        return mav.mission_count_encode(rec.target_system, rec.target_component, rec.count, rec.mission_type)
+    if kind is MissionItemInt:
+        return mav.mission_item_int_encode(rec.target_system, rec.target_component, rec.seq, rec.frame, rec.command,
+                                           rec.current, rec.autocontinue, rec.param1, rec.param2, rec.param3,
+                                           rec.param4, rec.x, rec.y, rec.z, rec.mission_type)  # fmt: skip
+    raise TypeError(f"no encoder for {kind.__name__}")
+
+
+def command_long(target: tuple[int, int], command: int, *params: float) -> CommandLong:
+    """A COMMAND_LONG to ``target`` (system, component), unused params 0."""
+    p = (tuple(params) + (0.0,) * 7)[:7]
+    return CommandLong(target[0], target[1], command, p)  # type: ignore[arg-type]
+
+
+def f32(x: float) -> float:
+    """``x`` rounded to float32, as it travels in a MAVLink float field."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]  # type: ignore[no-any-return]
