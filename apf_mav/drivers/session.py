@@ -9,15 +9,10 @@ each following its own ``target_system``).
 
 Phases (each step announced):
 
-1. **connecting**: HEARTBEAT at 1 Hz as an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER,
-   MAV_AUTOPILOT_INVALID; our system id is the vehicle's unless given) until a vehicle's
-   heartbeat comes (``wait_s``);
-2. **setting up**: request the telemetry the core needs with MAV_CMD_SET_MESSAGE_INTERVAL
-   (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD at ``rate_hz``) and the EKF origin
-   and home with MAV_CMD_REQUEST_MESSAGE, once a second until they come (HOME_POSITION stands in
-   for a missing origin after 3 s; a mission in local metres needs neither);
-3. **loading**: place the mission and obstacles about the origin, or download the vehicle's
-   mission (:class:`apf_mav.mavlink.mission_protocol.MissionDownload`); feasibility warnings;
+1-3. **connecting, setting up, loading** (:mod:`apf_mav.drivers.setup`): HEARTBEAT at 1 Hz as an
+   onboard controller (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID; our system id is the
+   vehicle's unless given) until the vehicle answers, its telemetry and EKF origin requested, the
+   mission placed about the origin (or downloaded), feasibility warnings;
 4. **flying**: wait for the pilot to select GUIDED (PX4: OFFBOARD), or with ``engage`` select it
    (PX4 after a second of setpoints, as OFFBOARD requires). On each new position (vehicle time),
    at most ``rate_hz`` times per vehicle second: estimate -> :meth:`Guidance.step` ->
@@ -32,11 +27,8 @@ Phases (each step announced):
 5. **exiting**: at the mission's end, the flight time limit, a failsafe or an interrupt, select
    ``on_exit`` (LOITER or RTL; up to 3 requests, 0.05 s apart, until the heartbeat shows it).
 
-Lockstep (``sitl-plant --lockstep``): each step marker TIMESYNC(tc1=0, ts1=t_k) is answered once
-(a repeated marker with the same answer): with the SET_ATTITUDE_TARGET computed from the step's
-telemetry, stamped t_k, or with TIMESYNC(tc1=1, ts1) when there is nothing to command. During
-set-up the plant's clock is held still unless set-up cannot finish frozen (no heartbeat for 0.3 s,
-or 3 s waited), then markers are answered idle.
+Lockstep (``sitl-plant --lockstep``): each step marker is answered once, with the SET_ATTITUDE_TARGET
+computed from the step's telemetry or an idle TIMESYNC (:mod:`apf_mav.drivers.lockstep`).
 
 Exit codes: 0 mission complete, 1 failure (the on-exit mode was selected), 3 link failure before
 flight, 4 the pilot took over, 130 interrupted.
@@ -46,132 +38,53 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from enum import Enum
-from typing import NamedTuple
 
-from ..core.airframe import Airframe
 from ..core.feasibility import check
-from ..core.gains import Gains
-from ..core.geo import GeoOrigin
 from ..core.guidance import Guidance
 from ..core.law import safe_command
-from ..core.mission import Mission
 from ..core.types import Command, GuidanceState, VehicleEstimate
-from ..errors import InputError
-from ..formats.missions import mission_from_items
-from ..formats.resolve import MissionSpec, ObstacleSpec
 from ..mavlink.messages import (
     MAV_AUTOPILOT_INVALID,
     MAV_CMD_DO_SET_MODE,
-    MAV_CMD_REQUEST_MESSAGE,
-    MAV_CMD_SET_MESSAGE_INTERVAL,
-    MAV_COMP_ID_ONBOARD_COMPUTER,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_STATE_ACTIVE,
     MAV_TYPE_ONBOARD_CONTROLLER,
-    Attitude,
-    GlobalPositionInt,
-    GpsGlobalOrigin,
     Heartbeat,
-    HomePosition,
-    LocalPositionNed,
     Record,
     SetMode,
     Timesync,
-    VfrHud,
     command_long,
 )
-from ..mavlink.mission_protocol import MissionDownload
 from ..mavlink.modes import Autopilot, guided_mode, mode_number
 from ..mavlink.setpoints import setpoint
+from .lockstep import LockstepReplies
 from .observer import CommandClock, Observer, Telemetry
+from .session_types import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_LINK,
+    EXIT_OK,
+    EXIT_TAKEOVER,
+    Action,
+    Phase,
+    Received,
+    Say,
+    Send,
+    SessionConfig,
+    SessionResult,
+    Status,
+    autopilot_of,
+    target_of,
+)
+from .setup import SetUp
 
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_LINK = 3
-EXIT_TAKEOVER = 4
-EXIT_INTERRUPTED = 130
+__all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_LINK", "EXIT_OK", "EXIT_TAKEOVER", "Action", "FlightSession",
+           "Phase", "Received", "Say", "Send", "SessionConfig", "SessionResult", "Status"]  # fmt: skip
 
 LOCKSTEP_PREDICT_MAX_S = 1.0  # in lockstep, predict at most this far past the newest fix
 EXIT_MODE_TRIES = 3
 EXIT_MODE_RETRY_S = 0.05
-STREAMS = (Attitude, LocalPositionNed, GlobalPositionInt, VfrHud)
-
-
-class Send(NamedTuple):
-    """Send ``record`` to the vehicle (packed with this session's identity)."""
-
-    record: Record
-
-
-class Say(NamedTuple):
-    """Announce ``text`` (an event line: a phase, a failsafe, a warning)."""
-
-    text: str
-
-
-class Status(NamedTuple):
-    """The status line now (the bridge adds the link's quality): mode, waypoint, speed, bank, thrust."""
-
-    parts: tuple[str, ...]
-
-
-Action = Send | Say | Status
-Received = tuple[float, Record]  # (local receive time, record)
-
-
-@dataclass
-class SessionConfig:
-    """Everything one session needs; ``mission`` and ``obstacles`` come from :mod:`apf_mav.formats.resolve`."""
-
-    airframe: Airframe
-    mission: MissionSpec
-    gains: Gains = field(default_factory=Gains)
-    obstacles: ObstacleSpec = field(default_factory=lambda: ObstacleSpec("none"))
-    autopilot: Autopilot | None = None  # None: from the vehicle's heartbeat
-    engage: bool = False
-    resume: bool = False
-    rate_hz: float = 25.0
-    on_exit: str = "LOITER"
-    sysid: int | None = None  # our system id; None: the vehicle's
-    compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
-    wait_s: float = 30.0  # for the vehicle's heartbeat, its position, its mission
-    telemetry_timeout_s: float = 2.0  # position older than this while flying -> failsafe
-    heartbeat_timeout_s: float = 5.0  # peers count a component lost after 4-5 missed heartbeats
-    estimator: bool = True  # the Kalman filter between telemetry and guidance
-    target_system: int | None = None  # follow only this vehicle (default: the first vehicle heartbeat)
-    max_flight_s: float | None = None  # vehicle time limit for the guided flight
-    lockstep: bool = False  # answer the plant's lockstep markers (sitl-plant --lockstep)
-    link_name: str = "the link"  # for messages ("no vehicle heartbeat on udpin:...")
-
-    def __post_init__(self) -> None:
-        if not (0.5 <= self.rate_hz <= 200.0):
-            raise InputError("--rate", f"must be within 0.5..200 Hz, got {self.rate_hz!r}")
-        self.on_exit = self.on_exit.upper()
-        if self.on_exit not in ("LOITER", "RTL"):
-            raise InputError("--on-exit", f"must be LOITER or RTL, got {self.on_exit!r}")
-
-
-@dataclass
-class SessionResult:
-    exit_code: int
-    reason: str
-    commands_sent: int = 0
-    waypoints_reached: int = 0
-    latencies_s: list[float] = field(default_factory=list)  # position received -> command made
-    fixes_rejected: int = 0  # positions the estimator's gate refused (glitches)
-    estimator_resets: int = 0
-    packets_rejected: int = 0  # counted by the I/O loop: not MAVLink, bad CRC or signature, not our vehicle
-
-
-class Phase(Enum):
-    CONNECTING = "connecting"
-    SETTING_UP = "setting up"
-    LOADING = "loading the mission"
-    FLYING = "flying"
-    EXITING = "exiting"
-    DONE = "done"
+SETUP_PHASES = (Phase.CONNECTING, Phase.SETTING_UP, Phase.LOADING)
 
 
 class FlightSession:
@@ -193,13 +106,8 @@ class FlightSession:
         self.last_command: Command | None = None
         self.packets_rejected = 0  # counted by the I/O loop
         self._out: list[Action] = []
-        self._deadline: float | None = None
         self._last_hb_sent = -math.inf
         self._last_status = -math.inf
-        self._last_request = -math.inf
-        self._ready_since: float | None = None
-        self._setup_started: float | None = None
-        self._download: MissionDownload | None = None
         self._commanding = False
         self._link_lost: str | None = None  # the failsafe in force, while waiting for the link (resume)
         self._link_back_since: float | None = None
@@ -211,8 +119,8 @@ class FlightSession:
         self._engage_stream_t0: float | None = None
         self._last_mode_request = -math.inf
         self._last_mode_request_vt = -math.inf
-        self._lockstep_ts1: int | None = None
-        self._lockstep_answer: Record | None = None
+        self.lockstep = LockstepReplies()
+        self.setup = SetUp(cfg, self.obs, self.lockstep)
         self._exit: tuple[int, str] | None = None
         self._exit_tries = 0
         self._exit_next = -math.inf
@@ -228,7 +136,7 @@ class FlightSession:
 
     @property
     def autopilot(self) -> Autopilot:
-        return self.cfg.autopilot or self.tel.autopilot or "ardupilot"
+        return autopilot_of(self.cfg, self.tel)
 
     @property
     def system_id(self) -> int:
@@ -255,15 +163,15 @@ class FlightSession:
             self._send(Heartbeat(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE))
         for rx, rec in received:
             self._take(rec, rx)
-        if self.phase in (Phase.CONNECTING, Phase.SETTING_UP):
-            self._setup_lockstep(received, now)
-        if self.phase is Phase.CONNECTING:
-            self._connecting(now)
-        if self.phase is Phase.SETTING_UP:
-            self._setting_up(now)
-        if self.phase is Phase.LOADING:
-            self._loading(received, now)
-        elif self.phase is Phase.FLYING:
+        if self.phase in SETUP_PHASES:
+            setup = self.setup
+            out += setup.step(received, now, self.autopilot)
+            self.phase = setup.phase
+            if setup.failure is not None:
+                self._fail_link(setup.failure)
+            elif setup.mission is not None:
+                self._start_flying(now)
+        if self.phase is Phase.FLYING:  # also in the step that finished the set-up: its telemetry is fresh
             self._flying(received, now)
         elif self.phase is Phase.EXITING:
             self._exiting(now)
@@ -297,7 +205,7 @@ class FlightSession:
         self._out.append(Say(text))
 
     def _target(self) -> tuple[int, int]:
-        return self.tel.target_system or 1, 1
+        return target_of(self.tel)
 
     def _take(self, rec: Record, rx: float) -> None:
         self.obs.update(rec, rx)
@@ -331,91 +239,10 @@ class FlightSession:
         self._say(f"error: {reason}")
         self._finish(EXIT_LINK, reason)
 
-    # ------------------------------------------------------------------ phases 1-3: set-up
-    def _connecting(self, now: float) -> None:
-        if self._deadline is None:
-            self._deadline = now + self.cfg.wait_s
-            self._say(f"connecting to {self.cfg.link_name}; waiting for a vehicle heartbeat (up to "
-                      f"{self.cfg.wait_s:g} s)")  # fmt: skip
-        tel = self.tel
-        if tel.heartbeat_rx_s is None:
-            if now > self._deadline:
-                self._fail_link(f"no vehicle heartbeat on {self.cfg.link_name} within {self.cfg.wait_s:g} s")
-            return
-        if self.cfg.autopilot and tel.autopilot and self.cfg.autopilot != tel.autopilot:
-            self._say(f"warning: --autopilot {self.cfg.autopilot} but the vehicle says {tel.autopilot}")
-        self._say(f"vehicle {tel.target_system} ({tel.autopilot or 'unknown autopilot'}), mode {tel.mode}")
-        self.phase = Phase.SETTING_UP
-        self._deadline = now + self.cfg.wait_s
-
-    def _request_streams(self) -> None:
-        interval_us = 1e6 / self.cfg.rate_hz
-        target = self._target()
-        for kind in STREAMS:
-            self._send(command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, kind.MSG_ID, interval_us))
-        if self.tel.origin is None:
-            self._send(command_long(target, MAV_CMD_REQUEST_MESSAGE, GpsGlobalOrigin.MSG_ID))
-        if self.tel.home is None:
-            self._send(command_long(target, MAV_CMD_REQUEST_MESSAGE, HomePosition.MSG_ID))
-
-    def _setting_up(self, now: float) -> None:
-        tel = self.tel
-        if now - self._last_request >= 1.0:  # first of all: the streams at the command rate
-            self._last_request = now
-            self._request_streams()
-        need_origin = not self.cfg.mission.local_frame or self.cfg.obstacles.needs_origin
-        if tel.estimate() is not None:
-            if tel.origin is not None:
-                return self._load(now)
-            self._ready_since = now if self._ready_since is None else self._ready_since
-            if tel.home is not None and now - self._ready_since > 3.0:
-                self._say("no GPS_GLOBAL_ORIGIN from the vehicle: using HOME_POSITION as the local origin")
-                self.obs.set_origin(GeoOrigin(*tel.home))
-                return self._load(now)
-            if not need_origin:  # a mission in local metres: LOCAL_POSITION_NED is all it takes
-                return self._load(now)
-        assert self._deadline is not None
-        if now > self._deadline:
-            missing = [n for n, ok in (("LOCAL_POSITION_NED", tel.local), ("ATTITUDE", tel.attitude),
-                       ("VFR_HUD", tel.airspeed_mps), ("GPS_GLOBAL_ORIGIN or HOME_POSITION",
-                       tel.origin or tel.home)) if ok is None]  # fmt: skip
-            self._fail_link(f"no {', '.join(missing)} from the vehicle within {self.cfg.wait_s:g} s")
-
-    def _origin_home(self) -> tuple[GeoOrigin | None, GeoOrigin | None]:
-        tel = self.tel
-        origin_t = tel.origin or tel.home
-        origin = GeoOrigin(*origin_t) if origin_t is not None else None
-        home = GeoOrigin(*tel.home) if tel.home is not None else origin
-        return origin, home
-
-    def _load(self, now: float) -> None:
-        self.phase = Phase.LOADING
-        if self.cfg.mission.kind == "vehicle":
-            self._download = MissionDownload(self._target(), self.cfg.wait_s)
-            self._loading((), now)
-            return
-        origin, _ = self._origin_home()
-        for note in self.cfg.mission.notes:
-            self._say(f"mission note: {note}")
-        self._loaded(self.cfg.mission.place(origin), now)
-
-    def _loading(self, received: Sequence[Received], now: float) -> None:
-        dl = self._download
-        if dl is None:
-            return
-        for rec in dl.step([rec for _, rec in received], now):
-            self._send(rec)
-        if dl.failure is not None:
-            self._fail_link(dl.failure)
-        elif dl.items is not None:
-            origin, home = self._origin_home()
-            mission = mission_from_items(dl.items, origin, home=home, first_is_home=self.autopilot == "ardupilot",
-                                         source="vehicle mission")  # fmt: skip
-            self._loaded(mission, now)
-
-    def _loaded(self, mission: Mission, now: float) -> None:
-        origin, home = self._origin_home()
-        obstacles = self.cfg.obstacles.place(origin, home)
+    # ------------------------------------------------------------------ phase 4: flying
+    def _start_flying(self, now: float) -> None:
+        mission, obstacles = self.setup.mission, self.setup.obstacles
+        assert mission is not None
         self.guidance = Guidance(self.cfg.airframe, self.cfg.gains, mission, obstacles)
         self.gstate = self.guidance.initial_state()
         self._say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
@@ -428,29 +255,6 @@ class FlightSession:
         else:
             self._say(f"waiting for the pilot to switch to {guided}")
 
-    def _setup_lockstep(self, received: Sequence[Received], now: float) -> None:
-        """During set-up the plant's clock is held still (the first command then acts at t = 0), unless
-        set-up cannot finish at a frozen clock: telemetry delayed by the plant's --latency-ms is
-        released only as simulated time passes. So when markers come but no heartbeat (for 0.3 s), or
-        set-up has waited 3 s for something (a delayed answer to a request), each marker is answered
-        idle and time moves on step by step until the set-up is done."""
-        if not self.cfg.lockstep:
-            return
-        if self._setup_started is None:
-            self._setup_started = now
-        waited = now - self._setup_started
-        if not ((self.tel.heartbeat_rx_s is None and waited > 0.3) or waited > 3.0):
-            return
-        for _, rec in received:
-            if type(rec) is not Timesync or rec.tc1 != 0:
-                continue
-            if rec.ts1 != self._lockstep_ts1:
-                self._lockstep_ts1 = rec.ts1
-                self._lockstep_answer = Timesync(1, rec.ts1)
-            assert self._lockstep_answer is not None
-            self._send(self._lockstep_answer)  # a repeated marker: our answer was lost
-
-    # ------------------------------------------------------------------ phase 4: flying
     def _flying(self, received: Sequence[Received], now: float) -> None:
         cfg, tel = self.cfg, self.tel
         guided = guided_mode(self.autopilot)
@@ -567,7 +371,7 @@ class FlightSession:
             self._say(f"refused a command: {exc}")
             return
         self._send(rec)
-        self._lockstep_answer = rec
+        self.lockstep.answered(rec)
         self.history.append((est.t_s, self.gstate.wp_index))
         if rx_s is not None:
             self.latencies_s.append(now - rx_s)
@@ -581,17 +385,12 @@ class FlightSession:
         return setpoint(cmd, self.cfg.airframe, self.autopilot, est.heading_rad, est.t_s, self._target())
 
     def _lockstep_reply(self, received: Sequence[Received], commanding: bool, now: float) -> None:
-        """Answer the plant's step marker (see ``sitl_plant/lockstep.py``) exactly once per step."""
-        ts = self.tel.target_system
-        markers = [rec for _, rec in received if type(rec) is Timesync and rec.tc1 == 0 and rec.sysid == ts]
-        if not markers:
+        """Answer the plant's step marker exactly once per step (:mod:`apf_mav.drivers.lockstep`)."""
+        ts1, again = self.lockstep.marker(received, self.tel.target_system)
+        if again is not None:  # the plant did not see our answer: repeat it
+            self._send(again)
+        if ts1 is None:
             return
-        ts1 = markers[-1].ts1
-        if ts1 == self._lockstep_ts1:  # the plant did not see our answer: repeat it
-            if self._lockstep_answer is not None:
-                self._send(self._lockstep_answer)
-            return
-        self._lockstep_ts1 = ts1
         sent_before = self.commands_sent
         est = self.obs.estimate()
         t_k = ts1 // 1_000_000 / 1000.0  # the step's time, in the milliseconds a command carries
@@ -602,10 +401,9 @@ class FlightSession:
             self._maybe_command(now, None, predict_to=t_k)
         if self.commands_sent == sent_before and self.phase is Phase.FLYING:
             if not commanding and self._engaging_since is not None and self.autopilot == "px4" and est is not None:
-                self._lockstep_answer = self._hold(est)  # PX4's proof of life is the reply
+                self._send(self.lockstep.answered(self._hold(est)))  # PX4's proof of life is the reply
             else:
-                self._lockstep_answer = Timesync(1, ts1)
-            self._send(self._lockstep_answer)
+                self._send(self.lockstep.answered(Timesync(1, ts1)))
 
     def _start_engage(self, guided: str, now: float) -> None:
         """--engage: select GUIDED; for PX4 first stream setpoints, as OFFBOARD requires (> 2 Hz)."""

@@ -51,12 +51,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from ..core.frames import down_from_alt
 from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned
 from ..core.mission import Mission
 from ..errors import InputError
 from .files import load_json, load_toml, read_text
-from .tables import check_keys, finite, number
+from .tables import check_keys, finite, number, waypoints_from_table
 
 # MAV_FRAME
 FRAMES_AMSL = frozenset({0, 5})  # GLOBAL, GLOBAL_INT
@@ -320,25 +319,6 @@ def mission_from_items(
     """
     geo = geo_mission_from_items(items, home=home, first_is_home=first_is_home, source=source)
     return geo.to_mission(origin, acceptance_radius_m)
-
-
-def waypoints_from_table(mission: dict[str, Any]) -> tuple[tuple[float, float, float], ...]:
-    wps = mission.get("waypoints")
-    if wps is None:
-        raise InputError("mission.waypoints", "missing")
-    if not isinstance(wps, list):
-        raise InputError("mission.waypoints", f"must be a list of [north_m, east_m, alt_m], got {wps!r}")
-    if not wps:
-        raise InputError("mission.waypoints", "the waypoint list is empty")
-    out = []
-    for i, wp in enumerate(wps):
-        ok = isinstance(wp, list) and len(wp) == 3
-        ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in wp)
-        if not ok:
-            raise InputError(f"mission.waypoints[{i}]", f"must be [north_m, east_m, alt_m], got {wp!r}")
-        out.append((float(wp[0]), float(wp[1]), down_from_alt(float(wp[2]))))
-    return tuple(out)
-
 
 
 # ---------------------------------------------------------------------------------------- files

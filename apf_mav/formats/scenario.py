@@ -32,9 +32,8 @@ from ..core.mission import Mission
 from ..errors import InputError
 from .airframes import airframe_from_mapping, builtin_airframe, load_airframe
 from .files import load_toml
-from .missions import waypoints_from_table
 from .obstacles import obstacle_from_table
-from .tables import check_keys, number, table
+from .tables import check_keys, number, table, waypoints_from_table
 
 BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere")
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ..core.frames import down_from_alt
 from ..errors import InputError
 
 
@@ -34,3 +35,21 @@ def check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
 
 def finite(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def waypoints_from_table(mission: dict[str, Any]) -> tuple[tuple[float, float, float], ...]:
+    wps = mission.get("waypoints")
+    if wps is None:
+        raise InputError("mission.waypoints", "missing")
+    if not isinstance(wps, list):
+        raise InputError("mission.waypoints", f"must be a list of [north_m, east_m, alt_m], got {wps!r}")
+    if not wps:
+        raise InputError("mission.waypoints", "the waypoint list is empty")
+    out = []
+    for i, wp in enumerate(wps):
+        ok = isinstance(wp, list) and len(wp) == 3
+        ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in wp)
+        if not ok:
+            raise InputError(f"mission.waypoints[{i}]", f"must be [north_m, east_m, alt_m], got {wp!r}")
+        out.append((float(wp[0]), float(wp[1]), down_from_alt(float(wp[2]))))
+    return tuple(out)

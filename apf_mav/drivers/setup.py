@@ -1,0 +1,161 @@
+"""Phases 1-3 of a flight session: find the vehicle, get its telemetry and origin, load the mission.
+
+1. **connecting**: until a vehicle's heartbeat comes (``wait_s``);
+2. **setting up**: request the telemetry the core needs with MAV_CMD_SET_MESSAGE_INTERVAL
+   (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD at ``rate_hz``) and the EKF origin
+   and home with MAV_CMD_REQUEST_MESSAGE, once a second until they come; HOME_POSITION stands in
+   for a missing origin after 3 s; a mission in local metres needs neither;
+3. **loading**: place the mission and obstacles about the origin, or download the vehicle's
+   mission (:class:`apf_mav.mavlink.mission_protocol.MissionDownload`).
+
+No I/O: :meth:`SetUp.step` takes what arrived and the time and returns actions, like the session.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from ..core.field import Obstacle
+from ..core.geo import GeoOrigin
+from ..core.mission import Mission
+from ..formats.missions import mission_from_items
+from ..mavlink.messages import (
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    Attitude,
+    GlobalPositionInt,
+    GpsGlobalOrigin,
+    HomePosition,
+    LocalPositionNed,
+    VfrHud,
+    command_long,
+)
+from ..mavlink.mission_protocol import MissionDownload
+from ..mavlink.modes import Autopilot
+from .lockstep import LockstepReplies
+from .observer import Observer
+from .session_types import Action, Phase, Received, Say, Send, SessionConfig, target_of
+
+STREAMS = (Attitude, LocalPositionNed, GlobalPositionInt, VfrHud)
+HOME_FOR_ORIGIN_AFTER_S = 3.0
+
+
+class SetUp:
+    """Connecting -> setting up -> loading; then :attr:`mission` and :attr:`obstacles` are set (or :attr:`failure`)."""
+
+    def __init__(self, cfg: SessionConfig, obs: Observer, lockstep: LockstepReplies) -> None:
+        self.cfg = cfg
+        self.obs = obs
+        self.lockstep = lockstep
+        self.phase = Phase.CONNECTING
+        self.mission: Mission | None = None
+        self.obstacles: tuple[Obstacle, ...] = ()
+        self.failure: str | None = None
+        self._out: list[Action] = []
+        self._deadline: float | None = None
+        self._last_request = -float("inf")
+        self._ready_since: float | None = None
+        self._download: MissionDownload | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.mission is not None or self.failure is not None
+
+    def step(self, received: Sequence[Received], now: float, autopilot: Autopilot) -> list[Action]:
+        out = self._out = []
+        if self.cfg.lockstep and self.phase in (Phase.CONNECTING, Phase.SETTING_UP):
+            out += [Send(r) for r in self.lockstep.during_setup(received, now, self.obs.tel.heartbeat_rx_s is not None)]
+        if self.phase is Phase.CONNECTING:
+            self._connecting(now)
+        if self.phase is Phase.SETTING_UP:
+            self._setting_up(now, autopilot)
+        if self.phase is Phase.LOADING:
+            self._loading(received, now, autopilot)
+        return out
+
+    def _fail(self, reason: str) -> None:
+        self.failure = reason
+
+    def _connecting(self, now: float) -> None:
+        cfg, tel = self.cfg, self.obs.tel
+        if self._deadline is None:
+            self._deadline = now + cfg.wait_s
+            self._out.append(Say(f"connecting to {cfg.link_name}; waiting for a vehicle heartbeat (up to "
+                                 f"{cfg.wait_s:g} s)"))  # fmt: skip
+        if tel.heartbeat_rx_s is None:
+            if now > self._deadline:
+                self._fail(f"no vehicle heartbeat on {cfg.link_name} within {cfg.wait_s:g} s")
+            return
+        if cfg.autopilot and tel.autopilot and cfg.autopilot != tel.autopilot:
+            self._out.append(Say(f"warning: --autopilot {cfg.autopilot} but the vehicle says {tel.autopilot}"))
+        self._out.append(Say(f"vehicle {tel.target_system} ({tel.autopilot or 'unknown autopilot'}), mode {tel.mode}"))
+        self.phase = Phase.SETTING_UP
+        self._deadline = now + cfg.wait_s
+
+    def _request_streams(self) -> None:
+        tel = self.obs.tel
+        interval_us = 1e6 / self.cfg.rate_hz
+        target = target_of(tel)
+        for kind in STREAMS:
+            self._out.append(Send(command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, kind.MSG_ID, interval_us)))
+        if tel.origin is None:
+            self._out.append(Send(command_long(target, MAV_CMD_REQUEST_MESSAGE, GpsGlobalOrigin.MSG_ID)))
+        if tel.home is None:
+            self._out.append(Send(command_long(target, MAV_CMD_REQUEST_MESSAGE, HomePosition.MSG_ID)))
+
+    def _setting_up(self, now: float, autopilot: Autopilot) -> None:
+        cfg, tel = self.cfg, self.obs.tel
+        if now - self._last_request >= 1.0:  # first of all: the streams at the command rate
+            self._last_request = now
+            self._request_streams()
+        need_origin = not cfg.mission.local_frame or cfg.obstacles.needs_origin
+        if tel.estimate() is not None:
+            if tel.origin is not None:
+                return self._load(now, autopilot)
+            self._ready_since = now if self._ready_since is None else self._ready_since
+            if tel.home is not None and now - self._ready_since > HOME_FOR_ORIGIN_AFTER_S:
+                self._out.append(Say("no GPS_GLOBAL_ORIGIN from the vehicle: using HOME_POSITION as the local origin"))
+                self.obs.set_origin(GeoOrigin(*tel.home))
+                return self._load(now, autopilot)
+            if not need_origin:  # a mission in local metres: LOCAL_POSITION_NED is all it takes
+                return self._load(now, autopilot)
+        assert self._deadline is not None
+        if now > self._deadline:
+            missing = [n for n, ok in (("LOCAL_POSITION_NED", tel.local), ("ATTITUDE", tel.attitude),
+                       ("VFR_HUD", tel.airspeed_mps), ("GPS_GLOBAL_ORIGIN or HOME_POSITION",
+                       tel.origin or tel.home)) if ok is None]  # fmt: skip
+            self._fail(f"no {', '.join(missing)} from the vehicle within {cfg.wait_s:g} s")
+
+    def _origin_home(self) -> tuple[GeoOrigin | None, GeoOrigin | None]:
+        tel = self.obs.tel
+        origin_t = tel.origin or tel.home
+        origin = GeoOrigin(*origin_t) if origin_t is not None else None
+        home = GeoOrigin(*tel.home) if tel.home is not None else origin
+        return origin, home
+
+    def _load(self, now: float, autopilot: Autopilot) -> None:
+        self.phase = Phase.LOADING
+        if self.cfg.mission.kind == "vehicle":
+            self._download = MissionDownload(target_of(self.obs.tel), self.cfg.wait_s)
+            return
+        origin, _ = self._origin_home()
+        for note in self.cfg.mission.notes:
+            self._out.append(Say(f"mission note: {note}"))
+        self._loaded(self.cfg.mission.place(origin))
+
+    def _loading(self, received: Sequence[Received], now: float, autopilot: Autopilot) -> None:
+        dl = self._download
+        if dl is None:
+            return
+        self._out += [Send(rec) for rec in dl.step([rec for _, rec in received], now)]
+        if dl.failure is not None:
+            self._fail(dl.failure)
+        elif dl.items is not None:
+            origin, home = self._origin_home()
+            self._loaded(mission_from_items(dl.items, origin, home=home, first_is_home=autopilot == "ardupilot",
+                                            source="vehicle mission"))  # fmt: skip
+
+    def _loaded(self, mission: Mission) -> None:
+        origin, home = self._origin_home()
+        self.obstacles = self.cfg.obstacles.place(origin, home)
+        self.mission = mission
