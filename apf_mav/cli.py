@@ -181,7 +181,7 @@ def _print_summary(summary: dict, out_dir: Path) -> None:  # type: ignore[type-a
 
 def _warn_feasibility(sc: object, quiet: bool) -> None:
     """The pre-flight feasibility check's findings, one warning line each (stderr)."""
-    from .core.feasibility import check_scenario
+    from .formats.scenario import check_scenario
 
     for finding in check_scenario(sc):  # type: ignore[arg-type]
         if not quiet:

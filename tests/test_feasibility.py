@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 
-from apf_mav.core.feasibility import check, check_scenario
+from apf_mav.core.feasibility import check
 from apf_mav.core.field import Obstacle
 from apf_mav.core.gains import Gains
 from apf_mav.core.mission import Mission
 from apf_mav.formats.airframes import builtin_airframe
-from apf_mav.formats.scenario import load_scenario
+from apf_mav.formats.scenario import check_scenario, load_scenario
 
 AF = builtin_airframe()
 WALL = Obstacle("cylinder", 0.0, 0.0, 0.0, 20.0, height_m=80.0, name="tower")

@@ -6,6 +6,7 @@ import importlib.util
 import math
 from pathlib import Path
 
+import pytest
 from random_fields import (
     ALT_MAX_M,
     ALT_MIN_M,
@@ -84,6 +85,18 @@ def test_score_names_the_failure_classes():
     assert score(sc, cut).failures[-1] in ("orbit", "trapped")
 
 
+def test_a_seeded_sample_of_fields_meets_the_bar():
+    """A 30-field sample of the benchmark in the default run (seconds): >= 90 % for the default guidance, and
+    >= 4x the plain paper form (it measured 28/30 and 0/30). The full 300 is ``-m slow`` / tools/bench_fields.py."""
+    bench = _bench()
+    res = run_sets(TEST_SEED, 30, {"default": Gains(), "paper": paper_form()}, jobs=2)
+    ok = sum(s.success for s in res["default"])
+    ok_paper = sum(s.success for s in res["paper"])
+    assert ok >= 27, bench.report(res, set(), 1.0)
+    assert ok >= 4 * ok_paper, bench.report(res, set(), 1.0)
+
+
+@pytest.mark.slow
 def test_300_fields_default_beats_paper_form():
     """Issue 7's bar: >= 90 % of 300 fields for the default guidance, and >= 4x the plain paper form."""
     bench = _bench()

@@ -29,8 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from random_fields import FAILURE_CLASSES, FieldScore, random_field, run_sets  # noqa: E402
 
-from apf_mav.core.feasibility import check_scenario  # noqa: E402
 from apf_mav.core.gains import Gains, paper_form  # noqa: E402
+from apf_mav.formats.scenario import check_scenario  # noqa: E402
 
 # one fix off at a time: (label, overrides of the default)
 ABLATIONS: tuple[tuple[str, dict[str, object]], ...] = (

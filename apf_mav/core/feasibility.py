@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..formats.scenario import Scenario
 from .airframe import Airframe
 from .field import Obstacle
 from .frames import alt_from_down
@@ -121,9 +120,3 @@ def check(
                 what = f"heading into obstacle {_name(hit[1])!r} {hit[0]:.0f} m ahead"
                 out.append(Finding("start", f"{what}, inside the turn radius {r:.0f} m"))
     return out
-
-
-def check_scenario(sc: Scenario) -> list[Finding]:
-    """:func:`check` for a scenario (its start included)."""
-    s = sc.start
-    return check(sc.airframe, sc.gains, sc.mission, sc.obstacles, (s.north_m, s.east_m, s.down_m), s.heading_rad)

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.airframe import Airframe
+from ..core.feasibility import Finding, check
 from ..core.field import Obstacle
 from ..core.frames import down_from_alt
 from ..core.gains import Gains, gains_from_mapping
@@ -197,3 +198,9 @@ def load_gains(path: str | Path, base: Gains | None = None) -> Gains:
     if not isinstance(table, dict):
         raise InputError(f"{path} gains", f"must be a table, got {table!r}")
     return gains_from_mapping(table, f"{path} [gains]", base)
+
+
+def check_scenario(sc: Scenario) -> list[Finding]:
+    """The pre-flight feasibility check (:func:`apf_mav.core.feasibility.check`) of a scenario, its start included."""
+    s = sc.start
+    return check(sc.airframe, sc.gains, sc.mission, sc.obstacles, (s.north_m, s.east_m, s.down_m), s.heading_rad)
