@@ -137,3 +137,29 @@ def test_mission_vehicle_gives_the_same_local_waypoints_as_the_files() -> None:
         assert len(got) == len(want)
         for a, b in zip(got, want, strict=True):
             assert math.dist(a, b) < 0.02
+
+
+def test_one_bridge_flies_two_vehicles_on_one_link(tmp_path: Path) -> None:
+    """Two plant processes (system ids 1 and 2) send to one port; one loop, two sessions, each flies its own."""
+    from apf_mav.formats.trajectory import read_csv
+
+    port = free_udp_port()
+    east, west = Mission(((0.0, 3000.0, -60.0),)), Mission(((0.0, -3000.0, -60.0),))
+    common = ("--start=0,0,60,0,15", "--start-mode", "GUIDED", "--speedup", "4", "--duration", "30")
+    with plant(*common, "--sysid", "1", "--truth", str(tmp_path / "1.csv"), port=port), \
+            plant(*common, "--sysid", "2", "--truth", str(tmp_path / "2.csv"), port=port):  # fmt: skip
+        sessions = [FlightSession(SessionConfig(airframe=builtin_airframe(), mission=MissionSpec.of(m), wait_s=10.0,
+                                                target_system=n, max_flight_s=8.0))
+                    for n, m in ((1, east), (2, west))]  # fmt: skip
+        results = Bridge(f"udpin:127.0.0.1:{port}", sessions, tlog_path=tmp_path / "two.tlog", status=False).run()
+    assert [r.reason for r in results] == ["flight time limit 8 s reached"] * 2
+    assert all(r.commands_sent > 150 for r in results)
+    for s, want_deg in zip(sessions, (90.0, -90.0)):  # each turned toward its own waypoint, not the other's
+        t_last = s.history[-1][0]  # the last command (the plant loiters after it)
+        row = min(read_csv(tmp_path / f"{s.cfg.target_system}.csv"), key=lambda r: abs(r.t_s - t_last))
+        assert math.degrees(row.heading_rad) == pytest.approx(want_deg, abs=25.0)
+    log = pymavlink_mavutil().mavlink_connection(str(tmp_path / "two.tlog"))
+    targets = set()
+    while (m := log.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
+        targets.add((m.get_srcSystem(), m.target_system))
+    assert targets == {(1, 1), (2, 2)}  # each session speaks as its vehicle's companion, to its vehicle

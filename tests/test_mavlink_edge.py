@@ -10,6 +10,7 @@ from apf_mav.core.types import Command
 from apf_mav.drivers.observer import Telemetry
 from apf_mav.formats.airframes import builtin_airframe
 from apf_mav.mavlink import messages as mm
+from apf_mav.mavlink.dialect import ARDUPILOTMEGA
 from apf_mav.mavlink.setpoints import attitude_target
 
 AF = builtin_airframe()
@@ -123,3 +124,153 @@ def test_signing_key_forms(tmp_path):
         load_signing_key(tmp_path / "empty.key")
     with pytest.raises(InputError, match="no such file"):
         load_signing_key(tmp_path / "missing.key")
+
+
+# ------------------------------------------------------------------------------------ the codec and the records
+OUTGOING = [
+    mm.Heartbeat(mm.MAV_TYPE_ONBOARD_CONTROLLER, mm.MAV_AUTOPILOT_INVALID, 0, 0, mm.MAV_STATE_ACTIVE),
+    mm.SetAttitudeTarget(123456, 1, 1, 132, (0.9, 0.1, 0.2, 0.3), 0.25),
+    mm.Timesync(1, 40_000_000),
+    mm.CommandLong(1, 1, mm.MAV_CMD_SET_MESSAGE_INTERVAL, (30.0, 40000.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+    mm.SetMode(1, mm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 15),
+    mm.MissionRequestList(1, 1),
+    mm.MissionRequestInt(1, 1, 3),
+    mm.MissionAck(1, 1, mm.MAV_MISSION_ACCEPTED),
+    mm.MissionCount(1, 191, 2),
+    mm.MissionItemInt(255, 190, 1, 6, 16, 0, 1, 0.0, 5.0, 0.0, 0.0, -353632610, 1491652300, 60.0),
+]
+
+
+@pytest.mark.parametrize("rec", OUTGOING, ids=lambda r: type(r).__name__)
+def test_what_we_send_is_what_pymavlink_reads(rec) -> None:
+    codec = ARDUPILOTMEGA.codec(7, 191)
+    data = codec.pack(mm.encode(codec.mav, rec))
+    dec = ml.MAVLink(None)  # pymavlink's own parser, not ours
+    (msg,) = dec.parse_buffer(data)
+    got = mm.decode(msg)
+    want = rec._replace(sysid=7, compid=191)
+    if isinstance(rec, mm.SetAttitudeTarget):
+        want = want._replace(q=tuple(mm.f32(x) for x in rec.q), thrust=mm.f32(rec.thrust))
+    assert got == want
+
+
+def test_codec_sequence_numbers_and_the_system_id_follow_the_vehicle() -> None:
+    codec = ARDUPILOTMEGA.codec(1, 191)
+    dec = ml.MAVLink(None)
+    seqs = []
+    for i in range(300):
+        if i == 150:
+            codec.system = 42
+        (msg,) = dec.parse_buffer(codec.pack(mm.encode(codec.mav, mm.Timesync(1, i))))
+        seqs.append(msg.get_seq())
+        assert msg.get_srcSystem() == (1 if i < 150 else 42)
+    assert seqs == [i % 256 for i in range(300)]  # peers count link loss from the sequence
+
+
+def test_signing_refuses_unsigned_forged_and_replayed_packets() -> None:
+    key = bytes(range(32))
+    ours = ARDUPILOTMEGA.codec(1, 191, signing_key=key)
+    vehicle = ARDUPILOTMEGA.codec(1, 1, signing_key=key)
+    stranger = ARDUPILOTMEGA.codec(1, 1)
+    signed = vehicle.pack(mm.encode(vehicle.mav, OUTGOING[0]))
+    unsigned = stranger.pack(mm.encode(stranger.mav, OUTGOING[0]))
+    forged = signed[:-1] + bytes([signed[-1] ^ 1])
+
+    def kinds(data: bytes) -> list[str]:
+        ours.parser.reset()
+        return [m.get_type() for m in ours.parser.parse_buffer(data) or []]
+
+    assert kinds(signed) == ["HEARTBEAT"]
+    assert kinds(signed) == ["BAD_DATA"]  # the same packet again: a replay
+    assert kinds(unsigned) == ["BAD_DATA"] and kinds(forged) == ["BAD_DATA"]
+    later = vehicle.pack(mm.encode(vehicle.mav, OUTGOING[0]))
+    assert kinds(later) == ["HEARTBEAT"]  # the real sender is not locked out by the forgeries
+    pym = ml.MAVLink(None)  # a pymavlink parser with the key accepts what we sign
+    pym.signing.secret_key = key
+    (msg,) = pym.parse_buffer(ours.pack(mm.encode(ours.mav, OUTGOING[2])))
+    assert msg.get_type() == "TIMESYNC" and msg.get_signed()
+
+
+# ------------------------------------------------------------------------------------ transports
+def _read(tr, wall_s: float = 2.0):  # type: ignore[no-untyped-def]
+    import select
+    import time
+
+    end = time.monotonic() + wall_s
+    while time.monotonic() < end:
+        select.select([tr.fileno()], [], [], 0.05)
+        got = tr.read(10)
+        if got:
+            return got
+    raise AssertionError("nothing arrived")
+
+
+def test_udpin_answers_only_the_peers_it_was_told_and_udpout_sends_to_its_address() -> None:
+    from apf_mav.drivers.sitl import free_udp_port
+    from apf_mav.mavlink.transport import open_transport
+
+    port = free_udp_port()
+    server = open_transport(f"udpin:127.0.0.1:{port}")
+    client = open_transport(f"udpout:127.0.0.1:{port}")
+    try:
+        assert server.datagrams and client.datagrams
+        server.send(b"nobody yet")  # no peer known: goes nowhere, no error
+        client.send(b"\xfdhello")
+        ((data, addr),) = _read(server)
+        assert data == b"\xfdhello" and addr[0] == "127.0.0.1"
+        server.answer(addr)
+        server.send(b"back")
+        assert _read(client)[0][0] == b"back"
+    finally:
+        server.close()
+        client.close()
+
+
+def test_tcp_carries_a_stream_both_ways() -> None:
+    from apf_mav.drivers.sitl import free_udp_port
+    from apf_mav.mavlink.transport import open_transport
+
+    port = free_udp_port()
+    server = open_transport(f"tcpin:127.0.0.1:{port}")
+    client = open_transport(f"tcp:127.0.0.1:{port}")
+    try:
+        client.send(b"up")
+        assert b"".join(d for d, _ in _read(server)) == b"up"
+        server.send(b"down")
+        assert b"".join(d for d, _ in _read(client)) == b"down"
+    finally:
+        client.close()
+        server.close()
+
+
+def test_a_serial_device_through_pyserial() -> None:
+    import os
+
+    pytest.importorskip("serial", reason="pyserial is a dependency of apf-mav")
+    from apf_mav.mavlink.transport import open_transport
+
+    master, slave = os.openpty()  # a pseudo-terminal stands in for the flight controller's UART
+    tr = open_transport(f"{os.ttyname(slave)},57600")
+    try:
+        os.write(master, b"\xfe\x09telemetry")
+        assert b"".join(d for d, _ in _read(tr)) == b"\xfe\x09telemetry"
+        tr.send(b"command")
+        assert os.read(master, 100) == b"command"
+    finally:
+        tr.close()
+        os.close(master)
+        os.close(slave)
+
+
+@pytest.mark.parametrize(("url", "needle"), [
+    ("udpin:127.0.0.1", "expected HOST:PORT"), ("udpout:host:99999", "expected HOST:PORT"),
+    ("carrier-pigeon", "unknown connection"), ("/dev/ttyUSB0,fast", "baud rate must be a number"),
+    ("/nonexistent/tty,57600", "cannot open"),
+])  # fmt: skip
+def test_a_wrong_connection_is_one_line(url: str, needle: str) -> None:
+    from apf_mav.errors import InputError
+    from apf_mav.mavlink.transport import open_transport
+
+    with pytest.raises(InputError, match=needle) as exc:
+        open_transport(url)
+    assert str(exc.value).startswith("--connect: ") and "\n" not in str(exc.value)
