@@ -85,23 +85,22 @@ def test_score_names_the_failure_classes():
     assert score(sc, cut).failures[-1] in ("orbit", "trapped")
 
 
-def test_a_seeded_sample_of_fields_meets_the_bar():
-    """A 30-field sample of the benchmark in the default run (seconds): >= 90 % for the default guidance, and
-    >= 4x the plain paper form (it measured 28/30 and 0/30). The full 300 is ``-m slow`` / tools/bench_fields.py."""
+def _assert_the_bar(n_fields: int) -> None:
+    """Issue 7's bar on fields 0..n-1 of the test seed: >= 90 % for the default guidance, >= 4x the paper form."""
     bench = _bench()
-    res = run_sets(TEST_SEED, 30, {"default": Gains(), "paper": paper_form()}, jobs=2)
+    res = run_sets(TEST_SEED, n_fields, {"default": Gains(), "paper": paper_form()}, jobs=2)
     ok = sum(s.success for s in res["default"])
     ok_paper = sum(s.success for s in res["paper"])
-    assert ok >= 27, bench.report(res, set(), 1.0)
+    assert ok >= 0.9 * n_fields, bench.report(res, set(), 1.0)
     assert ok >= 4 * ok_paper, bench.report(res, set(), 1.0)
+
+
+def test_a_seeded_sample_of_fields_meets_the_bar():
+    """30 fields in the default run (seconds; they measured 28/30 and 0/30); the full 300 is ``-m slow`` and
+    ``tools/bench_fields.py``."""
+    _assert_the_bar(30)
 
 
 @pytest.mark.slow
 def test_300_fields_default_beats_paper_form():
-    """Issue 7's bar: >= 90 % of 300 fields for the default guidance, and >= 4x the plain paper form."""
-    bench = _bench()
-    res = run_sets(TEST_SEED, 300, {"default": Gains(), "paper": paper_form()}, jobs=2)
-    ok = sum(s.success for s in res["default"])
-    ok_paper = sum(s.success for s in res["paper"])
-    assert ok >= 270, bench.report(res, set(), 1.0)
-    assert ok >= 4 * ok_paper, bench.report(res, set(), 1.0)
+    _assert_the_bar(300)

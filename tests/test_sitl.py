@@ -51,7 +51,8 @@ def test_lockstep_meets_the_paper_bars(lockstep_and_sim):
     assert (out / "sitl" / "flight.tlog").stat().st_size > 10_000
 
 
-def test_lockstep_matches_sim_within_half_a_metre(lockstep_and_sim):
+def test_lockstep_matches_sim_to_float32_rounding(lockstep_and_sim):
+    """The same core on both sides: the SITL flight is the offline one but for float32 telemetry (<= 1.8e-5 m)."""
     _, out = lockstep_and_sim
     sim = read_csv(out / "sim" / "trajectory.csv")
     sitl = {round(r[0], 3): r for r in read_csv(out / "sitl" / "trajectory.csv")}
@@ -61,7 +62,7 @@ def test_lockstep_matches_sim_within_half_a_metre(lockstep_and_sim):
         q = sitl.get(round(r[0], 3))
         if q is not None:
             worst = max(worst, math.dist(r[1:4], q[1:4]))
-    assert worst < 0.5
+    assert worst < 5e-5
 
 
 def test_the_tlog_reads_back_with_our_commands(lockstep_and_sim):

@@ -34,6 +34,3 @@ class Mission:
     def __len__(self) -> int:
         return len(self.waypoints_ned)
 
-
-def distance_m(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
-    return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)

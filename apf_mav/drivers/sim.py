@@ -8,7 +8,6 @@ the last waypoint is reached or at ``duration_s``.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from sitl_plant.dynamics import Dynamics, PlantState
 
 from ..core.guidance import Guidance
 from ..core.types import VehicleEstimate
+from ..formats.files import write_json
 from ..formats.scenario import Scenario
 from ..formats.trajectory import Row, summarize, write_csv
 
@@ -101,6 +101,4 @@ def run(sc: Scenario) -> SimResult:
 def write_outputs(result: SimResult, out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(out_dir / "trajectory.csv", result.rows)
-    with open(out_dir / "summary.json", "w", encoding="utf-8") as fh:
-        json.dump(result.summary, fh, indent=2)
-        fh.write("\n")
+    write_json(out_dir / "summary.json", result.summary)

@@ -80,3 +80,10 @@ def load_json(path: str | Path) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(str(p), f"malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+
+
+def write_json(path: Path, value: Any) -> None:
+    """``value`` as indented JSON (a summary), ending with a newline."""
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(value, fh, indent=2)
+        fh.write("\n")

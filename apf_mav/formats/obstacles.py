@@ -21,7 +21,7 @@ Every mistake is one :class:`InputError` line naming the file, the item or line,
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -107,26 +107,33 @@ def _geo_obstacle(
         raise InputError(text.split(": ", 1)[0], text.split(": ", 1)[1]) from None
 
 
+def _each(items: list[Any], src: str, label: str, parse: Callable[[Any, int, str], Obstacle]) -> tuple[Obstacle, ...]:
+    """``parse(item, i, where)`` for every item; a mistake is one line naming the file, the item and the field."""
+    out = []
+    for i, item in enumerate(items):
+        try:
+            out.append(parse(item, i, f"{label}[{i}]"))
+        except InputError as exc:
+            raise InputError(src, str(exc)) from None
+    return tuple(out)
+
+
 def _obstacles_toml(data: dict[str, Any], path: str, origin: GeoOrigin | None,
                     home: GeoOrigin | None) -> tuple[Obstacle, ...]:  # fmt: skip
     raw = data.get("obstacles")
     if not isinstance(raw, list):
         raise InputError(f"{path}: obstacles", f"must be an array of tables ([[obstacles]]), got {raw!r}")
-    out = []
-    for i, item in enumerate(raw):
-        where = f"obstacles[{i}]"
-        try:
-            if isinstance(item, dict) and ("lat_deg" in item or "lon_deg" in item):
-                check_keys(item, _GEO_KEYS, where)
-                for key in ("lat_deg", "lon_deg"):
-                    if key not in item:
-                        raise InputError(where, f"missing field {key!r}")
-                out.append(_geo_obstacle(item, item["lat_deg"], item["lon_deg"], i, where, origin, home))
-            else:
-                out.append(obstacle_from_table(item, i))
-        except InputError as exc:
-            raise InputError(str(path), str(exc)) from None
-    return tuple(out)
+
+    def parse(item: Any, i: int, where: str) -> Obstacle:
+        if not (isinstance(item, dict) and ("lat_deg" in item or "lon_deg" in item)):
+            return obstacle_from_table(item, i)
+        check_keys(item, _GEO_KEYS, where)
+        for key in ("lat_deg", "lon_deg"):
+            if key not in item:
+                raise InputError(where, f"missing field {key!r}")
+        return _geo_obstacle(item, item["lat_deg"], item["lon_deg"], i, where, origin, home)
+
+    return _each(raw, path, "obstacles", parse)
 
 
 def _obstacles_geojson(data: Any, src: str, origin: GeoOrigin | None, home: GeoOrigin | None) -> tuple[Obstacle, ...]:
@@ -136,36 +143,33 @@ def _obstacles_geojson(data: Any, src: str, origin: GeoOrigin | None, home: GeoO
     features = data.get("features")
     if not isinstance(features, list):
         raise InputError(f"{src}: features", f"must be a list, got {features!r}")
-    out = []
-    for i, feat in enumerate(features):
-        where = f"features[{i}]"
-        try:
-            if not isinstance(feat, dict) or feat.get("type") != "Feature":
-                raise InputError(where, "must be a GeoJSON Feature")
-            geom = feat.get("geometry")
-            if not isinstance(geom, dict) or geom.get("type") != "Point":
-                got = geom.get("type") if isinstance(geom, dict) else geom
-                raise InputError(f"{where}.geometry.type", f"must be 'Point', got {got!r}")
-            coords = geom.get("coordinates")
-            if not isinstance(coords, list) or len(coords) != 2:
-                if isinstance(coords, list) and len(coords) == 3:
-                    raise InputError(
-                        f"{where}.geometry.coordinates",
-                        "a third coordinate is a height above the WGS-84 ellipsoid (RFC 7946), not AMSL; "
-                        "give [lon, lat] and the altitude in properties (alt_amsl_m, base_alt_amsl_m, ...)",
-                    )
-                raise InputError(f"{where}.geometry.coordinates", f"must be [lon, lat], got {coords!r}")
-            props = feat.get("properties")
-            if not isinstance(props, dict):
-                raise InputError(f"{where}.properties", f"must be an object, got {props!r}")
-            for key in ("lat_deg", "lon_deg", "north_m", "east_m"):
-                if key in props:
-                    raise InputError(f"{where}.properties.{key}", "the position is the geometry's coordinates")
-            known = {k: v for k, v in props.items() if k in _GEO_KEYS}
-            out.append(_geo_obstacle(known, coords[1], coords[0], i, f"{where}.properties", origin, home))
-        except InputError as exc:
-            raise InputError(src, str(exc)) from None
-    return tuple(out)
+
+    def parse(feat: Any, i: int, where: str) -> Obstacle:
+        if not isinstance(feat, dict) or feat.get("type") != "Feature":
+            raise InputError(where, "must be a GeoJSON Feature")
+        geom = feat.get("geometry")
+        if not isinstance(geom, dict) or geom.get("type") != "Point":
+            got = geom.get("type") if isinstance(geom, dict) else geom
+            raise InputError(f"{where}.geometry.type", f"must be 'Point', got {got!r}")
+        coords = geom.get("coordinates")
+        if not isinstance(coords, list) or len(coords) != 2:
+            if isinstance(coords, list) and len(coords) == 3:
+                raise InputError(
+                    f"{where}.geometry.coordinates",
+                    "a third coordinate is a height above the WGS-84 ellipsoid (RFC 7946), not AMSL; "
+                    "give [lon, lat] and the altitude in properties (alt_amsl_m, base_alt_amsl_m, ...)",
+                )
+            raise InputError(f"{where}.geometry.coordinates", f"must be [lon, lat], got {coords!r}")
+        props = feat.get("properties")
+        if not isinstance(props, dict):
+            raise InputError(f"{where}.properties", f"must be an object, got {props!r}")
+        for key in ("lat_deg", "lon_deg", "north_m", "east_m"):
+            if key in props:
+                raise InputError(f"{where}.properties.{key}", "the position is the geometry's coordinates")
+        known = {k: v for k, v in props.items() if k in _GEO_KEYS}
+        return _geo_obstacle(known, coords[1], coords[0], i, f"{where}.properties", origin, home)
+
+    return _each(features, src, "features", parse)
 
 
 @dataclass(frozen=True)

@@ -249,10 +249,6 @@ Record = Any  # one of the records above
 
 
 # ------------------------------------------------------------------------------------ decoding
-def _heartbeat(m: Any, s: int, c: int) -> Heartbeat:
-    return Heartbeat(m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status, s, c)
-
-
 def _attitude(m: Any, s: int, c: int) -> Attitude:
     return Attitude(m.time_boot_ms / 1000.0, m.roll, m.pitch, m.yaw, s, c)
 
@@ -278,10 +274,6 @@ def _home_position(m: Any, s: int, c: int) -> HomePosition:
     return HomePosition(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3, s, c)
 
 
-def _timesync(m: Any, s: int, c: int) -> Timesync:
-    return Timesync(m.tc1, m.ts1, s, c)
-
-
 def _set_attitude_target(m: Any, s: int, c: int) -> SetAttitudeTarget:
     return SetAttitudeTarget(m.time_boot_ms, m.target_system, m.target_component, m.type_mask, tuple(m.q), m.thrust,
                              s, c)  # fmt: skip
@@ -300,63 +292,45 @@ def _command_long(m: Any, s: int, c: int) -> CommandLong:
                        (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7), s, c)  # fmt: skip
 
 
-def _set_mode(m: Any, s: int, c: int) -> SetMode:
-    return SetMode(m.target_system, m.base_mode, m.custom_mode, s, c)
-
-
-def _mission_request_list(m: Any, s: int, c: int) -> MissionRequestList:
-    return MissionRequestList(m.target_system, m.target_component, getattr(m, "mission_type", 0), s, c)
-
-
-def _mission_count(m: Any, s: int, c: int) -> MissionCount:
-    return MissionCount(m.target_system, m.target_component, m.count, getattr(m, "mission_type", 0), s, c)
-
-
-def _mission_request_int(m: Any, s: int, c: int) -> MissionRequestInt:
-    return MissionRequestInt(m.target_system, m.target_component, m.seq, getattr(m, "mission_type", 0), s, c)
-
-
-def _mission_item_int(m: Any, s: int, c: int) -> MissionItemInt:
-    return MissionItemInt(m.target_system, m.target_component, m.seq, m.frame, m.command, m.current, m.autocontinue,
-                          m.param1, m.param2, m.param3, m.param4, m.x, m.y, float(m.z), getattr(m, "mission_type", 0),
-                          s, c)  # fmt: skip
-
-
 def _mission_item(m: Any, s: int, c: int) -> MissionItemInt:
     """MISSION_ITEM carries float degrees (global frames) or metres: into MISSION_ITEM_INT's integers."""
     scale = 1e7 if m.frame in GLOBAL_FRAMES else 1e4
     return MissionItemInt(m.target_system, m.target_component, m.seq, m.frame, m.command, m.current, m.autocontinue,
                           m.param1, m.param2, m.param3, m.param4, int(round(m.x * scale)), int(round(m.y * scale)),
-                          float(m.z), getattr(m, "mission_type", 0), s, c)  # fmt: skip
+                          float(m.z), m.mission_type, s, c)  # fmt: skip
 
 
-def _mission_ack(m: Any, s: int, c: int) -> MissionAck:
-    return MissionAck(m.target_system, m.target_component, m.type, getattr(m, "mission_type", 0), s, c)
+def _by_name(kind: Any) -> Callable[[Any, int, int], Record]:
+    """The decoder of a record whose fields are the message's own, by name and unit."""
+    names = kind._fields[:-2]
+
+    def conv(m: Any, s: int, c: int) -> Record:
+        return kind(*[getattr(m, n) for n in names], s, c)
+
+    return conv
 
 
+# records whose fields are the message's own: decoded and encoded by name
+PLAIN = {"HEARTBEAT": Heartbeat, "TIMESYNC": Timesync, "SET_MODE": SetMode, "MISSION_REQUEST_LIST": MissionRequestList,
+         "MISSION_COUNT": MissionCount, "MISSION_REQUEST_INT": MissionRequestInt, "MISSION_ITEM_INT": MissionItemInt,
+         "MISSION_ACK": MissionAck}  # fmt: skip
 MSG_ID_MISSION_ITEM = 39
 DECODERS: dict[str, tuple[int, Callable[[Any, int, int], Record]]] = {  # message name: (id, decoder)
-    "HEARTBEAT": (Heartbeat.MSG_ID, _heartbeat),
+    **{name: (kind.MSG_ID, _by_name(kind)) for name, kind in PLAIN.items()},
     "ATTITUDE": (Attitude.MSG_ID, _attitude),
     "LOCAL_POSITION_NED": (LocalPositionNed.MSG_ID, _local_position_ned),
     "GLOBAL_POSITION_INT": (GlobalPositionInt.MSG_ID, _global_position_int),
     "VFR_HUD": (VfrHud.MSG_ID, _vfr_hud),
     "GPS_GLOBAL_ORIGIN": (GpsGlobalOrigin.MSG_ID, _gps_global_origin),
     "HOME_POSITION": (HomePosition.MSG_ID, _home_position),
-    "TIMESYNC": (Timesync.MSG_ID, _timesync),
     "SET_ATTITUDE_TARGET": (SetAttitudeTarget.MSG_ID, _set_attitude_target),
     "ATTITUDE_TARGET": (AttitudeTarget.MSG_ID, _attitude_target),
     "NAV_CONTROLLER_OUTPUT": (NavControllerOutput.MSG_ID, _nav_controller_output),
     "COMMAND_LONG": (CommandLong.MSG_ID, _command_long),
-    "SET_MODE": (SetMode.MSG_ID, _set_mode),
-    "MISSION_REQUEST_LIST": (MissionRequestList.MSG_ID, _mission_request_list),
-    "MISSION_COUNT": (MissionCount.MSG_ID, _mission_count),
-    "MISSION_REQUEST_INT": (MissionRequestInt.MSG_ID, _mission_request_int),
-    "MISSION_ITEM_INT": (MissionItemInt.MSG_ID, _mission_item_int),
     "MISSION_ITEM": (MSG_ID_MISSION_ITEM, _mission_item),
-    "MISSION_ACK": (MissionAck.MSG_ID, _mission_ack),
 }
 DECODED_IDS = frozenset(mid for mid, _ in DECODERS.values())
+_ENCODE_NAMES = {kind: f"{name.lower()}_encode" for name, kind in PLAIN.items()}
 
 
 def decode(msg: Any) -> Record | None:
@@ -369,29 +343,14 @@ def decode(msg: Any) -> Record | None:
 def encode(mav: Any, rec: Record) -> Any:
     """The pymavlink message for a record we send; ``mav`` is a codec's encoder (:class:`dialect.Codec`)."""
     kind = type(rec)
+    name = _ENCODE_NAMES.get(kind)
+    if name is not None:
+        return getattr(mav, name)(*rec[:-2])
     if kind is SetAttitudeTarget:
         return mav.set_attitude_target_encode(rec.time_boot_ms, rec.target_system, rec.target_component,
                                               rec.type_mask, rec.q, 0.0, 0.0, 0.0, rec.thrust)  # fmt: skip
-    if kind is Heartbeat:
-        return mav.heartbeat_encode(rec.type, rec.autopilot, rec.base_mode, rec.custom_mode, rec.system_status)
-    if kind is Timesync:
-        return mav.timesync_encode(rec.tc1, rec.ts1)
     if kind is CommandLong:
         return mav.command_long_encode(rec.target_system, rec.target_component, rec.command, 0, *rec.params)
-    if kind is SetMode:
-        return mav.set_mode_encode(rec.target_system, rec.base_mode, rec.custom_mode)
-    if kind is MissionRequestList:
-        return mav.mission_request_list_encode(rec.target_system, rec.target_component, rec.mission_type)
-    if kind is MissionRequestInt:
-        return mav.mission_request_int_encode(rec.target_system, rec.target_component, rec.seq, rec.mission_type)
-    if kind is MissionAck:
-        return mav.mission_ack_encode(rec.target_system, rec.target_component, rec.type, rec.mission_type)
-    if kind is MissionCount:
-        return mav.mission_count_encode(rec.target_system, rec.target_component, rec.count, rec.mission_type)
-    if kind is MissionItemInt:
-        return mav.mission_item_int_encode(rec.target_system, rec.target_component, rec.seq, rec.frame, rec.command,
-                                           rec.current, rec.autocontinue, rec.param1, rec.param2, rec.param3,
-                                           rec.param4, rec.x, rec.y, rec.z, rec.mission_type)  # fmt: skip
     raise TypeError(f"no encoder for {kind.__name__}")
 
 

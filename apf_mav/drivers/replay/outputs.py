@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -13,6 +12,7 @@ from ...core.airframe import Airframe, gamma_from_pitch, pitch_from_gamma
 from ...core.frames import alt_from_down, thrust_fraction, wrap_pi
 from ...core.mission import Mission
 from ...core.types import Command, GuidanceState, TrajectoryRow, VehicleEstimate
+from ...formats.files import write_json
 from .setup import GuidanceSetup, ReplayOptions, ReplayResult
 
 
@@ -154,9 +154,7 @@ def read_csv(path: Path) -> list[dict[str, str]]:
 def write_outputs(result: ReplayResult, out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(out_dir / "replay.csv", result.rows)
-    with open(out_dir / "summary.json", "w", encoding="utf-8") as fh:
-        json.dump(result.summary, fh, indent=2)
-        fh.write("\n")
+    write_json(out_dir / "summary.json", result.summary)
 
 
 def _num(v: float | None) -> float:
