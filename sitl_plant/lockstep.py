@@ -31,12 +31,11 @@ import socket
 import time
 from typing import Any, NamedTuple
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
 from apf_mav.core.frames import euler_to_quaternion
+from apf_mav.mavlink.dialect import ARDUPILOTMEGA
 
+M = ARDUPILOTMEGA.module
 ROLL_PITCH_THRUST_MASK = 132  # ArduPlane: roll and pitch from q, yaw left to the autopilot, thrust used
-SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 UTC
 
 
 class Step(NamedTuple):
@@ -57,17 +56,10 @@ class LockstepClient:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind((host, port))
         self.port: int = self.sock.getsockname()[1]
-        self.mav = mavlink.MAVLink(None, source_system, source_component)
-        self.mav.robust_parsing = True
-        self.signed = signing_key is not None
-        if signing_key is not None:
-            if len(signing_key) != 32:
-                raise ValueError("a MAVLink 2 signing secret is 32 bytes")
-            sg = self.mav.signing
-            sg.secret_key = bytes(signing_key)
-            sg.sign_outgoing = True
-            sg.link_id = signing_link_id
-            sg.timestamp = int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+        self.codec = ARDUPILOTMEGA.codec(source_system, source_component, signing_key=signing_key,
+                                         link_id=signing_link_id)  # fmt: skip
+        self.mav = self.codec.mav  # pymavlink's encoder; it also parses what the plant sends
+        self.signed = self.codec.signed
         self.target = (target_system, target_component)
         self.peer: tuple[str, int] | None = None
         self.latest: dict[str, Any] = {}
@@ -127,10 +119,7 @@ class LockstepClient:
 
     def send(self, msg: Any) -> None:
         """Send any message to the plant (commands before the reply act at this step)."""
-        if self.signed:
-            sg = self.mav.signing
-            sg.timestamp = max(sg.timestamp, int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000))
-        self._raw_send(msg.pack(self.mav))
+        self._raw_send(self.codec.pack(msg))
 
     def reply_attitude(self, step: Step, roll_rad: float, pitch_rad: float, thrust: float, yaw_rad: float = 0.0,
                        type_mask: int = ROLL_PITCH_THRUST_MASK) -> None:  # fmt: skip
@@ -155,9 +144,8 @@ class LockstepClient:
         self.send(self.mav.command_long_encode(*self.target, command, 0, *p))
 
     def arm(self) -> None:
-        self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     def set_mode(self, custom_mode: int, sub_mode: int = 0) -> None:
         """MAV_CMD_DO_SET_MODE: ArduPlane's mode number, or PX4's main (and sub) mode."""
-        self.command_long(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode,
-                          sub_mode)  # fmt: skip
+        self.command_long(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode, sub_mode)
