@@ -1,6 +1,6 @@
 """The MAVLink vehicle: the paper's plant and the built-in autopilot behind ArduPlane's (or PX4's) wire face.
 
-This is the only module of the plant that imports pymavlink. It owns the UDP sockets,
+It reaches MAVLink only through :mod:`apf_mav.mavlink.dialect`. It owns the UDP sockets,
 the telemetry scheduler, the command, mission and parameter handlers, the drop
 counters, the tlog and truth files, and the two clocks (real time and lockstep).
 
@@ -78,7 +78,6 @@ Lockstep (``--lockstep``)
 from __future__ import annotations
 
 import collections
-import hashlib
 import ipaddress
 import math
 import select
@@ -91,20 +90,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
 from apf_mav.core.airframe import Airframe
 from apf_mav.core.frames import euler_to_quaternion
 from apf_mav.core.geo import GeoOrigin, geodetic_to_ned, ned_to_geodetic
 from apf_mav.core.types import TRAJECTORY_COLUMNS as COLUMNS
 from apf_mav.errors import InputError
+from apf_mav.mavlink.dialect import ARDUPILOTMEGA
 
 from .autopilot import Autopilot, AutopilotConfig, Demand, NavTarget
 from .dynamics import PlantState
 from .faults import DelayLine, FaultConfig, Wire, WireCounters, datagram_key
 from .modes import Mode, decode_custom_mode, decode_px4, encode_custom_mode, mode_name
 
-M = mavlink
+M = ARDUPILOTMEGA.module
 ARDUPILOT = "ardupilot"
 PX4 = "px4"
 FORCE_DISARM_MAGIC = 21196
@@ -112,9 +110,6 @@ LOCKSTEP_RESEND_S = 0.5  # repeat the marker after this much wall silence; with 
 LOSSY_RESEND_FIRST_S = 0.02  # until a reply time is known
 LOSSY_RESEND_MARGIN_S = 0.002  # 1.5 x the smoothed reply time plus this; x1.5 after a step that needed a repeat
 HEARTBEAT_RESEND_S = 0.5  # repeats carry a HEARTBEAT at most this often
-SIGNING_EPOCH_UNIX_S = 1420070400  # 2015-01-01T00:00:00Z: MAVLink 2 signing timestamps count 10 us from here
-SIGNING_MAX_AGE_10US = 6_000_000  # a new signed stream may start at most 60 s behind our signing clock
-MAX_SIGNING_STREAMS = 64
 MAX_DATAGRAM_BYTES = 4096  # larger datagrams are not parsed (one MAVLink 2 packet is at most 280 bytes)
 READS_PER_STEP = 2048  # datagrams read per endpoint per step; more wait in (or overflow) the socket buffer
 PEER_DATAGRAMS_PER_STEP = 256  # datagrams parsed per step from an endpoint's peer ...
@@ -191,51 +186,13 @@ def parse_endpoint(url: str, where: str) -> Endpoint:
     return Endpoint("udpout" if kind == "udp" else kind, host, int(port_text))
 
 
-def signing_clock_10us() -> int:
-    """Now as a MAVLink 2 signing timestamp: 10 us units since 2015-01-01 UTC."""
-    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+class Link:
+    """A UDP socket, its own MAVLink parser, the peer it sends to and its per-step input budget.
 
-
-class Parser(M.MAVLink):
-    """pymavlink's parser, with the signature checked before a stream's timestamp is recorded.
-
-    pymavlink records the stream's timestamp first, so a single badly signed packet carrying a
-    timestamp far ahead would lock the real sender out until then. Here, as in the MAVLink C
-    library, only a packet with a good signature moves a stream's timestamp (and the signing
-    clock); a replay (timestamp not above the stream's last) and a new stream starting more than
-    60 s behind the signing clock are refused.
+    ``parser`` comes from the codec (:meth:`Codec.new_parser`), so every link shares its signing state.
     """
 
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
-        sg = self.signing
-        assert sg.secret_key is not None
-        if hashlib.sha256(sg.secret_key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
-            return False
-        tlow, thigh = struct.unpack("<IH", msgbuf[-12:-6])
-        timestamp = tlow | (thigh << 32)
-        stream = (msgbuf[-13], srcSystem, srcComponent)
-        last = sg.stream_timestamps.get(stream)
-        if last is not None:
-            if timestamp <= last:
-                return False
-        elif timestamp + SIGNING_MAX_AGE_10US < sg.timestamp or len(sg.stream_timestamps) >= MAX_SIGNING_STREAMS:
-            return False
-        sg.stream_timestamps[stream] = timestamp
-        sg.timestamp = max(sg.timestamp, timestamp)
-        return True
-
-    def reset(self) -> None:
-        """Forget a partial packet: each UDP datagram is parsed on its own."""
-        self.buf = bytearray()
-        self.buf_index = 0
-        self.expected_length = M.HEADER_LEN_V1 + 2
-        self.have_prefix_error = False
-
-
-class Link:
-    """A UDP socket, its own MAVLink parser, the peer it sends to and its per-step input budget."""
-
-    def __init__(self, endpoint: Endpoint, bind_host: str | None, master: bool) -> None:
+    def __init__(self, endpoint: Endpoint, bind_host: str | None, master: bool, parser: Any) -> None:
         self.endpoint = endpoint
         self.master = master
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -254,8 +211,7 @@ class Link:
             self.sock.close()
             raise InputError(str(endpoint), f"cannot bind: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
-        self.parser = Parser(None, 0, 0)
-        self.parser.robust_parsing = True
+        self.parser = parser
         self.reads = 0  # this step's datagrams read, parsed from the peer, parsed from others
         self.parsed_peer = 0
         self.parsed_other = 0
@@ -396,29 +352,23 @@ class Vehicle:
         self.demand: Demand = self.ap.update(self.state, 0.0)
         self.counters = Counters()
         self.wire_counters = WireCounters()
-        self.mav = M.MAVLink(None, config.system_id, config.component_id)
+        key = config.signing_key
+        if key is not None and len(key) != 32:
+            raise InputError("--signing-key", "the secret must be 32 bytes")
+        # one codec: one sequence and one signing state for sending and every endpoint's parser (replays across links)
+        self.codec = ARDUPILOTMEGA.codec(config.system_id, config.component_id, signing_key=key, link_id=0)
+        self.mav = self.codec.mav
+        self._signed = self.codec.signed
         self._tlog: IO[bytes] | None = None
         self._truth: IO[str] | None = None
         self.links: list[Link] = []
         try:
-            self.links.append(Link(config.master, config.bind_host, master=True))
+            self.links.append(Link(config.master, config.bind_host, True, self.codec.new_parser()))
             for ep in config.outs:
-                self.links.append(Link(ep, config.bind_host, master=False))
+                self.links.append(Link(ep, config.bind_host, False, self.codec.new_parser()))
         except InputError:
             self.close()
             raise
-        self._signed = config.signing_key is not None
-        if config.signing_key is not None:
-            if len(config.signing_key) != 32:
-                self.close()
-                raise InputError("--signing-key", "the secret must be 32 bytes")
-            sg = self.mav.signing  # one signing state for sending and every endpoint's parser (replays across links)
-            sg.secret_key = bytes(config.signing_key)
-            sg.sign_outgoing = True
-            sg.link_id = 0
-            sg.timestamp = signing_clock_10us()
-            for link in self.links:
-                link.parser.signing = sg
         self._wire = Wire(self.faults) if self.faults.wire else None
         n = len(self.links)
         self._out_delay: list[DelayLine[bytes]] | None = None
@@ -706,14 +656,7 @@ class Vehicle:
     # ---- output ------------------------------------------------------------------------------
     def _pack(self, msg: Any) -> bytes:
         """Pack (and sign) one packet, advance the sequence number, record it in the tlog."""
-        if self._signed:
-            sg = self.mav.signing
-            sg.timestamp = max(sg.timestamp, signing_clock_10us())
-        buf: bytes = msg.pack(self.mav)
-        # pack() alone leaves the sequence number alone (MAVLink.send() advances it): peers count
-        # link loss from the sequence, so advance it here as every autopilot does
-        self.mav.seq = (self.mav.seq + 1) % 256
-        self.mav.total_packets_sent += 1
+        buf = self.codec.pack(msg)
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + buf)
         return buf
@@ -728,18 +671,7 @@ class Vehicle:
         that telemetry would arrive with older timestamps than the marker before it, and a receiver that
         checks signatures would refuse it as a replay. The signature is made on the wire instead.
         """
-        sg = self.mav.signing
-        assert sg.secret_key is not None
-        sg.timestamp = max(sg.timestamp, signing_clock_10us())
-        out = bytearray()
-        i, n = 0, len(data)
-        while i + 10 <= n and data[i] == 0xFD and data[i + 2] & M.MAVLINK_IFLAG_SIGNED:
-            end = i + 12 + data[i + 1] + 13
-            head = bytes(data[i : end - 13]) + struct.pack("<BQ", sg.link_id, sg.timestamp)[:7]
-            sg.timestamp += 1
-            out += head + hashlib.sha256(sg.secret_key + head).digest()[:6]
-            i = end
-        return bytes(out + data[i:])
+        return self.codec.resign(data)
 
     def _flush(self, marker: bytes | None = None) -> None:
         """Send what is queued as one datagram per endpoint (and the lockstep marker, packed, last)."""
