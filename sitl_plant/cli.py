@@ -227,7 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         from apf_mav.formats.airframes import load_airframe
 
         from .autopilot import AutopilotConfig
-        from .vehicle import Stop, Vehicle, VehicleConfig, log, parse_endpoint
+        from .transport import parse_endpoint
+        from .vehicle import Stop, Vehicle, VehicleConfig, log
 
         airborne = None
         if args.airborne is not None:

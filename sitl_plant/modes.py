@@ -30,7 +30,9 @@ class Mode(enum.Enum):
     GUIDED = "GUIDED"
 
 
-FLAVOURS = ("ardupilot", "px4")
+ARDUPILOT = "ardupilot"
+PX4 = "px4"
+FLAVOURS = (ARDUPILOT, PX4)
 
 # the numbers come from apf_mav.mavlink.modes, the one table of them that the bridge reads too
 ARDUPLANE_NUMBERS: dict[Mode, int] = {mode: ARDUPLANE_MODES[mode.value] for mode in Mode}
