@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from .autopilot import Demand
@@ -57,7 +57,8 @@ MAX_DELAYED = 4096  # datagrams (out, per endpoint) or packets (in) held back by
 class Sim:
     """The simulation at step k: ``t_us = k * dt_us``, the plant's state at it and the demand it flies.
 
-    One instance, advanced by the vehicle and read by the telemetry and the handlers.
+    One instance, advanced by the vehicle (:meth:`advance` keeps the times in step) and read by the
+    telemetry and the handlers.
     """
 
     dt_us: int
@@ -65,22 +66,22 @@ class Sim:
     demand: Demand
     k: int = 0
     t_us: int = 0
+    t_ms: int = field(init=False)  # t_us // 1000, as time_boot_ms
+    t_s: float = field(init=False)
+    dt_s: float = field(init=False)
 
-    @property
-    def dt_s(self) -> float:
-        return self.dt_us / 1e6
-
-    @property
-    def t_ms(self) -> int:
-        return self.t_us // 1000
-
-    @property
-    def t_s(self) -> float:
-        return self.t_us / 1e6
+    def __post_init__(self) -> None:
+        self.dt_s = self.dt_us / 1e6
+        self._times()
 
     def advance(self) -> None:
         self.k += 1
         self.t_us = self.k * self.dt_us
+        self._times()
+
+    def _times(self) -> None:
+        self.t_ms = self.t_us // 1000
+        self.t_s = self.t_us / 1e6
 
 
 class WireFaults:
@@ -184,9 +185,11 @@ class WireFaults:
     # ---- out -----------------------------------------------------------------------------------
     def flush(self, marker: bytes | None = None) -> None:
         """Send what is queued as one datagram per endpoint (and the lockstep marker, packed, last)."""
-        data = self.outbox.take()
-        if not data and marker is None:
+        queued = self.outbox.queued
+        if not queued and marker is None:
             return
+        data = b"".join(queued)
+        queued.clear()
         if self.wire is None:
             payload = data + marker if marker is not None else data
             for link in self.links:
@@ -268,15 +271,15 @@ class Lockstep:
             return False
         return True
 
-    def wait_for_reply(self, drain: Callable[[], None], poll: Callable[[float], None]) -> None:
-        """Handle input (``drain`` stops right after the reply) until the step's reply; repeat the marker."""
+    def wait_for_reply(self, drain: Callable[[bool], None], poll: Callable[[float], None]) -> None:
+        """Handle input (``drain(True)`` stops right after the reply) until the step's reply; repeat the marker."""
         self.replied = False
         sent = time.monotonic()
         repeated = False
         interval = self._resend_s
         deadline = sent + interval
         while True:
-            drain()
+            drain(True)
             if self.replied:
                 if not self._resend_fixed:
                     self._adapt_resend(None if repeated else time.monotonic() - sent)

@@ -184,14 +184,15 @@ Handler = Callable[[Any], None]  # what the vehicle does with one received messa
 class Outbox:
     """Every packet the plant sends is packed here (signed, sequence number advanced, recorded in the tlog).
 
-    :meth:`send` queues a packet for the next datagram; :meth:`take` empties the queue.
+    :meth:`send` queues a packet in :attr:`queued`, the packets of the next datagram (which
+    :meth:`sitl_plant.stepping.WireFaults.flush` sends and empties).
     """
 
     def __init__(self, codec: Codec, tlog: IO[bytes] | None) -> None:
         self.codec = codec
         self.mav = codec.mav  # pymavlink's encoder: self.mav.heartbeat_encode(...)
         self.tlog = tlog
-        self._queued: list[bytes] = []
+        self.queued: list[bytes] = []
 
     def pack(self, msg: Any) -> bytes:
         """Pack (and sign) one packet, advance the sequence number, record it in the tlog."""
@@ -201,13 +202,7 @@ class Outbox:
         return buf
 
     def send(self, msg: Any) -> None:
-        self._queued.append(self.pack(msg))
-
-    def take(self) -> bytes:
-        """The queued packets as one datagram's bytes (the queue is emptied)."""
-        data = b"".join(self._queued)
-        self._queued.clear()
-        return data
+        self.queued.append(self.pack(msg))
 
     def record(self, msg: Any, kind: str) -> None:
         """A received packet into the tlog (a signing key never goes into the log)."""

@@ -163,7 +163,7 @@ class Vehicle:
                 if self.cfg.lockstep and not wire.blackout_now():
                     telemetry.send_due()
                     wire.flush(marker=self.outbox.pack(self.lockstep.marker()))
-                    self.lockstep.wait_for_reply(self._drain_to_reply, self._poll)
+                    self.lockstep.wait_for_reply(self._drain, self._poll)
                     self.pacer.restart()
                 else:  # real time, or a lockstep blackout (paced as real time x --speedup, nobody to wait for)
                     self.pacer.pace(self._poll)
@@ -227,9 +227,6 @@ class Vehicle:
                 break
         wire.release_in(self._act)
         wire.flush()
-
-    def _drain_to_reply(self) -> None:
-        self._drain(until_reply=True)
 
     def _admit(self, link: Link, msg: Any) -> bool:
         """On arrival: record, check the target, do the lockstep handshake. True: act on it (now or delayed)."""
