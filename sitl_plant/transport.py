@@ -86,7 +86,7 @@ class Link:
     ``parser`` comes from the codec (:meth:`Codec.new_parser`), so every link shares its signing state.
     """
 
-    def __init__(self, endpoint: Endpoint, bind_host: str | None, master: bool, parser: Any) -> None:
+    def __init__(self, endpoint: Endpoint, bind_host: str | None, parser: Any, *, master: bool) -> None:
         self.endpoint = endpoint
         self.master = master
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

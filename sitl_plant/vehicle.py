@@ -117,9 +117,9 @@ class Vehicle:
         self._truth: IO[str] | None = None
         self.links: list[Link] = []
         try:
-            self.links.append(Link(config.master, config.bind_host, True, self.codec.new_parser()))
+            self.links.append(Link(config.master, config.bind_host, self.codec.new_parser(), master=True))
             for ep in config.outs:
-                self.links.append(Link(ep, config.bind_host, False, self.codec.new_parser()))
+                self.links.append(Link(ep, config.bind_host, self.codec.new_parser(), master=False))
         except InputError:
             self.close()
             raise
