@@ -190,9 +190,9 @@ def _warn_feasibility(sc: object, quiet: bool) -> None:
 
 def _cmd_sim(args: argparse.Namespace) -> int:
     from .drivers.sim import run, write_outputs
-    from .formats.scenario import load_scenario
+    from .formats.resolve import resolve_scenario
 
-    sc = load_scenario(args.scenario, airframe=args.airframe)
+    sc = resolve_scenario(args.scenario, airframe=args.airframe)
     out_dir = args.out if args.out is not None else Path("runs") / sc.name
     _warn_feasibility(sc, args.quiet)
     result = run(sc)
@@ -244,9 +244,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
     from .drivers.sitl import run_sitl
-    from .formats.scenario import load_scenario
+    from .formats.resolve import resolve_scenario
 
-    sc = load_scenario(args.scenario, airframe=args.airframe)
+    sc = resolve_scenario(args.scenario, airframe=args.airframe)
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
     _warn_feasibility(sc, args.quiet)
     lockstep = args.speedup is None

@@ -27,7 +27,7 @@ What each mode flies (:meth:`Autopilot.update` returns a :class:`Demand`):
   ``offboard_warmup_s``; a gap longer than ``offboard_loss_timeout_s`` (COM_OF_LOSS_T)
   in OFFBOARD is a failsafe to LOITER.
 
-Commanded pitch is an attitude: ``gamma_cmd = pitch - airframe.pitch_offset_rad``;
+Commanded pitch is an attitude: ``gamma_cmd = gamma_from_pitch(airframe, pitch)`` (:mod:`apf_mav.core.airframe`);
 thrust 0..1 is a fraction of ``airframe.thrust_max_n``.
 
 On the ground (altitude 0, not yet flown) the aircraft sits still until it is armed
@@ -42,7 +42,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from apf_mav.core.airframe import Airframe
+from apf_mav.core.airframe import Airframe, gamma_from_pitch
 from apf_mav.core.frames import quaternion_to_euler, wrap_pi
 
 from .dynamics import Dynamics, PlantState, clamp
@@ -403,7 +403,7 @@ class Autopilot:
             self._forced_active = False
             self.events.append(f"{mode_name(cfg.flavour, Mode.GUIDED)}: attitude timeout, loitering")
         bank = base.bank_rad if roll is None else roll
-        gamma = base.gamma_rad if pitch is None else pitch - self.airframe.pitch_offset_rad
+        gamma = base.gamma_rad if pitch is None else gamma_from_pitch(self.airframe, pitch)
         if thrust is None:
             thrust = (
                 base.thrust_n if roll is None and pitch is None else self._thrust_for(s, base.speed_mps, gamma, bank)

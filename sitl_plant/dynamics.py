@@ -5,7 +5,7 @@ State (all SI, NED): ``north_m, east_m, down_m`` position about the local origin
 east), ``airspeed_mps`` (v), ``gamma_rad`` (flight-path angle relative to the air
 mass, climb positive), ``bank_rad`` (phi) and ``thrust_n`` (T_r).
 
-Modelling decisions (paper-notes.md lists what the paper leaves open):
+Modelling decisions (the paper leaves these open; the README's "Decisions where the paper is silent" lists them all):
 
 * **Load factor.** Coordinated flight: ``n = cos(gamma) / cos(phi)``, the lift that
   holds a banked turn at flight-path angle gamma without sideslip. With it eq. (2)

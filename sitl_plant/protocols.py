@@ -1,6 +1,6 @@
 """The mission and parameter protocols, as ArduPlane speaks them.
 
-Owns :class:`MissionItem`, the stored :class:`Mission` (item 0 is home, as in ArduPilot; items come
+Owns the stored :class:`Mission` (of the edge's MISSION_ITEM_INT records) (item 0 is home, as in ArduPilot; items come
 back as uploaded), :class:`MissionProtocol` (MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT
 (or MISSION_ITEM) / MISSION_ACK upload with retries, MISSION_REQUEST_LIST download,
 MISSION_CLEAR_ALL, MISSION_SET_CURRENT; fence and rally refused) and :class:`ParamProtocol`
@@ -13,10 +13,12 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
-from apf_mav.core.airframe import Airframe
+from apf_mav.core.airframe import Airframe, pitch_from_gamma
 from apf_mav.core.geo import GeoOrigin, geodetic_to_ned
+from apf_mav.mavlink.messages import GLOBAL_FRAMES
+from apf_mav.mavlink.messages import MissionItemInt as MissionItem  # the item stored as uploaded
 
 from .autopilot import Autopilot, NavTarget
 from .transport import Handler, M, Outbox
@@ -24,32 +26,7 @@ from .transport import Handler, M, Outbox
 MAX_MISSION_ITEMS = 1000
 MISSION_RETRY_S = 1.0
 MISSION_RETRIES = 5
-GLOBAL_FRAMES = {
-    M.MAV_FRAME_GLOBAL,
-    M.MAV_FRAME_GLOBAL_INT,
-    M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    M.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-}
 AMSL_FRAMES = {M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT}
-
-
-class MissionItem(NamedTuple):
-    """One stored mission item, as MISSION_ITEM_INT carries it (x, y in 1e-7 degrees for global frames)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
 
 
 def home_e7(home: GeoOrigin) -> tuple[int, int, int]:
@@ -82,7 +59,7 @@ class Mission:
 
     def home_item(self) -> MissionItem:
         lat, lon, alt_mm = home_e7(self.home)
-        return MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0, lat, lon,
+        return MissionItem(0, 0, 0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0, lat, lon,
                            alt_mm / 1000)  # fmt: skip
 
     def replace(self, items: list[MissionItem]) -> None:
@@ -164,7 +141,7 @@ class MissionProtocol:
         x, y = msg.x, msg.y
         if msg.get_type() == "MISSION_ITEM" and msg.frame in GLOBAL_FRAMES:
             x, y = round(x * 1e7), round(y * 1e7)
-        up.items.append(MissionItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
+        up.items.append(MissionItem(0, 0, msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
                                     msg.param2, msg.param3, msg.param4, int(x), int(y), msg.z))  # fmt: skip
         up.last_request_wall = time.monotonic()
         up.retries = 0
@@ -238,8 +215,8 @@ def plant_params(airframe: Airframe, ap: Autopilot, system_id: int) -> list[tupl
     return [
         ("SYSID_THISMAV", float(system_id)),
         ("ROLL_LIMIT_DEG", math.degrees(a.bank_max_rad)),
-        ("PTCH_LIM_MAX_DEG", math.degrees(a.gamma_max_rad + a.pitch_offset_rad)),
-        ("PTCH_LIM_MIN_DEG", math.degrees(a.gamma_min_rad + a.pitch_offset_rad)),
+        ("PTCH_LIM_MAX_DEG", math.degrees(pitch_from_gamma(a, a.gamma_max_rad))),
+        ("PTCH_LIM_MIN_DEG", math.degrees(pitch_from_gamma(a, a.gamma_min_rad))),
         ("AIRSPEED_CRUISE", c.cruise_speed_mps),
         ("AIRSPEED_MIN", a.speed_min_mps),
         ("AIRSPEED_MAX", a.speed_max_mps),

@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from apf_mav.core.airframe import Airframe
+from apf_mav.core.airframe import Airframe, pitch_from_gamma
 from apf_mav.core.frames import euler_to_quaternion
 from apf_mav.core.geo import GeoOrigin, ned_to_geodetic
 
@@ -195,7 +195,7 @@ class Telemetry:
 
     def _attitude(self) -> tuple[float, float, float, float, float, float]:
         s = self.sim.state
-        roll, pitch, yaw = s.bank_rad, s.gamma_rad + self.airframe.pitch_offset_rad, s.heading_rad
+        roll, pitch, yaw = s.bank_rad, pitch_from_gamma(self.airframe, s.gamma_rad), s.heading_rad
         droll, dpitch, dyaw = self._euler_rates()
         sr, cr, sp, cp = math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch)
         p = droll - dyaw * sp

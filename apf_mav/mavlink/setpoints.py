@@ -5,7 +5,7 @@ command, thrust = thrust / maximum thrust (0..1). ArduPlane: type_mask 132 (bit 
 pitch rate bits clear: roll and pitch from ``q``; yaw-rate bit set: yaw left to ArduPlane, no
 rudder demand), ``q`` carries yaw 0, unused. PX4: mask 7 (the attitude, no body rates), yaw the
 current heading (its fixed-wing attitude controller coordinates the turn itself).
-See ``../shared/reference/autopilot-interface.md`` and ArduPlane's ``handle_set_attitude_target``.
+See ArduPlane's ``handle_set_attitude_target`` (ArduPlane/GCS_Mavlink.cpp) and PX4's ``mavlink_receiver``.
 """
 
 from __future__ import annotations
