@@ -139,3 +139,11 @@ def test_summary_reports_what_the_issue_asks(flown):
         assert key in summary
     assert summary["airframe"]["stall_speed_mps"] == pytest.approx(9.8578, abs=1e-3)
     assert summary["flight_time_s"] == pytest.approx(rows[-1]["t_s"])
+
+
+def test_the_plant_state_is_the_estimate_field_for_field() -> None:
+    """The offline loop hands the true state to the guidance by position: the fields must line up."""
+    from apf_mav.core.types import VehicleEstimate
+    from sitl_plant.dynamics import PlantState
+
+    assert PlantState._fields[:7] == VehicleEstimate._fields[1:]

@@ -36,11 +36,6 @@ def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
     return PlantState(s.north_m, s.east_m, s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad, thrust)
 
 
-def estimate_of(s: PlantState, t_s: float) -> VehicleEstimate:
-    """The true state as the guidance's estimate (the offline loop has perfect knowledge)."""
-    return VehicleEstimate(t_s, s.north_m, s.east_m, s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad)
-
-
 def fly(sc: Scenario) -> list[Row]:
     """Fly the scenario; the trajectory rows (see :data:`apf_mav.formats.trajectory.COLUMNS`)."""
     dyn = Dynamics(sc.airframe, sc.wind_ned_mps)
@@ -56,14 +51,14 @@ def fly(sc: Scenario) -> list[Row]:
     append = rows.append
     cos = math.cos
     step = dyn.step
+    new = tuple.__new__  # the hot loop builds its records without the NamedTuple constructors' Python frames
     for k in range(steps + 1):
         t = k * dt
-        cmd, gs = guidance.step(gs, estimate_of(s, t))
-        append(
-            Row(t, s.north_m, s.east_m, -s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad, s.thrust_n,
-                cos(s.gamma_rad) / cos(s.bank_rad), cmd.gamma_rad, cmd.bank_rad, cmd.thrust_n, gs.wp_index,
-                cmd.heading_rad, cmd.speed_mps, cmd.load_factor)
-        )  # fmt: skip
+        # the true state as the estimate: PlantState's first seven fields are the estimate's (tests/test_sim.py)
+        cmd, gs = guidance.step(gs, new(VehicleEstimate, (t, *s[:7])))
+        n, e, d, psi, v, gam, phi, thr = s
+        append(new(Row, (t, n, e, -d, psi, v, gam, phi, thr, cos(gam) / cos(phi), cmd.gamma_rad, cmd.bank_rad,
+                         cmd.thrust_n, gs.wp_index, cmd.heading_rad, cmd.speed_mps, cmd.load_factor)))  # fmt: skip
         if gs.wp_index >= n_wp:
             break
         for _ in range(sub):
