@@ -33,6 +33,7 @@ from typing import Any, NamedTuple
 
 from apf_mav.core.frames import euler_to_quaternion
 from apf_mav.mavlink.dialect import ARDUPILOTMEGA
+from apf_mav.mavlink.messages import SetAttitudeTarget, Timesync, command_long, encode
 
 M = ARDUPILOTMEGA.module
 ROLL_PITCH_THRUST_MASK = 132  # ArduPlane: roll and pitch from q, yaw left to the autopilot, thrust used
@@ -127,21 +128,18 @@ class LockstepClient:
         if not all(math.isfinite(x) for x in (roll_rad, pitch_rad, yaw_rad, thrust)):
             raise ValueError("refusing to send a non-finite attitude target")
         q = euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)
-        msg = self.mav.set_attitude_target_encode(step.t_us // 1000, *self.target, type_mask, q, 0.0, 0.0, 0.0,
-                                                  thrust)  # fmt: skip
-        self._reply(msg)
+        self._reply(encode(self.mav, SetAttitudeTarget(step.t_us // 1000, *self.target, type_mask, q, thrust)))
 
     def reply_idle(self, step: Step) -> None:
         """Answer ``step`` with nothing to command (TIMESYNC echoing the marker)."""
-        self._reply(self.mav.timesync_encode(max(1, step.ts1_ns), step.ts1_ns))
+        self._reply(encode(self.mav, Timesync(max(1, step.ts1_ns), step.ts1_ns)))
 
     def _reply(self, msg: Any) -> None:
         self._last_reply = msg
         self.send(msg)
 
     def command_long(self, command: int, *params: float) -> None:
-        p = (list(params) + [0.0] * 7)[:7]
-        self.send(self.mav.command_long_encode(*self.target, command, 0, *p))
+        self.send(encode(self.mav, command_long(self.target, command, *params)))
 
     def arm(self) -> None:
         self.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
