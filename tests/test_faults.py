@@ -16,6 +16,8 @@ from apf_mav.formats.trajectory import read_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["paper-figure8", "paper-figure8-hemisphere"]
+# over a lossy, late link the hemisphere adds ~8 s and little the figure-eight does not cover: `pytest -m slow` flies it
+REAL_TIME_SCENARIOS = ["paper-figure8", pytest.param("paper-figure8-hemisphere", marks=pytest.mark.slow)]
 
 
 def sitl(tmp: Path, *args: str, timeout: float = 150.0) -> tuple[subprocess.CompletedProcess[str], dict]:
@@ -33,7 +35,7 @@ def bars(summary: dict, radius_m: float) -> None:
     assert all(o["min_clearance_m"] >= 5.0 for o in summary["obstacles"])
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", REAL_TIME_SCENARIOS)
 def test_20_percent_loss_each_way_and_50_ms_latency(tmp_path: Path, name: str) -> None:
     p, summary = sitl(tmp_path, name, "--loss", "0.2", "--latency-ms", "50")
     assert p.returncode == 0, p.stderr[-2000:]

@@ -14,6 +14,8 @@ from apf_mav.formats.trajectory import read_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["paper-figure8", "paper-figure8-hemisphere"]
+# in real time the hemisphere adds ~14 s and little the figure-eight does not cover: `pytest -m slow` flies it
+REAL_TIME_SCENARIOS = ["paper-figure8", pytest.param("paper-figure8-hemisphere", marks=pytest.mark.slow)]
 
 
 def apf(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
@@ -83,7 +85,7 @@ def test_the_tlog_reads_back_with_our_commands(lockstep_and_sim):
     assert n_pos >= n_cmd
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", REAL_TIME_SCENARIOS)
 def test_unsynchronised_at_speedup_5(name, tmp_path):
     p = apf("sitl", name, "--speedup", "5", "--out", str(tmp_path), "--quiet", timeout=90)
     summary = json.loads((tmp_path / "summary.json").read_text())
