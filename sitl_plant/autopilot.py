@@ -27,7 +27,8 @@ What each mode flies (:meth:`Autopilot.update` returns a :class:`Demand`):
   ``offboard_warmup_s``; a gap longer than ``offboard_loss_timeout_s`` (COM_OF_LOSS_T)
   in OFFBOARD is a failsafe to LOITER.
 
-Commanded pitch is an attitude: ``gamma_cmd = gamma_from_pitch(airframe, pitch)`` (:mod:`apf_mav.core.airframe`);
+Commanded pitch is an attitude: ``gamma_cmd = gamma_from_pitch(airframe, pitch, v, n)`` (:mod:`apf_mav.core.airframe`:
+the angle of attack at the speed and load factor flown, or the constant pitch offset);
 thrust 0..1 is a fraction of ``airframe.thrust_max_n``.
 
 On the ground (altitude 0, not yet flown) the aircraft sits still until it is armed
@@ -403,7 +404,8 @@ class Autopilot:
             self._forced_active = False
             self.events.append(f"{mode_name(cfg.flavour, Mode.GUIDED)}: attitude timeout, loitering")
         bank = base.bank_rad if roll is None else roll
-        gamma = base.gamma_rad if pitch is None else gamma_from_pitch(self.airframe, pitch)
+        gamma = base.gamma_rad if pitch is None else gamma_from_pitch(self.airframe, pitch, s.airspeed_mps,
+                                                                      s.load_factor())
         if thrust is None:
             thrust = (
                 base.thrust_n if roll is None and pitch is None else self._thrust_for(s, base.speed_mps, gamma, bank)

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from apf_mav.core.airframe import Airframe, pitch_from_gamma
+from apf_mav.core.airframe import Airframe
 from apf_mav.core.geo import GeoOrigin, geodetic_to_ned
 from apf_mav.mavlink.messages import GLOBAL_FRAMES
 from apf_mav.mavlink.messages import MissionItemInt as MissionItem  # the item stored as uploaded
@@ -215,8 +215,8 @@ def plant_params(airframe: Airframe, ap: Autopilot, system_id: int) -> list[tupl
     return [
         ("SYSID_THISMAV", float(system_id)),
         ("ROLL_LIMIT_DEG", math.degrees(a.bank_max_rad)),
-        ("PTCH_LIM_MAX_DEG", math.degrees(pitch_from_gamma(a, a.gamma_max_rad))),
-        ("PTCH_LIM_MIN_DEG", math.degrees(pitch_from_gamma(a, a.gamma_min_rad))),
+        ("PTCH_LIM_MAX_DEG", math.degrees(a.pitch_limits_rad[1])),
+        ("PTCH_LIM_MIN_DEG", math.degrees(a.pitch_limits_rad[0])),
         ("AIRSPEED_CRUISE", c.cruise_speed_mps),
         ("AIRSPEED_MIN", a.speed_min_mps),
         ("AIRSPEED_MAX", a.speed_max_mps),

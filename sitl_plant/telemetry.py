@@ -195,7 +195,8 @@ class Telemetry:
 
     def _attitude(self) -> tuple[float, float, float, float, float, float]:
         s = self.sim.state
-        roll, pitch, yaw = s.bank_rad, pitch_from_gamma(self.airframe, s.gamma_rad), s.heading_rad
+        roll, yaw = s.bank_rad, s.heading_rad
+        pitch = pitch_from_gamma(self.airframe, s.gamma_rad, s.airspeed_mps, s.load_factor())
         droll, dpitch, dyaw = self._euler_rates()
         sr, cr, sp, cp = math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch)
         p = droll - dyaw * sp

@@ -16,7 +16,7 @@ from apf_mav.core.mission import Mission
 from apf_mav.drivers.bridge import Bridge
 from apf_mav.drivers.session import EXIT_TAKEOVER, FlightSession, SessionConfig
 from apf_mav.formats.airframes import builtin_airframe
-from apf_mav.formats.missions import read_plan, read_waypoints
+from apf_mav.formats.mission_files import read_plan, read_waypoints
 from apf_mav.formats.resolve import MissionSpec
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "missions"

@@ -11,17 +11,8 @@ import pytest
 
 from apf_mav.core.geo import GeoOrigin, e7_from_deg
 from apf_mav.errors import InputError
-from apf_mav.formats.missions import (
-    GeoMission,
-    LocalMission,
-    MissionItem,
-    geo_mission_from_items,
-    load_mission,
-    mission_from_items,
-    read_mission,
-    read_plan,
-    read_waypoints,
-)
+from apf_mav.formats.mission_files import load_mission, read_mission, read_plan, read_waypoints
+from apf_mav.formats.missions import GeoMission, LocalMission, MissionItem, geo_mission_from_items, mission_from_items
 from apf_mav.formats.obstacles import read_obstacles
 from apf_mav.formats.scenario import load_scenario
 
@@ -53,9 +44,12 @@ def test_plan_and_waypoints_of_the_same_mission_agree() -> None:
 
 def test_notes_count_what_is_not_flown() -> None:
     for path in (PLAN, WPL):
-        notes = read_mission(path).notes
-        assert any("NAV_TAKEOFF has no position" in n for n in notes)
-        assert any("1 x DO_CHANGE_SPEED" in n for n in notes)
+        geo = read_mission(path)
+        notes = geo.notes
+        assert any("NAV_TAKEOFF is the autopilot's; the guidance is engaged above 20 m" in n for n in notes)
+        assert any("DO_CHANGE_SPEED to 15 m/s airspeed from the next waypoint on" in n for n in notes)
+        m = geo.to_mission(HOME)
+        assert m.speeds_mps == (None, 15.0, 15.0, 15.0) and m.takeoff_down_m == pytest.approx(-20.0)
 
 
 def test_relative_and_amsl_altitudes_about_an_origin_below_home() -> None:
@@ -103,20 +97,21 @@ def test_items_as_real_mavlink_packets() -> None:
     assert _close(mission.waypoints_ned, PAPER_NED, 0.01)
 
 
-def test_loiter_spline_and_positioned_takeoff_become_waypoints() -> None:
+def test_loiter_and_spline_become_waypoints_and_takeoff_is_the_autopilots() -> None:
     lat, lon = e7_from_deg(-35.3627203), e7_from_deg(149.1658901)
     items = [
-        MissionItem(0, 3, 22, lat, lon, 30.0),  # takeoff with a position
+        MissionItem(0, 3, 22, lat, lon, 30.0),  # takeoff (with a position: still the autopilot's)
         MissionItem(1, 3, 82, lat, lon, 40.0),  # spline waypoint
-        MissionItem(2, 3, 17, lat, lon, 50.0),  # loiter unlimited: flown through
+        MissionItem(2, 3, 17, lat, lon, 50.0),  # loiter unlimited, not the last NAV item: flown through
         MissionItem(3, 2, 177, 0, 0, 0.0),  # DO_JUMP
         MissionItem(4, 3, 21, 0, 0, 0.0),  # land
     ]
     geo = geo_mission_from_items(items, home=HOME)
-    assert [w.alt_amsl_m for w in geo.waypoints] == [614.0, 624.0, 634.0]
+    assert [w.alt_amsl_m for w in geo.waypoints] == [624.0, 634.0]
+    assert geo.takeoff_alt_amsl_m == 614.0 and geo.end_mode is None
     text = " | ".join(geo.notes)
     assert "NAV_LOITER_UNLIM is flown through" in text and "DO_JUMP ignored" in text
-    assert "1 x DO_JUMP" in text and "1 x NAV_LAND" in text
+    assert "1 x DO_JUMP" in text and "1 x NAV_LAND" in text and "NAV_TAKEOFF is the autopilot's" in text
 
 
 def test_scenario_toml_is_a_local_mission() -> None:
@@ -275,14 +270,14 @@ def test_relative_altitude_without_home(tmp_path: Path) -> None:
     data = _plan_data()
     del data["mission"]["plannedHomePosition"]
     text = _one_line_error(read_plan, _write_plan(tmp_path, data))
-    assert "mission.items[1] frame: altitude relative to home (frame 3) but" in text and "has no home" in text
+    assert "mission.items[0] frame: altitude relative to home (frame 3) but" in text and "has no home" in text
 
 
 def test_no_home_and_no_origin(tmp_path: Path) -> None:
     data = _plan_data()
     del data["mission"]["plannedHomePosition"]
     for item in data["mission"]["items"]:
-        item["frame"] = 0 if item["command"] == 16 else item["frame"]
+        item["frame"] = 0 if item["command"] in (16, 22) else item["frame"]  # waypoints and take-off AMSL
     geo = read_plan(_write_plan(tmp_path, data))
     assert geo.home is None
     assert "bad.plan: no home position to use as the local origin" in _one_line_error(geo.to_mission)

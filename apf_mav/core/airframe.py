@@ -1,9 +1,21 @@
-"""The airframe: the paper's Table 1 and the values it leaves out.
+"""The airframe model: the paper's Table 1 and the values it leaves out.
 
-One :class:`Airframe` is shared by the plant (``sitl_plant.dynamics``) and the
-guidance (``apf_mav.core.law``), so both sides of the loop always use the same numbers.
-The built-in ``aerosonde`` lives in ``apf_mav/airframes/aerosonde.toml`` with a
-comment on the source of every value; a user's TOML file overrides any of them.
+One :class:`Airframe` is shared by the plant (``sitl_plant.dynamics``) and the guidance
+(``apf_mav.core.law``), so both sides of the loop always use the same numbers. Airframe files (the
+built-ins in ``apf_mav/airframes/``, with the source of every value, and users' TOML files) are
+read by :mod:`apf_mav.formats.airframes`.
+
+Optional values, None when not given:
+
+* ``speed_cruise_mps``: the aircraft's cruise airspeed. With it the guidance flies a mission as a
+  real aircraft does (:mod:`apf_mav.core.law`): the cruise speed on the legs, slower only where a turn
+  or an obstacle needs it, and fly-by turns (:mod:`apf_mav.core.guidance`). Without it (the paper's
+  Aerosonde) the speed comes from the potential field, as in the paper.
+* ``cl0``, ``cl_alpha_per_rad``: the lift curve. With both, the pitch an autopilot is given for a
+  flight-path angle adds the angle of attack at the speed and load factor flown
+  (:func:`pitch_from_gamma`); without them, the constant ``pitch_offset_rad``.
+* ``pitch_min_rad``, ``pitch_max_rad``: the pitch attitude limits (ArduPlane's PTCH_LIM_MIN/MAX_DEG);
+  by default the flight-path limits shifted by the pitch offset.
 """
 
 from __future__ import annotations
@@ -45,11 +57,17 @@ class Airframe:
     pitch_offset_rad: float = 0.0
     gravity_mps2: float = 9.80665
     induced_drag_k_override: float | None = None
+    speed_cruise_mps: float | None = None
+    cl0: float | None = None
+    cl_alpha_per_rad: float | None = None
+    pitch_min_rad: float | None = None
+    pitch_max_rad: float | None = None
     # derived, filled in by __post_init__
     induced_drag_k: float = field(init=False)
     stall_speed_mps: float = field(init=False)
     load_factor_max: float = field(init=False)
     weight_n: float = field(init=False)
+    pitch_limits_rad: tuple[float, float] = field(init=False)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -68,6 +86,23 @@ class Airframe:
         )
         # the load factor a coordinated level turn at the bank limit needs
         set_(self, "load_factor_max", 1.0 / math.cos(max(abs(self.bank_min_rad), abs(self.bank_max_rad))))
+        lo = self.pitch_min_rad if self.pitch_min_rad is not None else self.gamma_min_rad + self.pitch_offset_rad
+        hi = self.pitch_max_rad if self.pitch_max_rad is not None else self.gamma_max_rad + self.pitch_offset_rad
+        set_(self, "pitch_limits_rad", (lo, hi))
+
+    @property
+    def lift_curve(self) -> bool:
+        """True when the angle of attack is modelled (``cl0`` and ``cl_alpha_per_rad`` given)."""
+        return self.cl_alpha_per_rad is not None and self.cl0 is not None
+
+    def alpha_rad(self, speed_mps: float, load_factor: float = 1.0) -> float:
+        """The angle of attack that lifts ``load_factor`` times the weight at ``speed_mps``:
+        (n m g / (q S) - CL0) / CL_alpha, q = rho v^2 / 2 (the pitch offset without a lift curve)."""
+        if self.cl_alpha_per_rad is None or self.cl0 is None:
+            return self.pitch_offset_rad
+        v = speed_mps if speed_mps > 1.0 else 1.0
+        q_s = 0.5 * self.air_density_kgpm3 * v * v * self.wing_area_m2
+        return (load_factor * self.weight_n / q_s - self.cl0) / self.cl_alpha_per_rad
 
     def drag_n(self, speed_mps: float, load_factor: float) -> float:
         """Eq. (6): parasitic plus induced drag at airspeed ``speed_mps`` and load factor ``n``."""
@@ -104,7 +139,7 @@ def _validate(a: Airframe) -> None:
         if not f.init or f.name == "name":
             continue
         value = getattr(a, f.name)
-        if value is None and f.name == "induced_drag_k_override":
+        if value is None and f.default is None:  # an optional value not given
             continue
         if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
             raise InputError(where, f"{f.name} must be a finite number, got {value!r}")
@@ -124,17 +159,39 @@ def _validate(a: Airframe) -> None:
         raise InputError(where, "gamma limits must satisfy -90 < gamma_min_deg < 0 < gamma_max_deg < 90")
     if not -half_pi < a.bank_min_rad < 0 < a.bank_max_rad < half_pi:
         raise InputError(where, "bank limits must satisfy -90 < bank_min_deg < 0 < bank_max_deg < 90")
+    v = a.speed_cruise_mps
+    if v is not None and not a.speed_min_mps <= v <= a.speed_max_mps:
+        raise InputError(where, f"speed_cruise_mps must be within speed_min_mps..speed_max_mps "
+                         f"({a.speed_min_mps:g}..{a.speed_max_mps:g}), got {v!r}")  # fmt: skip
+    if (a.cl0 is None) != (a.cl_alpha_per_rad is None):
+        raise InputError(where, "give both cl0 and cl_alpha_per_rad (the lift curve), or neither")
+    if a.cl_alpha_per_rad is not None and a.cl_alpha_per_rad <= 0:
+        raise InputError(where, f"cl_alpha_per_rad must be positive, got {a.cl_alpha_per_rad!r}")
+    lo = a.pitch_min_rad if a.pitch_min_rad is not None else -0.5
+    hi = a.pitch_max_rad if a.pitch_max_rad is not None else 0.5
+    if not -half_pi < lo < 0 < hi < half_pi:
+        raise InputError(where, "pitch limits must satisfy -90 < pitch_min_deg < 0 < pitch_max_deg < 90")
 
 
-def pitch_from_gamma(airframe: Airframe, gamma_rad: float) -> float:
-    """The pitch attitude that flies flight-path angle ``gamma_rad``: gamma + the airframe's pitch offset.
+def pitch_from_gamma(airframe: Airframe, gamma_rad: float, speed_mps: float | None = None,
+                     load_factor: float = 1.0) -> float:  # fmt: skip
+    """The pitch attitude that flies flight-path angle ``gamma_rad``: gamma + the angle of attack.
 
+    With a lift curve and the airspeed, the angle of attack at that speed and load factor
+    (:meth:`Airframe.alpha_rad`), clamped to the pitch limits; otherwise the constant pitch offset.
     The one conversion between the point-mass model's flight-path angle and an autopilot's pitch,
     used by the bridge (SET_ATTITUDE_TARGET), replay and the plant (ATTITUDE, GUIDED pitch).
     """
-    return gamma_rad + airframe.pitch_offset_rad
+    if speed_mps is None or not airframe.lift_curve:
+        return gamma_rad + airframe.pitch_offset_rad
+    lo, hi = airframe.pitch_limits_rad
+    pitch = gamma_rad + airframe.alpha_rad(speed_mps, load_factor)
+    return lo if pitch < lo else hi if pitch > hi else pitch
 
 
-def gamma_from_pitch(airframe: Airframe, pitch_rad: float) -> float:
-    """The flight-path angle a pitch attitude flies: the inverse of :func:`pitch_from_gamma`."""
-    return pitch_rad - airframe.pitch_offset_rad
+def gamma_from_pitch(airframe: Airframe, pitch_rad: float, speed_mps: float | None = None,
+                     load_factor: float = 1.0) -> float:  # fmt: skip
+    """The flight-path angle a pitch attitude flies: the inverse of :func:`pitch_from_gamma` (before its clamp)."""
+    if speed_mps is None or not airframe.lift_curve:
+        return pitch_rad - airframe.pitch_offset_rad
+    return pitch_rad - airframe.alpha_rad(speed_mps, load_factor)

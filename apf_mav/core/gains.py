@@ -47,12 +47,15 @@ class Gains:
     swirl_head_on: bool = True  # the swirl scaled by how squarely the heading points into the obstacle
     lookahead_s: float = 2.0  # repulsion taken where the aircraft will be in this time if nearer a surface; 0 = off
     speed_protect_mps: float = 0.5  # band above V_min where climb and bank give way to airspeed; 0 = off
+    # issue 11: an airframe with a cruise speed flies its mission at it (apf_mav.core.guidance)
+    fly_by_turns: bool = True  # turn through a waypoint toward the next one (apf_mav.core.flyby)
+    fly_by_turn_fraction: float = 0.8  # the fly-by arc's turn rate, a fraction of the bank limit's (room to correct)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-_BOOLEAN = {"speed_from_attraction", "turn_circle_hold", "rotation_latch", "swirl_head_on"}
+_BOOLEAN = {"speed_from_attraction", "turn_circle_hold", "rotation_latch", "swirl_head_on", "fly_by_turns"}
 _NON_NEGATIVE = {
     "attraction_cap_m",
     "repulsion_n",
@@ -67,6 +70,9 @@ _NON_NEGATIVE = {
     "speed_protect_mps",
     "lookahead_s",
 }
+
+
+_FRACTIONS = {"fly_by_turn_fraction"}
 
 
 def gains_from_mapping(data: dict[str, Any], where: str, base: Gains | None = None) -> Gains:
@@ -89,6 +95,8 @@ def gains_from_mapping(data: dict[str, Any], where: str, base: Gains | None = No
             raise InputError(where, f"{key} must not be negative, got {value!r}")
         elif key not in _NON_NEGATIVE and value <= 0:
             raise InputError(where, f"{key} must be positive, got {value!r}")
+        elif key in _FRACTIONS and value > 1:
+            raise InputError(where, f"{key} must be within (0, 1], got {value!r}")
         values[key] = value
     return Gains(**values)
 

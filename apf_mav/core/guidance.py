@@ -13,6 +13,7 @@ import math
 
 from .airframe import Airframe
 from .field import Obstacle, attraction, min_clearance_m, obstacle_params, repulsion_and_senses, surfaces_at
+from .flyby import fly_by
 from .frames import wrap_pi
 from .gains import Gains
 from .law import command_law, safe_command, turn_radius_m
@@ -33,6 +34,11 @@ class Guidance:
         self.mission = mission
         self.obstacles = tuple(obstacles)
         self._params = obstacle_params(self.obstacles)
+        self._radii = tuple(mission.radius_m(i) for i in range(len(mission)))
+        # an airframe with a cruise speed flies the mission at it, with fly-by turns (see _cruise_speed)
+        self._cruise = airframe.speed_cruise_mps
+        self._v_floor = airframe.speed_min_mps + gains.speed_margin_mps
+        self._tan_bank = math.tan(min(abs(airframe.bank_min_rad), airframe.bank_max_rad))
         # the radius a level turn at the bank limit has at the speed floor: the scale of every escape manoeuvre
         self.turn_radius_m = turn_radius_m(airframe, airframe.speed_min_mps + gains.speed_margin_mps)
 
@@ -52,7 +58,8 @@ class Guidance:
 
     def _step(self, gs: GuidanceState, est: VehicleEstimate) -> tuple[Command, GuidanceState]:
         wps = self.mission.waypoints_ned
-        idx, best, u_prev, t_prev, senses, progress = gs  # unpacked once: this is the hot path
+        radii = self._radii
+        idx, best, u_prev, t_prev, senses, progress, start = gs  # unpacked once: this is the hot path
         pos = (est.north_m, est.east_m, est.down_m)
         isfinite = math.isfinite
         if not (isfinite(pos[0]) and isfinite(pos[1]) and isfinite(pos[2]) and isfinite(est.t_s)):
@@ -63,14 +70,15 @@ class Guidance:
             wp = wps[idx]
             dn, de, dd = pos[0] - wp[0], pos[1] - wp[1], pos[2] - wp[2]
             dist = math.sqrt(dn * dn + de * de + dd * dd)
-            if dist <= self.mission.acceptance_radius_m and dist > best:
+            if dist <= radii[idx] and dist > best:
                 idx += 1
                 best = math.inf
                 continue
             best = min(best, dist)
             break
         if idx >= len(wps):
-            return safe_command(self.airframe, self.gains, est), GuidanceState(idx, best, u_prev, est.t_s)
+            return safe_command(self.airframe, self.gains, est), GuidanceState(idx, best, u_prev, est.t_s, (), None,
+                                                                                start)  # fmt: skip
         if idx != idx0:  # a new leg: rotation senses, progress and escapes start afresh
             senses, progress = (), None
         g = self.gains
@@ -81,6 +89,24 @@ class Guidance:
                 goal = progress.escape_wp_ned
         gn, ge, gd = goal
         att = attraction(g, pos[0], pos[1], pos[2], gn, ge, gd)  # eq. (13)
+        hold_goal: Vector | None = goal if g.turn_circle_hold else None
+        turn_rate = 0.0
+        v_cmd = None
+        if self._cruise is not None:
+            if start is None:
+                start = pos
+            v_cmd = self._leg_speed(idx)
+            fb = None
+            if g.fly_by_turns and idx + 1 < len(wps) and goal is wps[idx]:
+                v = est.airspeed_mps if isfinite(est.airspeed_mps) else v_cmd
+                radius = v_cmd * v_cmd / (self.airframe.gravity_mps2 * self._tan_bank * g.fly_by_turn_fraction)
+                fb = fly_by(pos, v, wps[idx - 1] if idx else start, goal, wps[idx + 1], radius,
+                            v * self.airframe.tau_bank_s)  # fmt: skip
+            if fb is not None:  # the fly-by turn steers the attraction; its magnitude and climb stay
+                a_h = math.hypot(att[0], att[1])
+                att = (a_h * fb.dir_n, a_h * fb.dir_e, att[2])
+                turn_rate = fb.turn_rate_rps
+                hold_goal = None
         if self.obstacles:
             q, surfaces = pos, None
             if g.lookahead_s > 0.0:
@@ -94,13 +120,17 @@ class Guidance:
             r = (att[0] + rep[0], att[1] + rep[1], att[2] + rep[2])  # eq. (15)
         else:
             r = att
-        scale = 1.0 / g.damping_n_s_per_m
-        if g.speed_from_attraction and self.obstacles:
-            r_mag = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-            a_mag = math.sqrt(att[0] * att[0] + att[1] * att[1] + att[2] * att[2])
-            if r_mag > a_mag:
-                scale *= a_mag / r_mag
-        u_eq = (r[0] * scale, r[1] * scale, r[2] * scale)
+        if v_cmd is not None:  # cruise: the field gives the direction, the mission the speed
+            pursuit = turn_rate == 0.0 and hold_goal is not None
+            u_eq, v_cmd = self._cruise_velocity(est, r, att, v_cmd, goal, pursuit, radii[idx])
+        else:
+            scale = 1.0 / g.damping_n_s_per_m
+            if g.speed_from_attraction and self.obstacles:
+                r_mag = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+                a_mag = math.sqrt(att[0] * att[0] + att[1] * att[1] + att[2] * att[2])
+                if r_mag > a_mag:
+                    scale *= a_mag / r_mag
+            u_eq = (r[0] * scale, r[1] * scale, r[2] * scale)
         if g.velocity_tau_s > 0.0 and u_prev is not None and t_prev is not None and est.t_s > t_prev:
             # eq. (16) solved exactly over the step with R held: U -> R / lambda with time constant m / lambda
             w = math.exp(-(est.t_s - t_prev) / g.velocity_tau_s)
@@ -112,8 +142,49 @@ class Guidance:
             max_down = (-pos[2] - g.ground_floor_m) / g.ground_tau_s
             if u[2] > max_down:
                 u = (u[0], u[1], max_down)
-        cmd = command_law(self.airframe, g, est, u, goal if g.turn_circle_hold else None)  # eqs. (17)-(24)
-        return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress)
+        cmd = command_law(self.airframe, g, est, u, hold_goal, v_cmd, turn_rate)  # eqs. (17)-(24)
+        return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress, start)
+
+    def _leg_speed(self, idx: int) -> float:
+        """The cruise airspeed of the leg to waypoint ``idx``: the mission's (DO_CHANGE_SPEED), else the airframe's."""
+        v = self.mission.speed_mps(idx)
+        v = self._cruise if v is None else v
+        assert v is not None
+        return min(max(v, self._v_floor), self.airframe.speed_max_mps)
+
+    def _cruise_velocity(self, est: VehicleEstimate, r: Vector, att: Vector, v_leg: float, goal: Vector,
+                         pursuit: bool, radius_m: float) -> tuple[Vector, float]:  # fmt: skip
+        """U for an airframe with a cruise speed: the field's direction, the leg's cruise speed, slower only where
+        the geometry needs it.
+
+        * an obstacle close ahead: by |R| / |F_att| (< 1 when the repulsion holds the aircraft back), down to
+          V_min + margin;
+        * a goal pursued straight (no fly-by arc) that a bank-limited turn cannot reach at this speed: the
+          speed whose turn circle still reaches it (a goal at distance d and bearing e off the heading is
+          inside the turn circle of radius R when d < 2 R sin|e|); not for a goal being passed within two
+          acceptance radii, which counts as reached.
+        """
+        r_mag = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        if r_mag < 1e-9:
+            r, r_mag = att, math.sqrt(att[0] * att[0] + att[1] * att[1] + att[2] * att[2])
+            if r_mag < 1e-9:
+                return (0.0, 0.0, 0.0), v_leg
+        v = v_leg
+        floor = self._v_floor
+        if self.obstacles:
+            a_mag = math.sqrt(att[0] * att[0] + att[1] * att[1] + att[2] * att[2])
+            if a_mag > 1e-9 and r_mag < a_mag:
+                v = floor + (v - floor) * r_mag / a_mag
+        if pursuit and math.isfinite(est.heading_rad):
+            dn, de = goal[0] - est.north_m, goal[1] - est.east_m
+            d = math.hypot(dn, de)
+            s = abs(math.sin(wrap_pi(math.atan2(de, dn) - est.heading_rad)))
+            if s > 0.05 and d > 2.0 * radius_m:
+                v_turn = math.sqrt(self.airframe.gravity_mps2 * self._tan_bank * d / (2.0 * s))
+                v = min(v, v_turn)
+        v = max(v, floor)
+        k = v / r_mag
+        return (r[0] * k, r[1] * k, r[2] * k), v
 
     def _lookahead_point(
         self, est: VehicleEstimate, pos: Vector

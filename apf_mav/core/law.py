@@ -45,6 +45,8 @@ def command_law(
     est: VehicleEstimate,
     u_ned: tuple[float, float, float],
     goal_ned: tuple[float, float, float] | None = None,
+    speed_cmd_mps: float | None = None,
+    turn_rate_rps: float = 0.0,
 ) -> Command:
     """Eqs. (17)-(24) for desired velocity ``u_ned``; always finite and within the airframe's limits.
 
@@ -52,9 +54,14 @@ def command_law(
     circle on the side the aircraft would turn to: a max-bank turn cannot reach such a
     goal, and pursuing it is the classic orbit around a waypoint. Flying on moves the
     circle past the goal, after which the pursuit turn reaches it.
+
+    ``speed_cmd_mps`` (an airframe with a cruise speed): v_c itself, instead of eq. (21)'s projection of
+    U on the body axis, which would slow the aircraft in every turn. ``turn_rate_rps``: a turn rate
+    fed forward (a fly-by arc, :mod:`apf_mav.core.flyby`): its lateral acceleration v * rate joins b of
+    eq. (23), so a tracked arc needs no heading error.
     """
     try:
-        cmd = _law(af, g, est, u_ned, goal_ned)
+        cmd = _law(af, g, est, u_ned, goal_ned, speed_cmd_mps, turn_rate_rps)
     except (ArithmeticError, ValueError):
         cmd = None
     isfinite = math.isfinite
@@ -77,6 +84,8 @@ def _law(
     est: VehicleEstimate,
     u_ned: tuple[float, float, float],
     goal_ned: tuple[float, float, float] | None,
+    speed_cmd_mps: float | None = None,
+    turn_rate_rps: float = 0.0,
 ) -> Command:
     un, ue, ud = u_ned
     grav = af.gravity_mps2
@@ -92,11 +101,16 @@ def _law(
         psi_c = psi
     # eqs. (19)-(21): x_b = (cos th cos psi, cos th sin psi, -sin th), th = gamma for the point mass
     cth = math.cos(gam)
-    v_c = un * cth * math.cos(psi) + ue * cth * math.sin(psi) - ud * math.sin(gam)
+    if speed_cmd_mps is None:
+        v_c = un * cth * math.cos(psi) + ue * cth * math.sin(psi) - ud * math.sin(gam)
+    else:
+        v_c = speed_cmd_mps
     v_c = _clamp(v_c, af.speed_min_mps + g.speed_margin_mps, af.speed_max_mps)
     cg = math.cos(gam)
     a = g.omega_gamma_per_s * v * (gamma_c - gam) / grav + cg  # eq. (23)
     b = g.omega_psi_per_s * v * e_psi / grav * cg
+    if turn_rate_rps:
+        b += v * turn_rate_rps / grav * cg
     n_c = min(math.hypot(a, b), af.load_factor_max)
     phi_c = math.atan2(b, a if a > 1e-3 else 1e-3)  # eq. (24), upright
     phi_c = _clamp(phi_c, af.bank_min_rad, af.bank_max_rad)

@@ -50,6 +50,7 @@ class GuidanceState(NamedTuple):
     t_last_s: float | None  # time of the previous step
     senses: tuple[int, ...] = ()  # swirl rotation sense latched per obstacle for this waypoint (0: none yet)
     progress: LegProgress | None = None  # orbit / local-minimum detection on this leg (Gains.escape_after_s)
+    start_ned: Vector | None = None  # where the flight began: the first leg's start, for its fly-by turn
 
 
 class LegProgress(NamedTuple):

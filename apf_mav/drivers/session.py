@@ -366,7 +366,8 @@ class FlightSession:
         assert self.guidance is not None and self.gstate is not None
         cmd, self.gstate = self.guidance.step(self.gstate, est)
         try:
-            rec = setpoint(cmd, self.cfg.airframe, self.autopilot, est.heading_rad, est.t_s, self._target())
+            rec = setpoint(cmd, self.cfg.airframe, self.autopilot, est.heading_rad, est.t_s, self._target(),
+                           est.airspeed_mps)
         except ValueError as exc:  # never reached with the saturated law; kept as the last guard
             self._say(f"refused a command: {exc}")
             return
@@ -382,7 +383,8 @@ class FlightSession:
     def _hold(self, est: VehicleEstimate) -> Record:
         """A wings-level, level-flight SET_ATTITUDE_TARGET for the time of ``est`` (not a guidance step)."""
         cmd = safe_command(self.cfg.airframe, self.cfg.gains, est)
-        return setpoint(cmd, self.cfg.airframe, self.autopilot, est.heading_rad, est.t_s, self._target())
+        return setpoint(cmd, self.cfg.airframe, self.autopilot, est.heading_rad, est.t_s, self._target(),
+                        est.airspeed_mps)
 
     def _lockstep_reply(self, received: Sequence[Received], commanding: bool, now: float) -> None:
         """Answer the plant's step marker exactly once per step (:mod:`apf_mav.drivers.lockstep`)."""

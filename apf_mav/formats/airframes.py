@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import fields, replace
+from dataclasses import MISSING, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,8 @@ from ..core.airframe import Airframe
 from ..errors import InputError
 from .files import load_toml
 
-_ANGLE_FIELDS = ("gamma_min", "gamma_max", "bank_min", "bank_max", "pitch_offset")  # *_deg in files
+# angles, typed in degrees (key_deg) in files
+_ANGLE_FIELDS = ("gamma_min", "gamma_max", "bank_min", "bank_max", "pitch_offset", "pitch_min", "pitch_max")
 
 
 def airframe_from_mapping(data: dict[str, Any], where: str, base: Airframe | None = None) -> Airframe:
@@ -51,23 +52,24 @@ def airframe_from_mapping(data: dict[str, Any], where: str, base: Airframe | Non
             values[key[:-4] + "_rad"] = math.radians(value)
         elif key == "induced_drag_k":
             values["induced_drag_k_override"] = value
-        elif key in known and not key.endswith("_rad"):
+        elif key in known and not (key.endswith("_rad") and key[:-4] in _ANGLE_FIELDS):
             values[key] = value
         else:
             raise InputError(where, f"unknown airframe field {key!r}")
     if base is not None:
         return replace(base, **values)
-    missing = sorted(known - set(values) - {"pitch_offset_rad", "gravity_mps2", "induced_drag_k_override"})
+    optional = {f.name for f in fields(Airframe) if f.init and f.default is not MISSING}
+    missing = sorted(known - set(values) - optional)
     if missing:
         raise InputError(where, f"missing airframe field {missing[0]!r}")
     return Airframe(**values)
 
 
-BUILTIN_AIRFRAMES = ("aerosonde",)
+BUILTIN_AIRFRAMES = ("aerosonde", "arduplane-sitl-plane")
 
 
 def builtin_airframe(name: str = "aerosonde") -> Airframe:
-    """A built-in airframe by name (``aerosonde``)."""
+    """A built-in airframe by name (:data:`BUILTIN_AIRFRAMES`)."""
     if name not in BUILTIN_AIRFRAMES:
         raise InputError("airframe", f"unknown built-in airframe {name!r} (known: {', '.join(BUILTIN_AIRFRAMES)})")
     text = resources.files("apf_mav").joinpath(f"airframes/{name}.toml").read_text(encoding="utf-8")
@@ -100,10 +102,11 @@ def airframe_to_toml(airframe: Airframe) -> str:
         if not f.init or f.name == "name":
             continue
         value = getattr(airframe, f.name)
+        if value is None:  # an optional value not given
+            continue
         if f.name == "induced_drag_k_override":
-            if value is not None:
-                lines.append(f"induced_drag_k = {value!r}")
-        elif f.name.endswith("_rad"):
+            lines.append(f"induced_drag_k = {value!r}")
+        elif f.name.endswith("_rad") and f.name[:-4] in _ANGLE_FIELDS:
             lines.append(f"{f.name[:-4]}_deg = {math.degrees(value)!r}")
         else:
             lines.append(f"{f.name} = {float(value)!r}")

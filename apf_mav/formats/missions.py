@@ -1,35 +1,22 @@
-"""Missions and obstacles from the files people already have, turned into local NED.
+"""Missions as MISSION_ITEM_INT items, from any source, turned into local NED.
 
-Missions
---------
-:func:`read_mission` reads one of
+Files (:mod:`apf_mav.formats.mission_files`: ``.plan``, ``.waypoints``) and a mission downloaded from the
+vehicle (:func:`mission_from_items`) are all turned into :class:`MissionItem`, MAVLink's MISSION_ITEM_INT
+(lat/lon in integer degE7, as the vehicle stores them, params 1-4), and go through the same code from
+items to waypoints: :func:`geo_mission_from_items` gives a :class:`GeoMission`, checked, which
+``to_mission(origin)`` places in the local frame.
 
-* a QGroundControl ``.plan`` (JSON, ``fileType "Plan"``): ``mission.items[]`` of type
-  ``SimpleItem`` (``command``, ``frame``, ``params[7]`` with lat = params[4], lon = params[5],
-  alt = params[6]); home is ``mission.plannedHomePosition`` [lat, lon, alt AMSL]. A
-  ``ComplexItem`` (survey, corridor scan, structure scan) is refused: QGroundControl makes its
-  waypoints only when it uploads the plan, so fly it from the vehicle (``--mission vehicle``).
-  ``geoFence`` and ``rallyPoints`` are not used; a note says so.
-* a ``QGC WPL 110`` ``.waypoints`` text file: one item a line,
-  ``seq current frame command p1 p2 p3 p4 lat lon alt autocontinue`` (tabs or spaces).
-  Line 2 (seq 0) is home by ArduPilot convention, never flown.
-* a TOML file with a ``[mission]`` table like the scenario's (``waypoints = [[north_m, east_m,
-  alt_m], ...]``, ``acceptance_radius_m``), in local metres; other tables are ignored, so a
-  scenario file works.
+What the items do:
 
-The first two give a :class:`GeoMission` (geodetic), the last a :class:`LocalMission`; both have
-``to_mission(origin)``. Files are turned into :class:`MissionItem`, MAVLink's MISSION_ITEM_INT
-(lat/lon in integer degE7, as the vehicle stores them), and every source, including a mission
-downloaded from the vehicle (:func:`mission_from_items`), goes through the same code from items
-to local waypoints.
-
-Which items become waypoints:
-
-* NAV_WAYPOINT (16) and NAV_SPLINE_WAYPOINT (82, flown as a plain waypoint);
-* the centre of NAV_LOITER_UNLIM / TURNS / TIME / TO_ALT (17, 18, 19, 31), flown THROUGH,
-  not loitered (a note says so);
-* NAV_TAKEOFF (22) only when it has a position (lat/lon not 0, 0);
-* everything else (other NAV commands such as LAND or RTL, CONDITION_*, DO_*) is ignored and
+* NAV_WAYPOINT (16) and NAV_SPLINE_WAYPOINT (82, flown as a plain waypoint) are waypoints; a
+  NAV_WAYPOINT's param 2 > 0 is its own acceptance radius;
+* the centre of NAV_LOITER_UNLIM / TURNS / TIME / TO_ALT (17, 18, 19, 31) is flown THROUGH, not
+  loitered; a final one ends the mission in LOITER (a note says which);
+* NAV_TAKEOFF (22) is the autopilot's: its altitude is where the guidance is engaged (not before);
+* DO_CHANGE_SPEED (178, speed type 0 = airspeed, param 2 in m/s; -2 back to the airframe's cruise)
+  sets the cruise airspeed from the next waypoint on;
+* a final NAV_RETURN_TO_LAUNCH (20) ends the mission in RTL;
+* everything else (other NAV commands such as LAND, CONDITION_*, other DO_*) is ignored and
   counted in the notes; DO_JUMP gets its own note because the mission is then flown once.
 
 Frames of position items: MAV_FRAME_GLOBAL (0) and GLOBAL_INT (5) give altitudes AMSL;
@@ -48,14 +35,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, NamedTuple
 
-from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned
+from ..core.geo import GeoOrigin, deg_from_e7, geodetic_to_ned
 from ..core.mission import Mission
 from ..errors import InputError
-from .files import load_json, load_toml, read_text
-from .tables import check_keys, finite, number, waypoints_from_table
 
 # MAV_FRAME
 FRAMES_AMSL = frozenset({0, 5})  # GLOBAL, GLOBAL_INT
@@ -64,9 +48,13 @@ FRAMES_TERRAIN = frozenset({10, 11})  # GLOBAL_TERRAIN_ALT, GLOBAL_TERRAIN_ALT_I
 
 # MAV_CMD
 NAV_WAYPOINT = 16
+NAV_RETURN_TO_LAUNCH = 20
 NAV_TAKEOFF = 22
 NAV_SPLINE_WAYPOINT = 82
 DO_JUMP = 177
+DO_CHANGE_SPEED = 178
+SPEED_TYPE_AIRSPEED = 0
+LAST_NAV_COMMAND = 99  # MAV_CMD_NAV_* are 16..99; CONDITION_* and DO_* come after
 WAYPOINT_COMMANDS = frozenset({NAV_WAYPOINT, NAV_SPLINE_WAYPOINT})
 LOITER_COMMANDS = frozenset({17, 18, 19, 31})
 COMMAND_NAMES = {
@@ -88,6 +76,7 @@ class MissionItem(NamedTuple):
 
     ``where`` names the item in error messages (``"plan.plan: mission.items[3]"``, ``"f.waypoints:5"``);
     empty means ``"<source> seq <seq>"``. A plain 6-tuple ``(seq, frame, command, x, y, z)`` also works.
+    ``params``: params 1-4 (a waypoint's acceptance radius is param 2, DO_CHANGE_SPEED's speed too).
     """
 
     seq: int
@@ -97,6 +86,7 @@ class MissionItem(NamedTuple):
     y: int
     z: float
     where: str = ""
+    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 def _command_name(command: int) -> str:
@@ -112,8 +102,9 @@ def _as_item(raw: Any, i: int, source: str) -> MissionItem:
         item = MissionItem(*raw)
     else:  # a MISSION_ITEM_INT record (apf_mav.mavlink.messages), a pymavlink message, anything with its fields
         try:
-            item = MissionItem(raw.seq, raw.frame, raw.command, raw.x, raw.y, raw.z)
-        except AttributeError:
+            params = tuple(float(getattr(raw, f"param{k}", 0.0) or 0.0) for k in (1, 2, 3, 4))
+            item = MissionItem(raw.seq, raw.frame, raw.command, raw.x, raw.y, raw.z, params=params)  # type: ignore[arg-type]
+        except (AttributeError, TypeError, ValueError):
             raise InputError(f"{source} item {i}", f"is not a mission item: {raw!r}") from None
     where = item.where or f"{source} seq {item.seq}"
     for key in ("seq", "frame", "command", "x", "y"):
@@ -123,17 +114,22 @@ def _as_item(raw: Any, i: int, source: str) -> MissionItem:
             raise InputError(f"{where} {key}", f"must be an integer{unit}, got {v!r}")
     if not isinstance(item.z, (int, float)) or isinstance(item.z, bool):
         raise InputError(f"{where} alt", f"must be a number, got {item.z!r}")
+    for k, v in enumerate(item.params, start=1):
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or math.isnan(v):
+            raise InputError(f"{where} param{k}", f"must be a number, got {v!r}")
     return item._replace(where=where)
 
 
 @dataclass(frozen=True, slots=True)
 class GeoWaypoint:
-    """A waypoint on the globe: WGS-84 degrees, altitude AMSL, and where it came from."""
+    """A waypoint on the globe: WGS-84 degrees, altitude AMSL, where it came from, what its items ask."""
 
     lat_deg: float
     lon_deg: float
     alt_amsl_m: float
     where: str
+    acceptance_radius_m: float | None = None  # its own (NAV_WAYPOINT param 2)
+    speed_mps: float | None = None  # the cruise airspeed on the leg to it (DO_CHANGE_SPEED)
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,9 +145,11 @@ class GeoMission:
     home: GeoOrigin | None
     items: tuple[MissionItem, ...]
     notes: tuple[str, ...] = ()  # what was read but will not be flown as given
+    end_mode: str | None = None  # RTL or LOITER when the last NAV item says so
+    takeoff_alt_amsl_m: float | None = None  # NAV_TAKEOFF's altitude: the guidance is engaged above it
 
     def to_mission(self, origin: GeoOrigin | None = None, acceptance_radius_m: float | None = None) -> Mission:
-        """Local waypoints about ``origin`` (default: home)."""
+        """Local waypoints about ``origin`` (default: home); ``acceptance_radius_m`` for those without their own."""
         if origin is None:
             if self.home is None:
                 raise InputError(self.source, "no home position to use as the local origin; give an origin")
@@ -162,7 +160,11 @@ class GeoMission:
             _check_range(ned, wp.where, origin)
             wps.append(ned)
         radius = DEFAULT_ACCEPTANCE_RADIUS_M if acceptance_radius_m is None else acceptance_radius_m
-        return Mission(tuple(wps), radius)
+        radii = tuple(wp.acceptance_radius_m for wp in self.waypoints)
+        speeds = tuple(wp.speed_mps for wp in self.waypoints)
+        takeoff = origin.alt_m - self.takeoff_alt_amsl_m if self.takeoff_alt_amsl_m is not None else None
+        return Mission(tuple(wps), radius, radii if any(r is not None for r in radii) else None,
+                       speeds if any(v is not None for v in speeds) else None, self.end_mode, takeoff)  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,35 +232,71 @@ def _altitude_amsl(item: MissionItem, home: GeoOrigin | None, source: str) -> fl
     )
 
 
-def _resolve(
-    items: tuple[MissionItem, ...], home: GeoOrigin | None, source: str
-) -> tuple[tuple[GeoWaypoint, ...], tuple[str, ...]]:
+class _Resolved(NamedTuple):
+    waypoints: tuple[GeoWaypoint, ...]
+    notes: tuple[str, ...]
+    end_mode: str | None
+    takeoff_alt_amsl_m: float | None
+
+
+def _resolve(items: tuple[MissionItem, ...], home: GeoOrigin | None, source: str) -> _Resolved:
     """The one path from mission items to waypoints on the globe, with notes on what was left out."""
     wps: list[GeoWaypoint] = []
     ignored: dict[str, int] = {}
     notes: list[str] = []
+    speed: float | None = None  # the cruise airspeed the last DO_CHANGE_SPEED asked
+    end_mode: str | None = None
+    takeoff: float | None = None
+    navs = [it for it in items if it.command <= LAST_NAV_COMMAND]
+    final = navs[-1] if navs else None
     for i, item in enumerate(items):
         if i and item.seq != items[i - 1].seq + 1:
             raise InputError(f"{item.where} seq", f"out of order: {item.seq} after {items[i - 1].seq}")
         cmd = item.command
-        if cmd in WAYPOINT_COMMANDS or cmd in LOITER_COMMANDS or (cmd == NAV_TAKEOFF and (item.x, item.y) != (0, 0)):
+        if cmd in WAYPOINT_COMMANDS or cmd in LOITER_COMMANDS:
             lat, lon = _position(item)
-            wps.append(GeoWaypoint(lat, lon, _altitude_amsl(item, home, source), item.where))
-            if cmd in LOITER_COMMANDS:
+            own = item.params[1] if cmd == NAV_WAYPOINT and item.params[1] > 0 else None
+            wps.append(GeoWaypoint(lat, lon, _altitude_amsl(item, home, source), item.where, own, speed))
+            if cmd in LOITER_COMMANDS and item is final:
+                end_mode = "LOITER"
+                notes.append(f"{item.where}: {_command_name(cmd)} is flown to its centre; the mission ends in LOITER")
+            elif cmd in LOITER_COMMANDS:
                 notes.append(f"{item.where}: {_command_name(cmd)} is flown through its centre, not loitered")
-            continue
-        if cmd == NAV_TAKEOFF:
-            notes.append(f"{item.where}: NAV_TAKEOFF has no position; the take-off itself is the autopilot's")
-            continue
-        if cmd == DO_JUMP:
-            notes.append(f"{item.where}: DO_JUMP ignored; the waypoints are flown once, in order")
-        ignored[_command_name(cmd)] = ignored.get(_command_name(cmd), 0) + 1
+        elif cmd == NAV_TAKEOFF:
+            takeoff = _altitude_amsl(item, home, source) if item.z > 0 else None
+            notes.append(f"{item.where}: NAV_TAKEOFF is the autopilot's; the guidance is engaged above "
+                         f"{item.z:g} m" if takeoff is not None else f"{item.where}: NAV_TAKEOFF without an "
+                         "altitude: the take-off is the autopilot's")  # fmt: skip
+        elif cmd == DO_CHANGE_SPEED:
+            speed = _speed_change(item, speed, notes)
+        elif cmd == NAV_RETURN_TO_LAUNCH and item is final:
+            end_mode = "RTL"
+            notes.append(f"{item.where}: NAV_RETURN_TO_LAUNCH: the mission ends in RTL")
+        else:
+            if cmd == DO_JUMP:
+                notes.append(f"{item.where}: DO_JUMP ignored; the waypoints are flown once, in order")
+            ignored[_command_name(cmd)] = ignored.get(_command_name(cmd), 0) + 1
     if ignored:
         counts = ", ".join(f"{n} x {name}" for name, n in sorted(ignored.items()))
         notes.append(f"{source}: {sum(ignored.values())} item(s) without a waypoint ignored ({counts})")
     if not wps:
         raise InputError(source, "the mission has no waypoints (NAV_WAYPOINT items with a position)")
-    return tuple(wps), tuple(notes)
+    return _Resolved(tuple(wps), tuple(notes), end_mode, takeoff)
+
+
+def _speed_change(item: MissionItem, speed: float | None, notes: list[str]) -> float | None:
+    """The cruise airspeed after a DO_CHANGE_SPEED (param 1 speed type, param 2 speed in m/s)."""
+    kind, value = item.params[0], item.params[1]
+    if round(kind) != SPEED_TYPE_AIRSPEED:
+        notes.append(f"{item.where}: DO_CHANGE_SPEED of speed type {kind:g} ignored: only airspeed (type 0) is flown")
+        return speed
+    if value == -2:  # back to the default
+        notes.append(f"{item.where}: DO_CHANGE_SPEED back to the airframe's cruise speed")
+        return None
+    if value <= 0:  # -1: no change
+        return speed
+    notes.append(f"{item.where}: DO_CHANGE_SPEED to {value:g} m/s airspeed from the next waypoint on")
+    return value
 
 
 def geo_mission_from_items(
@@ -282,8 +320,9 @@ def geo_mission_from_items(
             raise InputError(source, "the mission is empty: not even a home item")
         home_item, checked = checked[0], checked[1:]
         home = _home_from_item(home_item)
-    waypoints, more_notes = _resolve(tuple(checked), home, source)
-    return GeoMission(source, waypoints, home, tuple(checked), tuple(notes) + more_notes)
+    r = _resolve(tuple(checked), home, source)
+    return GeoMission(source, r.waypoints, home, tuple(checked), tuple(notes) + r.notes, r.end_mode,
+                      r.takeoff_alt_amsl_m)  # fmt: skip
 
 
 def _home_from_item(item: MissionItem) -> GeoOrigin | None:
@@ -319,176 +358,3 @@ def mission_from_items(
     """
     geo = geo_mission_from_items(items, home=home, first_is_home=first_is_home, source=source)
     return geo.to_mission(origin, acceptance_radius_m)
-
-
-# ---------------------------------------------------------------------------------------- files
-
-
-def _int_field(value: Any, where: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not float(value).is_integer():
-        raise InputError(where, f"must be an integer, got {value!r}")
-    return int(value)
-
-
-def read_plan(path: str | Path) -> GeoMission:
-    """A QGroundControl ``.plan`` file (see the module docstring)."""
-    path = Path(path)
-    src = str(path)
-    data = load_json(path)
-    if not isinstance(data, dict):
-        raise InputError(src, f"must be a JSON object (a QGroundControl plan), got {type(data).__name__}")
-    if data.get("fileType") != "Plan":
-        got = data.get("fileType")
-        raise InputError(f"{src}: fileType", f"must be 'Plan' (a QGroundControl .plan file), got {got!r}")
-    mission = data.get("mission")
-    if not isinstance(mission, dict):
-        raise InputError(f"{src}: mission", f"must be an object, got {mission!r}")
-    raw_items = mission.get("items")
-    if not isinstance(raw_items, list):
-        raise InputError(f"{src}: mission.items", f"must be a list, got {raw_items!r}")
-    home = None
-    if "plannedHomePosition" in mission:
-        hp = mission["plannedHomePosition"]
-        if not (isinstance(hp, list) and len(hp) == 3 and all(finite(v) for v in hp)):
-            raise InputError(f"{src}: mission.plannedHomePosition", f"must be [lat, lon, alt AMSL], got {hp!r}")
-        if (hp[0], hp[1]) != (0, 0):
-            try:
-                home = GeoOrigin(float(hp[0]), float(hp[1]), float(hp[2]))
-            except InputError as exc:
-                raise InputError(f"{src}: mission.plannedHomePosition", str(exc)) from None
-    items = []
-    for i, raw in enumerate(raw_items):
-        where = f"{src}: mission.items[{i}]"
-        if not isinstance(raw, dict):
-            raise InputError(where, f"must be an object, got {raw!r}")
-        kind = raw.get("type")
-        if kind == "ComplexItem":
-            raise InputError(
-                f"{where}.type",
-                f"ComplexItem ({raw.get('complexItemType', '?')}) is not supported: QGroundControl makes its "
-                "waypoints on upload; upload the plan and use --mission vehicle, or save it as .waypoints",
-            )
-        if kind != "SimpleItem":
-            raise InputError(f"{where}.type", f"must be 'SimpleItem', got {kind!r}")
-        for key in ("command", "frame", "params"):
-            if key not in raw:
-                raise InputError(where, f"missing field {key!r}")
-        command = _int_field(raw["command"], f"{where}.command")
-        frame = _int_field(raw["frame"], f"{where}.frame")
-        params = raw["params"]
-        if not isinstance(params, list) or len(params) != 7:
-            raise InputError(f"{where}.params", f"must be a list of 7 values, got {params!r}")
-        lat, lon, alt = params[4], params[5], params[6]
-        # QGroundControl writes NaN (unused) params as null; a position command needs real numbers.
-        if finite(lat) and finite(lon):
-            x, y = e7_from_deg(lat), e7_from_deg(lon)
-        elif command in WAYPOINT_COMMANDS or command in LOITER_COMMANDS:
-            bad = 4 if not finite(lat) else 5
-            raise InputError(f"{where}.params[{bad}]", f"({'lat' if bad == 4 else 'lon'}) must be a finite number, "
-                             f"got {params[bad]!r}")
-        else:
-            x, y = 0, 0
-        if alt is None or isinstance(alt, bool) or not isinstance(alt, (int, float)):
-            if command in WAYPOINT_COMMANDS or command in LOITER_COMMANDS:
-                raise InputError(f"{where}.params[6]", f"(alt) must be a number, got {alt!r}")
-            alt = 0.0
-        items.append(MissionItem(i + 1, frame, command, x, y, float(alt), where))
-    if not items:
-        raise InputError(f"{src}: mission.items", "the mission is empty")
-    notes = []
-    fence = data.get("geoFence")
-    if isinstance(fence, dict) and (fence.get("polygons") or fence.get("circles")):
-        notes.append(
-            f"{src}: geoFence ({len(fence.get('polygons') or [])} polygon(s), {len(fence.get('circles') or [])} "
-            "circle(s)) is not used by the guidance"
-        )
-    rally = data.get("rallyPoints")
-    if isinstance(rally, dict) and rally.get("points"):
-        notes.append(f"{src}: {len(rally['points'])} rally point(s) not used by the guidance")
-    return geo_mission_from_items(items, home=home, source=src, notes=tuple(notes))
-
-
-WPL_COLUMNS = ("seq", "current", "frame", "command", "p1", "p2", "p3", "p4", "lat", "lon", "alt", "autocontinue")
-
-
-def read_waypoints(path: str | Path) -> GeoMission:
-    """A ``QGC WPL 110`` text file; its first item (seq 0) is home."""
-    path = Path(path)
-    src = str(path)
-    lines = read_text(path).splitlines()
-    if not lines or lines[0].strip() != "QGC WPL 110":
-        first = lines[0].strip() if lines else ""
-        raise InputError(f"{src}:1", f"expected the header 'QGC WPL 110', got {first[:40]!r}")
-    items = []
-    for lineno, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        cols = line.split()
-        where = f"{src}:{lineno}"
-        if len(cols) != len(WPL_COLUMNS):
-            raise InputError(where, f"expected {len(WPL_COLUMNS)} columns ({' '.join(WPL_COLUMNS)}), got {len(cols)}")
-        values: dict[str, float] = {}
-        for name, text in zip(WPL_COLUMNS, cols, strict=True):
-            try:
-                values[name] = float(text)
-            except ValueError:
-                raise InputError(f"{where} {name}", f"must be a number, got {text!r}") from None
-        ints = {}
-        for name in ("seq", "frame", "command"):
-            if not values[name].is_integer():
-                raise InputError(f"{where} {name}", f"must be an integer, got {values[name]!r}")
-            ints[name] = int(values[name])
-        lat, lon = values["lat"], values["lon"]
-        for name, v in (("lat", lat), ("lon", lon)):
-            if not math.isfinite(v):
-                raise InputError(f"{where} {name}", f"must be a finite number, got {v!r}")
-        items.append(MissionItem(ints["seq"], ints["frame"], ints["command"], e7_from_deg(lat), e7_from_deg(lon),
-                                 values["alt"], where))
-    if not items:
-        raise InputError(src, "the mission is empty: no items after the header")
-    if items[0].seq != 0:
-        raise InputError(f"{items[0].where} seq", f"the first item must be home, seq 0, got {items[0].seq}")
-    return geo_mission_from_items(items, first_is_home=True, source=src)
-
-
-def read_mission_toml(path: str | Path) -> LocalMission:
-    """The ``[mission]`` table of a TOML file (a scenario or a mission-only file), local metres."""
-    path = Path(path)
-    data = load_toml(path)
-    try:
-        table = data.get("mission")
-        if not isinstance(table, dict):
-            raise InputError("mission", "missing [mission] table (waypoints = [[north_m, east_m, alt_m], ...])")
-        check_keys(table, {"waypoints", "acceptance_radius_m"}, "mission")
-        wps = waypoints_from_table(table)
-        radius = number(table, "acceptance_radius_m", "mission", DEFAULT_ACCEPTANCE_RADIUS_M)
-        if radius <= 0:
-            raise InputError("mission.acceptance_radius_m", f"must be positive, got {radius!r}")
-    except InputError as exc:
-        raise InputError(str(path), str(exc)) from None
-    return LocalMission(str(path), wps, radius)
-
-
-def read_mission(path: str | Path) -> GeoMission | LocalMission:
-    """A mission file by its suffix (.plan, .waypoints/.txt, .toml), else by its first bytes."""
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".plan":
-        return read_plan(path)
-    if suffix in (".waypoints", ".txt", ".mission"):
-        return read_waypoints(path)
-    if suffix == ".toml":
-        return read_mission_toml(path)
-    head = read_text(path).lstrip()[:16]
-    if head.startswith("{"):
-        return read_plan(path)
-    if head.startswith("QGC WPL"):
-        return read_waypoints(path)
-    raise InputError(str(path), "unknown mission file type: expected .plan, .waypoints (QGC WPL 110) or .toml")
-
-
-def load_mission(
-    path: str | Path, origin: GeoOrigin | None = None, acceptance_radius_m: float | None = None
-) -> Mission:
-    """:func:`read_mission` then ``to_mission(origin)``: the local mission in one call."""
-    return read_mission(path).to_mission(origin, acceptance_radius_m)

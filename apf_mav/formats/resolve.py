@@ -26,7 +26,8 @@ from ..core.geo import GeoOrigin
 from ..core.mission import Mission
 from ..errors import InputError
 from .files import load_toml
-from .missions import GeoMission, read_mission, read_mission_toml
+from .mission_files import read_mission, read_mission_toml
+from .missions import GeoMission
 from .obstacles import ObstacleFile, load_obstacle_file
 from .scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 

@@ -31,12 +31,12 @@ from ..core.frames import down_from_alt
 from ..core.gains import Gains, gains_from_mapping
 from ..core.mission import Mission
 from ..errors import InputError
-from .airframes import airframe_from_mapping, builtin_airframe, load_airframe
+from .airframes import BUILTIN_AIRFRAMES, airframe_from_mapping, builtin_airframe, load_airframe
 from .files import load_toml
 from .obstacles import obstacle_from_table
 from .tables import check_keys, number, table, waypoints_from_table
 
-BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere")
+BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere", "arduplane-figure8")
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,9 +81,11 @@ def _airframe(spec: Any, base_dir: Path | None, override: str | Path | None) -> 
         return builtin_airframe("aerosonde")
     if isinstance(spec, str):
         path = Path(spec)
-        if base_dir is not None and not path.is_absolute() and spec not in ("aerosonde",):
+        if spec in BUILTIN_AIRFRAMES:
+            return builtin_airframe(spec)
+        if base_dir is not None and not path.is_absolute():
             path = base_dir / path
-        return load_airframe(spec if spec == "aerosonde" else path)
+        return load_airframe(path)
     if isinstance(spec, dict):
         base = builtin_airframe(spec.get("base", "aerosonde"))
         data = dict(spec)

@@ -46,8 +46,9 @@ def scan_dataflash_setup(opts: ReplayOptions) -> LogSetup:
             frame = getattr(m, "Frame", None)
             if frame is None:
                 frame = 0 if m.CNum == 0 else 3  # older logs do not say; ArduPilot's usual frames
+            params = tuple(float(getattr(m, f"Prm{k}", 0.0)) for k in (1, 2, 3, 4))
             cmds[m.CNum] = MissionItem(m.CNum, int(frame), m.CId, int(round(m.Lat * 1e7)), int(round(m.Lng * 1e7)),
-                                       float(m.Alt))  # fmt: skip
+                                       float(m.Alt), "", params)  # type: ignore[arg-type]  # fmt: skip
             if total and len(cmds) == total and setup.mission_items is None:
                 setup.mission_items = [cmds[i] for i in range(total)]
         elif kind == "POS" and first_pos is None:

@@ -81,9 +81,9 @@ def make_row(est: VehicleEstimate, cmd: Command | None, gs: GuidanceState | None
     if cmd is None:
         ours: tuple[Any, ...] = (None,) * 7
     else:
-        ours = (cmd.bank_rad, cmd.gamma_rad, thrust_fraction(cmd.thrust_n, airframe.thrust_max_n),
-                pitch_from_gamma(airframe, cmd.gamma_rad), cmd.heading_rad, cmd.speed_mps,
-                gs.wp_index if gs is not None else None)  # fmt: skip
+        pitch = pitch_from_gamma(airframe, cmd.gamma_rad, est.airspeed_mps, cmd.load_factor)
+        ours = (cmd.bank_rad, cmd.gamma_rad, thrust_fraction(cmd.thrust_n, airframe.thrust_max_n), pitch,
+                cmd.heading_rad, cmd.speed_mps, gs.wp_index if gs is not None else None)  # fmt: skip
     return ReplayRow(est.t_s, est.north_m, est.east_m, alt_from_down(est.down_m), est.heading_rad, est.airspeed_mps,
                      est.gamma_rad, est.bank_rad, *ours, *log_cmd, mode)  # fmt: skip
 
@@ -180,7 +180,7 @@ def plot(result: ReplayResult, out_dir: Path) -> list[Path]:
     rows = result.rows
     overlays = {
         "bank_cmd_rad": [(r.t_s, r.log_bank_cmd_rad) for r in rows if r.log_bank_cmd_rad is not None],
-        "gamma_cmd_rad": [(r.t_s, gamma_from_pitch(af, r.log_pitch_cmd_rad)) for r in rows
+        "gamma_cmd_rad": [(r.t_s, gamma_from_pitch(af, r.log_pitch_cmd_rad, r.speed_mps)) for r in rows
                           if r.log_pitch_cmd_rad is not None],
         "thrust_cmd_n": [(r.t_s, r.log_thrust_cmd * af.thrust_max_n) for r in rows if r.log_thrust_cmd is not None],
     }  # fmt: skip

@@ -98,7 +98,8 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
         if kind is MissionCount:
             count, items = rec.count, {}
         elif count is not None and rec.seq < count:
-            items[rec.seq] = MissionItem(rec.seq, rec.frame, rec.command, rec.x, rec.y, float(rec.z))
+            items[rec.seq] = MissionItem(rec.seq, rec.frame, rec.command, rec.x, rec.y, float(rec.z),
+                                         params=(rec.param1, rec.param2, rec.param3, rec.param4))
             if len(items) == count:
                 complete.append((t, [items[i] for i in range(count)]))
                 count, items = None, {}
@@ -210,7 +211,8 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
             cmd = None
             if g is not None and gs is not None:
                 cmd, gs = g.step(gs, est)
-                _, q, thrust = attitude_target(cmd, af, autopilot, est.heading_rad)  # type: ignore[arg-type]
+                _, q, thrust = attitude_target(cmd, af, autopilot, est.heading_rad,  # type: ignore[arg-type]
+                                               est.airspeed_mps)
                 if all(f32(a) == b for a, b in zip(q, rec.q)) and f32(thrust) == rec.thrust:
                     exact += 1
             if time_boot_ms(est.t_s) == rec.time_boot_ms:
