@@ -13,6 +13,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import InputError
+from .options import add_guidance_options
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -34,6 +35,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="output directory (default: runs/<scenario name>)")  # fmt: skip
     sim.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (or built-in name)")
     sim.add_argument("--plot", action="store_true", help="also write the paper's figures as PNG (needs matplotlib)")
+    add_guidance_options(sim)
     sim.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
     fly = sub.add_parser(
@@ -114,6 +116,7 @@ def _parser() -> argparse.ArgumentParser:
         action="store_false",
         help="feed the guidance the raw telemetry instead of the Kalman filter's estimate",
     )
+    add_guidance_options(fly)
     fly.add_argument("--quiet", action="store_true", help="no status lines")
 
     sitl = sub.add_parser(
@@ -143,6 +146,7 @@ def _parser() -> argparse.ArgumentParser:
     sitl.add_argument("--plot", action="store_true", help="also write the paper's figures as PNG (needs matplotlib)")
     sitl.add_argument("--resume", action="store_true", help="fly on after a link failsafe once the link is back")
     sitl.add_argument("--signing-key", default=None, metavar="FILE", help="sign the link at both ends (MAVLink 2)")
+    add_guidance_options(sitl)
     faults = sitl.add_argument_group("fault injection (passed to sitl-plant; see sitl-plant --help)")
     faults.add_argument("--loss", default=None, metavar="P", help="drop this fraction of datagrams each way")
     faults.add_argument("--latency-ms", default=None, metavar="L", help="delay every datagram each way")
@@ -192,7 +196,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     from .drivers.sim import run, write_outputs
     from .formats.resolve import resolve_scenario
 
-    sc = resolve_scenario(args.scenario, airframe=args.airframe)
+    sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
+                          acceptance_radius_m=args.acceptance_radius)
     out_dir = args.out if args.out is not None else Path("runs") / sc.name
     _warn_feasibility(sc, args.quiet)
     result = run(sc)
@@ -215,6 +220,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     from .drivers.session import SessionConfig
     from .formats.airframes import builtin_airframe, load_airframe
     from .formats.resolve import resolve_mission, resolve_obstacles
+    from .formats.scenario import load_gains
 
     timeouts = (("--telemetry-timeout", args.telemetry_timeout), ("--heartbeat-timeout", args.heartbeat_timeout),
                 ("--wait-s", args.wait_s))  # fmt: skip
@@ -228,10 +234,14 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         from .mavlink.signing import load_signing_key
 
         signing_key = load_signing_key(args.signing_key)
-    mission = resolve_mission(args.mission, airframe=args.airframe, allow=("local", "geodetic", "vehicle"))
+    mission = resolve_mission(args.mission, airframe=args.airframe, allow=("local", "geodetic", "vehicle"),
+                              acceptance_radius_m=args.acceptance_radius)  # fmt: skip
     sc = mission.scenario  # a scenario brings its obstacles, gains (and airframe unless --airframe)
     airframe = sc.airframe if sc is not None else load_airframe(args.airframe) if args.airframe else builtin_airframe()
-    cfg = SessionConfig(airframe=airframe, mission=mission, gains=sc.gains if sc is not None else Gains(),
+    gains = sc.gains if sc is not None else Gains()
+    if args.gains is not None:
+        gains = load_gains(args.gains, gains)
+    cfg = SessionConfig(airframe=airframe, mission=mission, gains=gains,
                         obstacles=resolve_obstacles(args.obstacles, sc.obstacles if sc is not None else ()),
                         autopilot=args.autopilot, engage=args.engage, resume=args.resume, rate_hz=args.rate,
                         on_exit=args.on_exit, sysid=args.sysid, compid=args.compid, wait_s=args.wait_s,
@@ -246,7 +256,8 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     from .drivers.sitl import run_sitl
     from .formats.resolve import resolve_scenario
 
-    sc = resolve_scenario(args.scenario, airframe=args.airframe)
+    sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
+                          acceptance_radius_m=args.acceptance_radius)
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
     _warn_feasibility(sc, args.quiet)
     lockstep = args.speedup is None

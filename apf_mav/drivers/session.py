@@ -122,6 +122,8 @@ class FlightSession:
         self.lockstep = LockstepReplies()
         self.setup = SetUp(cfg, self.obs, self.lockstep)
         self._exit: tuple[int, str] | None = None
+        self._exit_mode = cfg.on_exit
+        self._takeoff_down_m: float | None = None
         self._exit_tries = 0
         self._exit_next = -math.inf
 
@@ -249,13 +251,36 @@ class FlightSession:
         for finding in check(self.cfg.airframe, self.cfg.gains, mission, obstacles):
             self._say(f"warning: {finding}")
         self.phase = Phase.FLYING
+        if mission.takeoff_down_m is not None:  # NAV_TAKEOFF: the autopilot takes off, the guidance waits above it
+            self._takeoff_down_m = mission.takeoff_down_m
+            self._say(f"NAV_TAKEOFF: the take-off is the autopilot's; engaging above {-mission.takeoff_down_m:.0f} m")
+            return
+        self._ready_to_engage(now)
+
+    def _ready_to_engage(self, now: float) -> None:
         guided = guided_mode(self.autopilot)
         if self.cfg.engage:
             self._start_engage(guided, now)
         else:
             self._say(f"waiting for the pilot to switch to {guided}")
 
+    def _airborne(self, received: Sequence[Received], now: float) -> bool:
+        """False (and time let go in lockstep) until the aircraft is above the mission's take-off altitude."""
+        if self._takeoff_down_m is None:
+            return True
+        est = self.obs.estimate()
+        if est is not None and est.down_m <= self._takeoff_down_m:
+            self._takeoff_down_m = None
+            self._say(f"above the take-off altitude ({-est.down_m:.0f} m)")
+            self._ready_to_engage(now)
+            return True
+        if self.cfg.lockstep:
+            self._lockstep_reply(received, False, now)
+        return False
+
     def _flying(self, received: Sequence[Received], now: float) -> None:
+        if not self._airborne(received, now):
+            return
         cfg, tel = self.cfg, self.tel
         guided = guided_mode(self.autopilot)
         hb_age = now - tel.heartbeat_rx_s if tel.heartbeat_rx_s is not None else 0.0
@@ -357,7 +382,8 @@ class FlightSession:
         self._command(est, rx_s, now)
         if self.gstate.wp_index >= len(self.guidance.mission):
             self._status(now, force=True)
-            return self._begin_exit(EXIT_OK, "mission complete", now)
+            end = self.guidance.mission.end_mode  # a final RTL or LOITER item says how the mission ends
+            return self._begin_exit(EXIT_OK, "mission complete", now, end)
         limit = self.cfg.max_flight_s
         if limit is not None and est.t_s - self._start_vehicle_t > limit:
             self._begin_exit(EXIT_FAILED, f"flight time limit {limit:g} s reached", now)
@@ -449,20 +475,22 @@ class FlightSession:
         self._out.append(Status(tuple(parts)))
 
     # ------------------------------------------------------------------ phase 5: exiting
-    def _begin_exit(self, code: int, reason: str, now: float) -> None:
+    def _begin_exit(self, code: int, reason: str, now: float, mode: str | None = None) -> None:
         self.phase = Phase.EXITING
         self._commanding = False
         self._exit = (code, reason)
-        self._say(f"switching to {self.cfg.on_exit}")
+        self._exit_mode = mode or self.cfg.on_exit
+        why = " (the mission's last item)" if mode else ""
+        self._say(f"switching to {self._exit_mode}{why}")
         self._exit_tries = 0
         self._exit_next = -math.inf
         self._exiting(now)
 
     def _exiting(self, now: float) -> None:
         assert self._exit is not None
-        if self.tel.mode == self.cfg.on_exit or (self._exit_tries >= EXIT_MODE_TRIES and now >= self._exit_next):
+        if self.tel.mode == self._exit_mode or (self._exit_tries >= EXIT_MODE_TRIES and now >= self._exit_next):
             return self._finish(*self._exit)
         if now >= self._exit_next:
-            self._set_mode(self.cfg.on_exit)
+            self._set_mode(self._exit_mode)
             self._exit_tries += 1
             self._exit_next = now + EXIT_MODE_RETRY_S

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from ..core.field import Obstacle
 from ..core.geo import GeoOrigin
 from ..core.mission import Mission
-from ..formats.missions import mission_from_items
+from ..formats.missions import geo_mission_from_items
 from ..mavlink.messages import (
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -152,8 +152,12 @@ class SetUp:
             self._fail(dl.failure)
         elif dl.items is not None:
             origin, home = self._origin_home()
-            self._loaded(mission_from_items(dl.items, origin, home=home, first_is_home=autopilot == "ardupilot",
-                                            source="vehicle mission"))  # fmt: skip
+            radius = self.cfg.mission.acceptance_radius_m
+            geo = geo_mission_from_items(dl.items, home=home, first_is_home=autopilot == "ardupilot",
+                                         source="vehicle mission")  # fmt: skip
+            for note in geo.notes:
+                self._out.append(Say(f"mission note: {note}"))
+            self._loaded(geo.to_mission(origin, radius))
 
     def _loaded(self, mission: Mission) -> None:
         origin, home = self._origin_home()

@@ -17,7 +17,8 @@ obstacles) is placed in the local frame later, by :meth:`MissionSpec.place` and
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -29,7 +30,7 @@ from .files import load_toml
 from .mission_files import read_mission, read_mission_toml
 from .missions import GeoMission
 from .obstacles import ObstacleFile, load_obstacle_file
-from .scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
+from .scenario import BUILTIN_SCENARIOS, Scenario, load_gains, load_scenario
 
 MissionKind = Literal["local", "geodetic", "vehicle", "log"]
 
@@ -48,6 +49,7 @@ class MissionSpec:
     geo: GeoMission | None = None
     scenario: Scenario | None = None  # a scenario brings its obstacles, gains and airframe
     notes: tuple[str, ...] = ()
+    acceptance_radius_m: float | None = None  # --acceptance-radius: for waypoints without their own
 
     @classmethod
     def of(cls, mission: Mission, source: str = "mission") -> MissionSpec:
@@ -62,20 +64,42 @@ class MissionSpec:
     def place(self, origin: GeoOrigin | None) -> Mission:
         """The mission in the local frame about ``origin`` (geodetic: default home)."""
         if self.mission is not None:
-            return self.mission
+            r = self.acceptance_radius_m
+            return self.mission if r is None else replace(self.mission, acceptance_radius_m=r)
         if self.geo is not None:
-            return self.geo.to_mission(origin)
+            return self.geo.to_mission(origin, self.acceptance_radius_m)
         raise InputError("--mission", f"{self.source}: the mission has to come from the {self.kind} first")
 
 
-def resolve_scenario(spec: str | Path, airframe: str | Path | None = None) -> Scenario:
-    """``SCENARIO`` of ``apf-mav sim`` / ``sitl``: a built-in name or a scenario TOML file."""
-    return load_scenario(spec, airframe=airframe)
+def resolve_scenario(spec: str | Path, airframe: str | Path | None = None, gains: str | Path | None = None,
+                     acceptance_radius_m: float | None = None) -> Scenario:  # fmt: skip
+    """``SCENARIO`` of ``apf-mav sim`` / ``sitl``: a built-in name or a scenario TOML file, with ``--airframe``,
+    ``--gains`` (a ``[gains]`` table over the scenario's) and ``--acceptance-radius`` applied."""
+    sc = load_scenario(spec, airframe=airframe)
+    if gains is not None:
+        sc = replace(sc, gains=load_gains(gains, sc.gains))
+    radius = check_acceptance_radius(acceptance_radius_m)
+    if radius is not None:
+        sc = replace(sc, mission=replace(sc.mission, acceptance_radius_m=radius))
+    return sc
 
 
-def resolve_mission(spec: str, *, airframe: str | Path | None = None,
-                    allow: tuple[MissionKind, ...] = ("local", "geodetic")) -> MissionSpec:  # fmt: skip
-    """``--mission SPEC`` (see the module docs); ``allow`` adds ``vehicle`` (fly) or ``log`` (replay)."""
+def check_acceptance_radius(value: float | None) -> float | None:
+    """``--acceptance-radius M``: a positive number of metres (None: not given)."""
+    if value is not None and not (math.isfinite(value) and value > 0.0):
+        raise InputError("--acceptance-radius", f"must be a positive number of metres, got {value!r}")
+    return value
+
+
+def resolve_mission(spec: str, *, airframe: str | Path | None = None, allow: tuple[MissionKind, ...] = ("local",
+                    "geodetic"), acceptance_radius_m: float | None = None) -> MissionSpec:  # fmt: skip
+    """``--mission SPEC`` (see the module docs); ``allow`` adds ``vehicle`` (fly) or ``log`` (replay);
+    ``acceptance_radius_m`` (``--acceptance-radius``) for the waypoints without a radius of their own."""
+    return replace(_resolve_mission(spec, airframe, allow), acceptance_radius_m=check_acceptance_radius(
+        acceptance_radius_m))
+
+
+def _resolve_mission(spec: str, airframe: str | Path | None, allow: tuple[MissionKind, ...]) -> MissionSpec:
     for word in ("vehicle", "log"):
         if spec == word:
             if word not in allow:

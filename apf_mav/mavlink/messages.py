@@ -38,6 +38,14 @@ MAV_STATE_ACTIVE = 4
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_PARAM_TYPE_REAL32 = 9
+MAV_RESULT_ACCEPTED = 0
+MAV_SEVERITY_CRITICAL = 2
+GPS_FIX_TYPE_3D_FIX = 3
+# EKF_STATUS_FLAGS an ArduPilot EKF has once it can navigate: attitude, velocities, absolute position, height
+EKF_NAVIGATING = 1 | 2 | 4 | 16 | 32
+EKF_UNINITIALIZED = 1024
 # MAV_MISSION_TYPE, MAV_MISSION_RESULT
 MAV_MISSION_TYPE_MISSION = 0
 MAV_MISSION_ACCEPTED = 0
@@ -245,6 +253,56 @@ class MissionAck(NamedTuple):
     compid: int = 0
 
 
+class GpsRawInt(NamedTuple):
+    MSG_ID = 24
+    fix_type: int  # GPS_FIX_TYPE: 3 = 3D fix
+    satellites_visible: int
+    sysid: int = 0
+    compid: int = 0
+
+
+class EkfStatusReport(NamedTuple):
+    MSG_ID = 193
+    flags: int  # EKF_STATUS_FLAGS
+    sysid: int = 0
+    compid: int = 0
+
+
+class Statustext(NamedTuple):
+    MSG_ID = 253
+    severity: int  # MAV_SEVERITY: 0 emergency .. 2 critical .. 4 warning .. 6 info
+    text: str
+    sysid: int = 0
+    compid: int = 0
+
+
+class CommandAck(NamedTuple):
+    MSG_ID = 77
+    command: int
+    result: int  # MAV_RESULT: 0 accepted
+    sysid: int = 0
+    compid: int = 0
+
+
+class ParamSet(NamedTuple):
+    MSG_ID = 23
+    target_system: int
+    target_component: int
+    param_id: str
+    param_value: float
+    param_type: int = MAV_PARAM_TYPE_REAL32
+    sysid: int = 0
+    compid: int = 0
+
+
+class ParamValue(NamedTuple):
+    MSG_ID = 22
+    param_id: str
+    param_value: float
+    sysid: int = 0
+    compid: int = 0
+
+
 Record = Any  # one of the records above
 
 
@@ -315,8 +373,11 @@ PLAIN = {"HEARTBEAT": Heartbeat, "TIMESYNC": Timesync, "SET_MODE": SetMode, "MIS
          "MISSION_COUNT": MissionCount, "MISSION_REQUEST_INT": MissionRequestInt, "MISSION_ITEM_INT": MissionItemInt,
          "MISSION_ACK": MissionAck}  # fmt: skip
 MSG_ID_MISSION_ITEM = 39
+# records decoded by name that we never send
+BY_NAME = {"GPS_RAW_INT": GpsRawInt, "EKF_STATUS_REPORT": EkfStatusReport, "STATUSTEXT": Statustext,
+           "COMMAND_ACK": CommandAck, "PARAM_VALUE": ParamValue}  # fmt: skip
 DECODERS: dict[str, tuple[int, Callable[[Any, int, int], Record]]] = {  # message name: (id, decoder)
-    **{name: (kind.MSG_ID, _by_name(kind)) for name, kind in PLAIN.items()},
+    **{name: (kind.MSG_ID, _by_name(kind)) for name, kind in (PLAIN | BY_NAME).items()},
     "ATTITUDE": (Attitude.MSG_ID, _attitude),
     "LOCAL_POSITION_NED": (LocalPositionNed.MSG_ID, _local_position_ned),
     "GLOBAL_POSITION_INT": (GlobalPositionInt.MSG_ID, _global_position_int),
@@ -351,6 +412,9 @@ def encode(mav: Any, rec: Record) -> Any:
                                               rec.type_mask, rec.q, 0.0, 0.0, 0.0, rec.thrust)  # fmt: skip
     if kind is CommandLong:
         return mav.command_long_encode(rec.target_system, rec.target_component, rec.command, 0, *rec.params)
+    if kind is ParamSet:
+        return mav.param_set_encode(rec.target_system, rec.target_component, rec.param_id.encode("ascii"),
+                                    rec.param_value, rec.param_type)  # fmt: skip
     raise TypeError(f"no encoder for {kind.__name__}")
 
 

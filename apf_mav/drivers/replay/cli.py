@@ -8,7 +8,9 @@ from pathlib import Path
 from typing import Any
 
 from ...errors import InputError
+from ...formats.resolve import check_acceptance_radius
 from ...mavlink.messages import MAV_COMP_ID_ONBOARD_COMPUTER
+from ...options import add_guidance_options
 from . import replay
 from .outputs import plot, print_report, write_outputs
 from .setup import ReplayOptions, ReplayResult
@@ -28,7 +30,7 @@ def add_replay_parser(subparsers: Any) -> None:
                    "scenario name (default: the log's mission if it has one)")  # fmt: skip
     p.add_argument("--obstacles", default=None, metavar="FILE", help="obstacles TOML or GeoJSON")
     p.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (default aerosonde)")
-    p.add_argument("--gains", default=None, metavar="FILE", help="gains TOML ([gains] table) for a 'what if'")
+    add_guidance_options(p)  # --gains FILE (a 'what if'), --acceptance-radius M
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default runs/replay-LOG)")
     p.add_argument("--plot", action="store_true", help="also write the paper's figures with the logged commands")
     p.add_argument("--refly", action="store_true",
@@ -56,9 +58,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
     """Run ``apf-mav replay``: exit 0; a log or option that is wrong raises InputError (one line, exit 2)."""
     if args.refly_duration is not None and not (math.isfinite(args.refly_duration) and args.refly_duration > 0):
         raise InputError("--refly-duration", f"must be a positive number of seconds, got {args.refly_duration!r}")
+    check_acceptance_radius(args.acceptance_radius)
     opts = ReplayOptions(log=args.log, mission=args.mission, obstacles=args.obstacles, airframe=args.airframe,
-                         gains=args.gains, compid=args.compid, rate_hz=args.rate, steps=args.steps,
-                         estimator=args.estimator,
+                         gains=args.gains, acceptance_radius_m=args.acceptance_radius, compid=args.compid,
+                         rate_hz=args.rate, steps=args.steps, estimator=args.estimator,
                          progress=False if args.no_progress or args.quiet else None)  # fmt: skip
     result = replay(opts)
     out_dir = args.out if args.out is not None else Path("runs") / f"replay-{args.log.stem}"

@@ -32,6 +32,7 @@ class ReplayOptions:
     obstacles: str | None = None
     airframe: str | None = None
     gains: str | None = None  # a TOML file with a [gains] table (a scenario file works)
+    acceptance_radius_m: float | None = None  # for waypoints without their own
     compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
     rate_hz: float = 25.0
     steps: str = "auto"  # auto | commands | positions
@@ -105,10 +106,10 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
         geo = geo_mission_from_items(setup.mission_items, home=home, first_is_home=setup.autopilot != "px4",
                                      source=f"{opts.log.name} mission")  # fmt: skip
         notes.extend(geo.notes)
-        mission = geo.to_mission(origin if origin is not None else geo.home)
+        mission = geo.to_mission(origin if origin is not None else geo.home, opts.acceptance_radius_m)
         source = f"log ({len(setup.mission_items)} items)"
     elif text is not None:
-        spec = resolve_mission(text, airframe=opts.airframe)
+        spec = resolve_mission(text, airframe=opts.airframe, acceptance_radius_m=opts.acceptance_radius_m)
         notes.extend(spec.notes)
         source, local = spec.source, spec.local_frame
         if spec.scenario is not None:

@@ -1,0 +1,14 @@
+"""Command-line options shared by several subcommands (``apf_mav.cli`` and the drivers' own parsers)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_guidance_options(p: argparse.ArgumentParser) -> None:
+    """``--gains FILE`` and ``--acceptance-radius M``: the same on sim, sitl, fly and replay."""
+    p.add_argument("--gains", default=None, metavar="FILE",
+                   help="a TOML file with a [gains] table (any field of apf_mav.core.gains.Gains; a scenario file "
+                   "works); unknown keys are refused")  # fmt: skip
+    p.add_argument("--acceptance-radius", type=float, default=None, metavar="M",
+                   help="acceptance radius of waypoints without their own (NAV_WAYPOINT param 2)")  # fmt: skip
