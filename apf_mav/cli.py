@@ -10,9 +10,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from . import __version__
-from .errors import InputError
+from .errors import InputError, LinkFailure
 from .options import add_guidance_options
 
 
@@ -121,9 +122,10 @@ def _parser() -> argparse.ArgumentParser:
 
     sitl = sub.add_parser(
         "sitl",
-        help="fly a scenario through MAVLink against the bundled SITL plant (one command)",
-        description="Start sitl-plant on a free loopback port, fly the scenario with the live bridge, stop both, "
-        "and write trajectory.csv, summary.json, flight.tlog (and the figures with --plot).",
+        help="fly a scenario through MAVLink against the bundled SITL plant or ArduPlane SITL (one command)",
+        description="Start sitl-plant (or, with --ardupilot, the real ArduPlane firmware as SITL) on a free loopback "
+        "port, fly the scenario with the live bridge, stop both, and write trajectory.csv, summary.json, flight.tlog "
+        "(and the figures with --plot).",
     )
     sitl.add_argument("scenario", metavar="SCENARIO", help="a built-in name or a scenario TOML file")
     pace = sitl.add_mutually_exclusive_group()
@@ -132,10 +134,17 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="simulated time advances as the bridge answers: fast and reproducible (the default)",
     )
-    pace.add_argument("--speedup", type=float, default=None, metavar="N", help="run unsynchronised, N x real time")
+    pace.add_argument("--speedup", type=float, default=None, metavar="N",
+                      help="run unsynchronised, N x real time (--ardupilot: its --speedup, default 1)")  # fmt: skip
     sitl.add_argument(
         "--out", type=Path, default=None, metavar="DIR", help="output directory (default runs/<name>-sitl)"
     )
+    real = sitl.add_argument_group("the real firmware")
+    real.add_argument("--ardupilot", default=None, metavar="PATH",
+                      help="fly ArduPlane SITL (the arduplane binary; --model plane) instead of sitl-plant: it takes "
+                      "off in TAKEOFF mode, the bridge engages GUIDED above the take-off altitude")  # fmt: skip
+    real.add_argument("--alt-offset", type=float, default=None, metavar="M",
+                      help="with --ardupilot: fly the scenario this much higher (default 100 m)")  # fmt: skip
     sitl.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (or built-in name)")
     sitl.add_argument(
         "--autopilot",
@@ -260,6 +269,10 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
                           acceptance_radius_m=args.acceptance_radius)
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
     _warn_feasibility(sc, args.quiet)
+    if args.ardupilot is not None:
+        return _cmd_sitl_ardupilot(args, sc, out_dir)
+    if args.alt_offset is not None:
+        raise InputError("--alt-offset", "applies to --ardupilot only (the bundled plant starts in the air)")
     lockstep = args.speedup is None
     plant_args: list[str] = []
     for flag in ("loss", "latency_ms", "jitter_ms", "gps_glitch", "blackout", "seed"):
@@ -279,6 +292,32 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     return 0 if result.summary["success"] else 1
 
 
+def _cmd_sitl_ardupilot(args: argparse.Namespace, sc: Any, out_dir: Path) -> int:
+    from .drivers.ardupilot import ALT_OFFSET_M, run_ardupilot
+
+    for flag in ("lockstep", "resume", "signing_key", "loss", "latency_ms", "jitter_ms", "gps_glitch", "blackout",
+                 "seed"):  # fmt: skip
+        if getattr(args, flag) not in (None, False):
+            raise InputError(f"--{flag.replace('_', '-')}", "is for the bundled plant; not with --ardupilot")
+    if args.autopilot != "ardupilot":
+        raise InputError("--autopilot", "ArduPlane SITL speaks ardupilot")
+    result = run_ardupilot(sc, out_dir, args.ardupilot,
+                           alt_offset_m=ALT_OFFSET_M if args.alt_offset is None else args.alt_offset,
+                           speedup=1.0 if args.speedup is None else args.speedup, status=not args.quiet)  # fmt: skip
+    if args.plot:
+        from .drivers.ardupilot import raised
+        from .plots import plot_trajectory
+
+        flown = raised(sc, result.summary["alt_offset_m"])
+        plot_trajectory(result.rows, out_dir, airframe=sc.airframe, mission=flown.mission, obstacles=flown.obstacles,
+                        title=f"{sc.name} (ArduPlane SITL)")  # fmt: skip
+    if not args.quiet:
+        _print_summary(result.summary, out_dir)
+        alerts = result.summary["ardupilot_failsafes"]
+        print(f"  ArduPlane failsafes: {'; '.join(alerts) if alerts else 'none'}")
+    return 0 if result.summary["success"] else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -295,6 +334,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"apf-mav: error: {exc}", file=sys.stderr)
         return 2
+    except LinkFailure as exc:
+        print(f"apf-mav: error: {exc}", file=sys.stderr)
+        return 3
     except RuntimeError as exc:  # e.g. matplotlib missing for --plot
         print(f"apf-mav: error: {exc}", file=sys.stderr)
         return 2

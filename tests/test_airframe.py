@@ -3,6 +3,7 @@ from pathlib import Path
 
 import pytest
 
+from apf_mav.core.airframe import gamma_from_pitch, pitch_from_gamma
 from apf_mav.errors import InputError
 from apf_mav.formats.airframes import airframe_to_toml, builtin_airframe, load_airframe
 
@@ -109,3 +110,40 @@ def test_the_readme_airframe_example_loads(tmp_path: Path):
     assert a.name == "my-plane"
     assert a.stall_speed_mps == pytest.approx(11.0)
     assert math.degrees(a.pitch_offset_rad) == pytest.approx(3.0)
+
+
+# ------------------------------------------------------------------ the lift curve and the pitch (issue 11)
+def test_angle_of_attack_closed_form_for_the_arduplane_plane():
+    af = builtin_airframe("arduplane-sitl-plane")
+    for v, expect_deg in ((22.0, -3.43), (15.0, -2.02)):  # (m g / (q S) - CL0) / CL_alpha, by hand
+        q_s = 0.5 * 1.225 * v * v * 0.45
+        by_hand = (2.0 * 9.80665 / q_s - 0.56) / 6.9
+        assert af.alpha_rad(v) == pytest.approx(by_hand, rel=1e-12)
+        assert math.degrees(af.alpha_rad(v)) == pytest.approx(expect_deg, abs=0.01)
+    assert af.alpha_rad(22.0, 2.0) > af.alpha_rad(22.0)  # a 60 deg turn needs more lift
+
+
+def test_pitch_from_gamma_adds_alpha_clamps_and_inverts():
+    af = builtin_airframe("arduplane-sitl-plane")
+    g = math.radians(5.0)
+    assert pitch_from_gamma(af, g, 22.0) == pytest.approx(g + af.alpha_rad(22.0))
+    assert gamma_from_pitch(af, pitch_from_gamma(af, g, 22.0), 22.0) == pytest.approx(g)
+    assert pitch_from_gamma(af, g, 7.0, 3.0) == af.pitch_limits_rad[1] == pytest.approx(math.radians(25.0))
+    assert pitch_from_gamma(af, -0.5, 30.0) == af.pitch_limits_rad[0] == pytest.approx(math.radians(-20.0))
+    assert pitch_from_gamma(af, g) == pytest.approx(g + math.radians(-3.4))  # no airspeed: the constant offset
+
+
+def test_without_a_lift_curve_the_constant_offset_stays():
+    af = builtin_airframe()  # the paper's Aerosonde: no cl0 / cl_alpha
+    assert not af.lift_curve and af.speed_cruise_mps is None
+    assert pitch_from_gamma(af, 0.1, 25.0) == pytest.approx(0.1 + af.pitch_offset_rad)
+    assert gamma_from_pitch(af, 0.1, 25.0) == pytest.approx(0.1 - af.pitch_offset_rad)
+
+
+def test_the_new_keys_round_trip_through_toml(tmp_path: Path):
+    af = builtin_airframe("arduplane-sitl-plane")
+    f = tmp_path / "a.toml"
+    f.write_text(airframe_to_toml(af))
+    back = load_airframe(f)
+    assert back == af and back.speed_cruise_mps == 22.0 and back.cl0 == 0.56
+    assert back.pitch_limits_rad == pytest.approx((math.radians(-20.0), math.radians(25.0)))

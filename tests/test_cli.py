@@ -151,3 +151,70 @@ def test_fly_without_a_vehicle_says_so_and_exits_3(tmp_path: Path):
             "--tlog", str(tmp_path / "t.tlog"))  # fmt: skip
     assert p.returncode == 3
     assert "no vehicle heartbeat" in p.stderr and "Traceback" not in p.stderr
+
+
+# ------------------------------------------------------------------ issue 11: the new keys and flags
+PLANE = 'airframe = {{ base = "arduplane-sitl-plane", {} }}\n'
+NEW_KEYS = [
+    ("cruise out of range", PLANE.format("speed_cruise_mps = 40.0") + GOOD, "speed_cruise_mps must be within"),
+    ("half a lift curve", 'airframe = { base = "aerosonde", cl0 = 0.3 }\n' + GOOD,
+     "give both cl0 and cl_alpha_per_rad"),
+    ("negative lift slope", PLANE.format("cl_alpha_per_rad = -1.0") + GOOD, "cl_alpha_per_rad must be positive"),
+    ("pitch limit sign", PLANE.format("pitch_min_deg = 5.0") + GOOD, "pitch_min_deg < 0 < pitch_max_deg"),
+    ("pitch limit text", PLANE.format('pitch_max_deg = "high"') + GOOD, "pitch_max_deg must be a number"),
+    ("change_speed key", GOOD.replace("[mission]\n", "[mission]\nchange_speed = [{from_waypoint = 0, speed = 15.0}]\n"),
+     "mission.change_speed[0]: unknown field 'speed'"),
+    ("change_speed index", GOOD.replace("[mission]\n", "[mission]\nchange_speed = [{from_waypoint = 3, speed_mps = 15.0}]\n"),
+     "mission.change_speed[0].from_waypoint: must be a waypoint index 0..0, got 3"),
+    ("change_speed range", GOOD.replace("[mission]\n", "[mission]\nchange_speed = [{from_waypoint = 0, speed_mps = 99.0}]\n"),
+     "mission.change_speed[0].speed_mps: must be within the airframe's speed_min..speed_max"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("label", "text", "needle"), NEW_KEYS, ids=[b[0] for b in NEW_KEYS])
+def test_new_keys_bad_input_one_line_exit_2(tmp_path: Path, label: str, text: str, needle: str):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    p = run("sim", str(f), "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and needle in p.stderr, p.stderr
+
+
+COMMANDS = {
+    "sim": ["sim", "paper-figure8"],
+    "sitl": ["sitl", "paper-figure8"],
+    "fly": ["fly", "--connect", "udpin:127.0.0.1:9", "--mission", "paper-figure8"],
+    "replay": ["replay", str(Path(__file__).parent / "fixtures" / "logs" / "ardupilot-auto.tlog")],
+}
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+@pytest.mark.parametrize(
+    ("flag", "needle"),
+    [
+        (["--gains", "/nonexistent/gains.toml"], "--gains: /nonexistent/gains.toml: no such file"),
+        (["--gains", "UNKNOWN"], "unknown gain 'k_att'"),
+        (["--acceptance-radius", "-1"], "--acceptance-radius: must be a positive number of metres, got -1.0"),
+        (["--acceptance-radius", "nan"], "--acceptance-radius: must be a positive number of metres, got nan"),
+    ],
+    ids=["gains-missing", "gains-unknown", "radius-negative", "radius-nan"],
+)
+def test_gains_and_radius_flags_everywhere_one_line_exit_2(tmp_path: Path, command: str, flag: list[str], needle: str):
+    if flag[1] == "UNKNOWN":
+        g = tmp_path / "g.toml"
+        g.write_text("[gains]\nk_att = 1.0\n")
+        flag = ["--gains", str(g)]
+    out = ["--tlog", str(tmp_path / "t.tlog")] if command == "fly" else ["--out", str(tmp_path / "o")]
+    p = run(*COMMANDS[command], *flag, *out)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert needle in p.stderr and ("--gains" in p.stderr or "--acceptance-radius" in p.stderr)
+
+
+def test_gains_and_radius_take_effect(tmp_path: Path):
+    import json
+
+    g = tmp_path / "g.toml"
+    g.write_text("[gains]\nomega_psi_per_s = 0.3\n")
+    p = run("sim", "paper-figure8", "--gains", str(g), "--acceptance-radius", "9", "--out", str(tmp_path / "o"),
+            "--quiet")  # fmt: skip
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert p.returncode in (0, 1) and s["gains"]["omega_psi_per_s"] == 0.3 and s["acceptance_radius_m"] == 9.0

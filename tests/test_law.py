@@ -132,3 +132,30 @@ def test_guidance_with_every_fix_on_stays_finite_over_many_steps(state, wps, esc
     for k in range(steps):
         cmd, gs = g.step(gs, est._replace(t_s=1.0 * k))
         assert within_limits(cmd)
+
+
+PLANE = builtin_airframe("arduplane-sitl-plane")  # cruise speed, fly-by turns, the lift curve
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.tuples(*[finite] * 7),
+    st.lists(st.tuples(moderate, moderate, moderate), min_size=2, max_size=5),
+    st.lists(st.one_of(st.none(), st.floats(10.0, 30.0)), min_size=5, max_size=5),
+)
+def test_cruise_mode_commands_and_pitch_within_limits_for_any_finite_state(state, wps, speeds) -> None:  # type: ignore[no-untyped-def]
+    from apf_mav.core.airframe import pitch_from_gamma
+
+    mission = Mission(tuple(wps), speeds_mps=tuple(speeds[: len(wps)]))
+    g = Guidance(PLANE, Gains(), mission, (Obstacle("sphere", 30.0, 0.0, -10.0, 8.0),))
+    gs = g.initial_state()
+    lo, hi = PLANE.pitch_limits_rad
+    for k in range(3):
+        est = VehicleEstimate(0.04 * k, *state)
+        cmd, gs = g.step(gs, est)
+        assert all(math.isfinite(x) for x in cmd)
+        assert PLANE.thrust_min_n <= cmd.thrust_n <= PLANE.thrust_max_n
+        assert PLANE.bank_min_rad <= cmd.bank_rad <= PLANE.bank_max_rad
+        assert PLANE.gamma_min_rad <= cmd.gamma_rad <= PLANE.gamma_max_rad
+        assert PLANE.speed_min_mps <= cmd.speed_mps <= PLANE.speed_max_mps
+        assert lo <= pitch_from_gamma(PLANE, cmd.gamma_rad, est.airspeed_mps, cmd.load_factor) <= hi

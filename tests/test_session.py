@@ -48,6 +48,8 @@ class Vehicle:
         self.t = 0.0
         self.k = 0
         self.north = 0.0
+        self.down = -60.0
+        self.climb_mps = 0.0
         self.heartbeats = True
         self.positions = True
         self.received: list[tuple[float, object]] = []  # (vehicle time, record) of everything sent to us
@@ -73,6 +75,7 @@ class Vehicle:
         self.k += 1
         self.t += dt
         self.north += 15.0 * dt
+        self.down -= self.climb_mps * dt
         out: list[object] = []
         s, c = self.sysid, 1
         if self.heartbeats and self.k % round(1.0 / dt) == 1:
@@ -80,7 +83,7 @@ class Vehicle:
             out.append(mm.Heartbeat(mm.MAV_TYPE_FIXED_WING, self.ap_id, 129, custom, 4, s, c))
         if self.positions and self.k % round(0.04 / dt) == 0:
             out.append(mm.Attitude(self.t, 0.0, 0.0, 0.0, s, c))
-            out.append(mm.LocalPositionNed(self.t, self.north, 0.0, -60.0, 15.0, 0.0, 0.0, s, c))
+            out.append(mm.LocalPositionNed(self.t, self.north, 0.0, self.down, 15.0, 0.0, -self.climb_mps, s, c))
             out.append(mm.VfrHud(15.0, 15.0, 50, s, c))
         return out
 
@@ -348,3 +351,24 @@ def test_two_sessions_from_one_loop_each_fly_their_own_vehicle() -> None:
     mine = [r for _, r in va.received if isinstance(r, mm.SetAttitudeTarget) and r.target_system == 1]
     assert len(mine) == a.commands_sent and a.system_id == 1 and b.system_id == 2
     assert a.phase is Phase.FLYING and math.isfinite(a.history[-1][0])
+
+
+def test_a_final_rtl_item_ends_the_mission_in_rtl() -> None:
+    mission = Mission(NEAR.waypoints_ned, end_mode="RTL")
+    s, v = FlightSession(config(mission, on_exit="loiter")), Vehicle()
+    out = fly(s, [v], 8.0)
+    assert s.result is not None and s.result.exit_code == EXIT_OK and v.mode == "RTL"
+    assert "switching to RTL (the mission's last item)" in said(out)
+
+
+def test_nav_takeoff_engages_only_above_the_take_off_altitude() -> None:
+    mission = Mission(FAR.waypoints_ned, takeoff_down_m=-90.0)
+    s, v = FlightSession(config(mission, engage=True)), Vehicle(mode="TAKEOFF")
+    out = fly(s, [v], 3.0)  # at 60 m: the autopilot's take-off, no request and no setpoint of ours
+    assert v.mode == "TAKEOFF" and v.mode_requests("GUIDED") == 0 and v.setpoints_after(0.0) == 0
+    assert "NAV_TAKEOFF: the take-off is the autopilot's; engaging above 90 m" in said(out)
+    v.climb_mps = 20.0  # climbs through 90 m in 1.5 s
+    t_climb = v.t
+    out = fly(s, [v], 3.0)
+    assert "above the take-off altitude (90 m)" in said(out) and v.mode == "GUIDED"
+    assert v.setpoints_after(t_climb + 1.5) > 0

@@ -24,7 +24,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 from ..formats.tlog import TlogWriter
 from ..mavlink.dialect import ARDUPILOTMEGA, Codec
@@ -34,6 +34,15 @@ from .session import FlightSession, Received, Say, Send, SessionConfig, SessionR
 
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
+
+
+class Helper(Protocol):
+    """A sans-I/O state machine stepped beside the sessions (:class:`~apf_mav.drivers.takeoff.ArduPlaneTakeoff`)."""
+
+    done: bool
+    failure: str | None
+
+    def step(self, received: Sequence[Received], now: float) -> list[Any]: ...
 
 
 class LinkQuality:
@@ -79,6 +88,7 @@ class Bridge:
         self.rejected = 0  # datagrams and packets dropped: not MAVLink, bad CRC or signature, not our vehicle
         self.quality = LinkQuality()
         self.abort_if: Callable[[], str | None] | None = None  # polled: a reason ends every session (peer died)
+        self.helpers: list[Helper] = []  # stepped beside the first session, sent as it (a take-off, ...)
         self._live = bool(getattr(out, "isatty", lambda: False)())
         self._status_shown = False
         self._status_width = 0
@@ -227,6 +237,9 @@ class Bridge:
             if not s.done:
                 s.packets_rejected = self.rejected
                 self._do(i, s.step(received, now))
+        for h in self.helpers:
+            if not h.done and h.failure is None:
+                self._do(0, h.step(received, now))
 
 
 def fly(url: str, cfg: SessionConfig, *, tlog_path: Path | None = None, signing_key: bytes | None = None,

@@ -102,7 +102,7 @@ class FlightSession:
         self.gstate: GuidanceState | None = None
         self.commands_sent = 0
         self.latencies_s: list[float] = []
-        self.history: list[tuple[float, int]] = []  # (vehicle time, waypoint index) of every command sent
+        self.history: list[tuple[float, int, Command]] = []  # (vehicle time, waypoint index, command) sent
         self.last_command: Command | None = None
         self.packets_rejected = 0  # counted by the I/O loop
         self._out: list[Action] = []
@@ -399,7 +399,7 @@ class FlightSession:
             return
         self._send(rec)
         self.lockstep.answered(rec)
-        self.history.append((est.t_s, self.gstate.wp_index))
+        self.history.append((est.t_s, self.gstate.wp_index, cmd))
         if rx_s is not None:
             self.latencies_s.append(now - rx_s)
         self.commands_sent += 1

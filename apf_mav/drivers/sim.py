@@ -66,7 +66,8 @@ def fly(sc: Scenario) -> list[Row]:
     return rows
 
 
-def scenario_summary(sc: Scenario, rows: list[Row], extra: dict[str, Any]) -> dict[str, Any]:
+def scenario_summary(sc: Scenario, rows: list[Row], extra: dict[str, Any], *,
+                     judge_flown_limits: bool = True) -> dict[str, Any]:  # fmt: skip
     """The summary of a flight of ``sc`` (any driver), judged by the scenario's success criteria."""
     su = sc.success
     return summarize(
@@ -85,6 +86,7 @@ def scenario_summary(sc: Scenario, rows: list[Row], extra: dict[str, Any]) -> di
             "load_factor_model": "coordinated: n = cos(gamma) / cos(bank)",
             **extra,
         },
+        judge_flown_limits=judge_flown_limits,
     )
 
 

@@ -18,6 +18,7 @@ import math
 import socket
 import subprocess
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -180,7 +181,7 @@ def stop_process(proc: subprocess.Popen[Any], timeout_s: float = 5.0) -> None:
             proc.wait(timeout=timeout_s)
 
 
-def _flown_rows(truth: Path, history: list[tuple[float, int]]) -> list[Row]:
+def _flown_rows(truth: Path, history: Sequence[tuple[float, int, Any]]) -> list[Row]:
     """The truth rows of the guided flight, with the bridge's waypoint index merged in by time.
 
     The plant knows nothing of the bridge's mission; each row gets the waypoint of the last

@@ -175,11 +175,12 @@ class LocalMission:
     waypoints_ned: tuple[tuple[float, float, float], ...]
     acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M
     notes: tuple[str, ...] = ()
+    speeds_mps: tuple[float | None, ...] | None = None  # change_speed (DO_CHANGE_SPEED)
 
     def to_mission(self, origin: GeoOrigin | None = None, acceptance_radius_m: float | None = None) -> Mission:
         """The waypoints as they are (they are relative to whatever origin the frame has)."""
         radius = self.acceptance_radius_m if acceptance_radius_m is None else acceptance_radius_m
-        return Mission(self.waypoints_ned, radius)
+        return Mission(self.waypoints_ned, radius, speeds_mps=self.speeds_mps)
 
 
 def _check_range(ned: tuple[float, float, float], where: str, origin: GeoOrigin) -> None:

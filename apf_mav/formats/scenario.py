@@ -8,7 +8,8 @@ names the field and the value. The file format::
     duration_s = 200.0            # flight time limit
     airframe = "aerosonde"        # a built-in name, a TOML path (relative to this file) or a table
     [start]                       # north_m, east_m, alt_m, heading_deg, speed_mps [, gamma_deg, bank_deg, thrust_n]
-    [mission]                     # waypoints = [[north_m, east_m, alt_m], ...], acceptance_radius_m
+    [mission]                     # waypoints = [[north_m, east_m, alt_m], ...], acceptance_radius_m,
+                                  # change_speed = [{from_waypoint = K, speed_mps = V}] (DO_CHANGE_SPEED)
     [[obstacles]]                 # shape = sphere | hemisphere | cylinder, north_m, east_m, radius_m,
                                   # alt_m (sphere centre) or base_alt_m (hemisphere, cylinder), height_m (cylinder)
     [gains]                       # any field of apf_mav.core.gains.Gains
@@ -34,7 +35,7 @@ from ..errors import InputError
 from .airframes import BUILTIN_AIRFRAMES, airframe_from_mapping, builtin_airframe, load_airframe
 from .files import load_toml
 from .obstacles import obstacle_from_table
-from .tables import check_keys, number, table, waypoints_from_table
+from .tables import check_keys, number, speed_changes_from_table, table, waypoints_from_table
 
 BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere", "arduplane-figure8")
 
@@ -135,8 +136,10 @@ def scenario_from_mapping(
         thrust_n=number(start_t, "thrust_n", "start") if "thrust_n" in start_t else None,
     )
     mission_t = table(data, "mission", "scenario")
-    check_keys(mission_t, {"waypoints", "acceptance_radius_m"}, "mission")
-    mission = Mission(waypoints_from_table(mission_t), number(mission_t, "acceptance_radius_m", "mission", 5.0))
+    check_keys(mission_t, {"waypoints", "acceptance_radius_m", "change_speed"}, "mission")
+    wps = waypoints_from_table(mission_t)
+    speeds = speed_changes_from_table(mission_t, len(wps), (af.speed_min_mps, af.speed_max_mps))
+    mission = Mission(wps, number(mission_t, "acceptance_radius_m", "mission", 5.0), speeds_mps=speeds)
     obstacles_raw = data.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         raise InputError("obstacles", f"must be an array of tables ([[obstacles]]), got {obstacles_raw!r}")
@@ -194,12 +197,16 @@ def load_scenario(spec: str | Path, airframe: str | Path | None = None) -> Scena
 
 
 def load_gains(path: str | Path, base: Gains | None = None) -> Gains:
-    """Gains from a TOML file's ``[gains]`` table (a scenario file works), over ``base``."""
-    data = load_toml(Path(path))
-    table = data.get("gains", data)
-    if not isinstance(table, dict):
-        raise InputError(f"{path} gains", f"must be a table, got {table!r}")
-    return gains_from_mapping(table, f"{path} [gains]", base)
+    """Gains from a TOML file's ``[gains]`` table (a scenario file works), over ``base`` (``--gains FILE``:
+    errors name the flag, the file and the key)."""
+    try:
+        data = load_toml(Path(path))
+        table = data.get("gains", data)
+        if not isinstance(table, dict):
+            raise InputError(f"{path} gains", f"must be a table, got {table!r}")
+        return gains_from_mapping(table, f"{path} [gains]", base)
+    except InputError as exc:
+        raise InputError("--gains", str(exc)) from None
 
 
 def check_scenario(sc: Scenario) -> list[Finding]:

@@ -53,3 +53,38 @@ def waypoints_from_table(mission: dict[str, Any]) -> tuple[tuple[float, float, f
             raise InputError(f"mission.waypoints[{i}]", f"must be [north_m, east_m, alt_m], got {wp!r}")
         out.append((float(wp[0]), float(wp[1]), down_from_alt(float(wp[2]))))
     return tuple(out)
+
+
+def speed_changes_from_table(
+    mission: dict[str, Any], n: int, speed_range: tuple[float, float] | None = None
+) -> tuple[float | None, ...] | None:
+    """``change_speed = [{from_waypoint = K, speed_mps = V}, ...]`` (DO_CHANGE_SPEED in a TOML mission): the
+    cruise airspeed of each waypoint's leg from waypoint K (0-based, as summary.json counts) on; None where
+    the airframe's cruise speed holds. None without the key. ``speed_range``: the airframe's speed_min..max."""
+    changes = mission.get("change_speed")
+    if changes is None:
+        return None
+    if not isinstance(changes, list):
+        raise InputError("mission.change_speed", f"must be a list of {{from_waypoint, speed_mps}}, got {changes!r}")
+    at: dict[int, float] = {}
+    for i, item in enumerate(changes):
+        where = f"mission.change_speed[{i}]"
+        if not isinstance(item, dict):
+            raise InputError(where, f"must be a table {{from_waypoint = K, speed_mps = V}}, got {item!r}")
+        check_keys(item, {"from_waypoint", "speed_mps"}, where)
+        k = item.get("from_waypoint")
+        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < n:
+            raise InputError(f"{where}.from_waypoint", f"must be a waypoint index 0..{n - 1}, got {k!r}")
+        speed = number(item, "speed_mps", where)
+        if speed <= 0:
+            raise InputError(f"{where}.speed_mps", f"must be positive, got {speed!r}")
+        if speed_range is not None and not speed_range[0] <= speed <= speed_range[1]:
+            raise InputError(f"{where}.speed_mps", f"must be within the airframe's speed_min..speed_max "
+                             f"({speed_range[0]:g}..{speed_range[1]:g} m/s), got {speed!r}")  # fmt: skip
+        at[k] = speed
+    speeds: list[float | None] = []
+    current: float | None = None
+    for k in range(n):
+        current = at.get(k, current)
+        speeds.append(current)
+    return tuple(speeds)

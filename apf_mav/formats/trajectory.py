@@ -58,8 +58,12 @@ def summarize(
     min_speed_mps: float,
     speed_check_after_s: float,
     extra: dict[str, Any] | None = None,
+    judge_flown_limits: bool = True,
 ) -> dict[str, Any]:
-    """The mission summary: waypoints, clearances, limits, speed range and the verdict."""
+    """The mission summary: waypoints, clearances, limits, speed range and the verdict.
+
+    ``judge_flown_limits=False`` (a real autopilot flew: its roll may overshoot our command by a degree)
+    judges only the commands against the limits; the flown ranges are reported all the same."""
     if not rows:
         raise ValueError("no trajectory rows to summarize")
     t = [r.t_s for r in rows]
@@ -121,6 +125,8 @@ def summarize(
     }
     within = True
     for key, (lo, hi) in limits.items():
+        if not judge_flown_limits and "_cmd_" not in key:
+            continue
         blo, bhi = bounds[key.split("_")[0]]
         if lo < blo - tol or hi > bhi + tol:
             within = False
@@ -146,6 +152,7 @@ def summarize(
         "min_clearance_required_m": min_clearance_m,
         "limits": {k: {"min": lo, "max": hi} for k, (lo, hi) in limits.items()},
         "within_limits": within,
+        "limits_judged": "commands and flown state" if judge_flown_limits else "commands",
         "airframe": airframe.to_dict(),
         "gains": gains.to_dict(),
         "steps": len(rows),

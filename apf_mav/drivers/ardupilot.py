@@ -1,0 +1,271 @@
+"""``apf-mav sitl SCENARIO --ardupilot PATH``: the local loop against the real ArduPlane firmware.
+
+Starts ArduPlane SITL (``--model plane`` with the defaults embedded in the binary, parameters
+wiped, a free instance number, MAVLink on a free loopback UDP port, every other serial port off)
+in a fresh working folder ``OUT/ardupilot/``; has ArduPlane take off in TAKEOFF mode
+(:mod:`apf_mav.drivers.takeoff`) to the scenario's start altitude plus ``alt_offset_m``; runs the
+same flight session as ``apf-mav fly --engage`` on the scenario raised by ``alt_offset_m``, which
+engages GUIDED once the aircraft is within 10 m of the take-off altitude; selects LOITER at the
+end; stops ArduPlane by its PID whatever ends the run. Outputs, as ``apf-mav sitl``:
+``trajectory.csv`` (ArduPlane's own telemetry from the tlog: LOCAL_POSITION_NED, ATTITUDE,
+VFR_HUD, with the command in force), ``summary.json`` (with the take-off, the altitude offset,
+ArduPlane's failsafe messages), ``flight.tlog``, ``ardupilot.log`` (its console) and the figures.
+
+Facts relied on (``../shared/reference/arduplane-sitl.md``, ArduPilot at 90700977c5): SITL exits
+when its parent exits (we are the parent and stay); ``-I K`` moves its ports by 10 K; its TCP
+serial ports listen on every interface (UARTDriver.cpp binds INADDR_ANY), so all but SERIAL0 (our
+UDP client link) are set to ``none``. Its RC-input UDP socket (5501 + 10 K) binds 0.0.0.0 in every
+build (AP_RCProtocol_UDP.cpp) and cannot be turned off from the command line: the one socket of
+this driver beyond loopback, and it only receives.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import socket
+import subprocess
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..core.airframe import Airframe
+from ..core.types import Command
+from ..errors import InputError, LinkFailure
+from ..formats.resolve import MissionSpec, ObstacleSpec
+from ..formats.scenario import Scenario
+from ..formats.tlog import index_tlog, iter_index
+from ..formats.trajectory import Row
+from ..mavlink.messages import (
+    MAV_SEVERITY_CRITICAL,
+    Attitude,
+    LocalPositionNed,
+    Statustext,
+    VfrHud,
+)
+from .bridge import Bridge
+from .session import EXIT_LINK, FlightSession, SessionConfig, SessionResult
+from .sim import SimResult, scenario_summary, write_outputs
+from .sitl import free_udp_port, stop_process
+from .takeoff import ArduPlaneTakeoff
+
+ALT_OFFSET_M = 100.0  # the paper's 5 m is not a safe height for a real aircraft
+HOME = (-35.363261, 149.165230, 584.0, 353.0)  # CMAC (ArduPilot's own test field): lat, lon, alt AMSL, heading
+ENGAGE_BELOW_TAKEOFF_M = 10.0  # GUIDED once this close below the take-off altitude (ArduPlane levels off short)
+MAX_INSTANCE = 60
+WAIT_S = 30.0  # for ArduPlane's first MAVLink, its position, ...
+TAKEOFF_WAIT_S = 120.0  # for each take-off stage (GPS+EKF, parameters, arming, TAKEOFF), local time
+
+
+@dataclass
+class ArduPilotResult:
+    bridge: SessionResult
+    rows: list[Row]
+    summary: dict[str, Any]
+
+
+def check_binary(path: str | Path) -> Path:
+    """The ArduPlane SITL binary, or one InputError line naming ``--ardupilot``."""
+    p = Path(path).expanduser()
+    if not p.exists():
+        raise InputError("--ardupilot", f"no such file: {str(p)!r}")
+    if not p.is_file():
+        raise InputError("--ardupilot", f"not a file: {str(p)!r}")
+    if not os.access(p, os.X_OK):
+        raise InputError("--ardupilot", f"not executable: {str(p)!r}")
+    return p.resolve()
+
+
+def _port_free(kind: int, port: int) -> bool:
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("0.0.0.0", port))  # ArduPlane binds these on every interface: so must the probe
+        except OSError:
+            return False
+    return True
+
+
+def free_instance() -> int:
+    """An instance number K whose ports (TCP 5760 + 10 K .. 5763 + 10 K, RC-input UDP 5501 + 10 K) are free."""
+    for k in range(MAX_INSTANCE):
+        tcp = all(_port_free(socket.SOCK_STREAM, 5760 + 10 * k + j) for j in range(4))
+        if tcp and _port_free(socket.SOCK_DGRAM, 5501 + 10 * k):
+            return k
+    raise LinkFailure(f"no free ArduPilot SITL instance (ports 5760.. and 5501.. taken for -I 0..{MAX_INSTANCE - 1})")
+
+
+def ardupilot_command(binary: Path, instance: int, port: int, speedup: float,
+                      home: tuple[float, float, float, float] = HOME) -> list[str]:  # fmt: skip
+    cmd = [
+        str(binary), "--model", "plane", "--speedup", f"{speedup:g}",
+        "--home", ",".join(f"{x:.7g}" if i > 1 else f"{x:.9f}" for i, x in enumerate(home)),
+        "--defaults", "@ROMFS/models/plane.parm", "-w", "-I", str(instance),
+        "--serial0", f"udpclient:127.0.0.1:{port}",
+    ]  # fmt: skip
+    for n in (1, 2, 5, 6, 7, 8):  # off: they would listen on every interface (SERIAL3/4 are the GPS models)
+        cmd += [f"--serial{n}", "none"]
+    return cmd
+
+
+def raised(sc: Scenario, dz_m: float) -> Scenario:
+    """The scenario ``dz_m`` metres higher: waypoints, obstacles, start."""
+    if dz_m == 0.0:
+        return sc
+    m = sc.mission
+    mission = dataclasses.replace(m, waypoints_ned=tuple((n, e, d - dz_m) for n, e, d in m.waypoints_ned))
+    obstacles = tuple(dataclasses.replace(o, down_m=o.down_m - dz_m) for o in sc.obstacles)
+    start = dataclasses.replace(sc.start, down_m=sc.start.down_m - dz_m)
+    return dataclasses.replace(sc, mission=mission, obstacles=obstacles, start=start)
+
+
+def run_ardupilot(
+    sc: Scenario,
+    out_dir: Path,
+    binary: str | Path,
+    *,
+    alt_offset_m: float = ALT_OFFSET_M,
+    speedup: float = 1.0,
+    status: bool = True,
+    wait_s: float = WAIT_S,
+) -> ArduPilotResult:
+    """Fly ``sc`` on ArduPlane SITL (see the module docstring); InputError for bad input (exit 2),
+    LinkFailure when ArduPlane does not start, talk or take off (exit 3)."""
+    exe = check_binary(binary)
+    if not (math.isfinite(alt_offset_m) and 0.0 <= alt_offset_m <= 10_000.0):
+        raise InputError("--alt-offset", f"must be within 0..10000 m, got {alt_offset_m!r}")
+    if not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
+        raise InputError("--speedup", f"must be within 0.1..100, got {speedup!r}")
+    flown = raised(sc, alt_offset_m)
+    takeoff_alt = -flown.start.down_m
+    if takeoff_alt < 20.0:
+        raise InputError("--alt-offset", f"the take-off altitude (start alt_m + offset) is {takeoff_alt:.0f} m; "
+                         "ArduPlane needs at least 20 m")  # fmt: skip
+    out_dir.mkdir(parents=True, exist_ok=True)
+    work = out_dir / "ardupilot"
+    work.mkdir(exist_ok=True)
+    (work / "eeprom.bin").unlink(missing_ok=True)  # a fresh start (-w also wipes the stored parameters)
+    mission = dataclasses.replace(flown.mission, takeoff_down_m=-(takeoff_alt - ENGAGE_BELOW_TAKEOFF_M))
+    port = free_udp_port()
+    cfg = SessionConfig(
+        airframe=sc.airframe,
+        mission=MissionSpec(f"scenario {sc.name} +{alt_offset_m:g} m", "local", mission=mission, scenario=flown),
+        gains=sc.gains,
+        obstacles=ObstacleSpec("scenario", flown.obstacles),
+        autopilot="ardupilot",
+        rate_hz=sc.control_rate_hz,
+        wait_s=wait_s,
+        max_flight_s=sc.duration_s,
+        engage=True,
+        telemetry_timeout_s=2.0,
+        link_name=f"udpin:127.0.0.1:{port} (ArduPlane SITL)",
+    )
+    session = FlightSession(cfg)
+    takeoff = ArduPlaneTakeoff(takeoff_alt, wait_s=TAKEOFF_WAIT_S)
+    bridge = Bridge(f"udpin:127.0.0.1:{port}", [session], tlog_path=out_dir / "flight.tlog", status=status)
+    bridge.helpers.append(takeoff)
+    instance = free_instance()
+    bridge.open()  # bound before ArduPlane starts sending
+    log_path = out_dir / "ardupilot.log"
+    t0 = time.monotonic()
+    with open(log_path, "w", encoding="utf-8") as log:
+        try:
+            proc = subprocess.Popen(ardupilot_command(exe, instance, port, speedup), cwd=work, stdout=log,
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    start_new_session=True)  # fmt: skip
+        except OSError as exc:
+            bridge.close()
+            raise InputError("--ardupilot", f"cannot run {str(exe)!r}: {exc.strerror or exc}") from None
+
+        def abort() -> str | None:
+            if proc.poll() is not None:
+                return f"ArduPlane exited with status {proc.returncode}"
+            return takeoff.failure
+
+        bridge.abort_if = abort
+        try:
+            (result,) = bridge.run()
+        finally:
+            bridge.close()
+            stop_process(proc)
+    wall_s = time.monotonic() - t0
+    if result.exit_code == EXIT_LINK and not session.history:
+        tail = log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()[-2:]
+        raise LinkFailure(f"{result.reason}" + (f" (ArduPlane: {' / '.join(tail)})" if tail else "")
+                          + f"; see {log_path}")  # fmt: skip
+    rows = telemetry_rows(out_dir / "flight.tlog", sc.airframe, session.history, session.tel.target_system or 1)
+    if not rows:
+        raise LinkFailure(f"no telemetry of the guided flight in {out_dir / 'flight.tlog'} ({result.reason})")
+    alerts = failsafe_messages(out_dir / "flight.tlog", session.tel.target_system or 1)
+    summary = scenario_summary(flown, rows, {
+        "driver": f"ardupilot-sitl-speedup-{speedup:g}",
+        "ardupilot": str(exe),
+        "alt_offset_m": alt_offset_m,
+        "takeoff_alt_m": takeoff_alt,
+        "bridge_exit": result.exit_code,
+        "bridge_reason": result.reason,
+        "commands_sent": result.commands_sent,
+        "fixes_rejected": result.fixes_rejected,
+        "packets_rejected": result.packets_rejected,
+        "ardupilot_failsafes": alerts,
+        "wall_time_s": round(wall_s, 1),
+    }, judge_flown_limits=False)  # fmt: skip
+    if result.exit_code != 0:
+        summary["success"] = False
+        summary["failures"].append(f"bridge: {result.reason}")
+    write_outputs(SimResult(flown, rows, summary), out_dir)
+    return ArduPilotResult(result, rows, summary)
+
+
+# ---------------------------------------------------------------------------------------- the log
+def telemetry_rows(tlog: Path, airframe: Airframe, history: Sequence[tuple[float, int, Command]],
+                   sysid: int) -> list[Row]:  # fmt: skip
+    """Trajectory rows from ArduPlane's telemetry in the tlog, one per LOCAL_POSITION_NED of the guided
+    flight (first to last command), each with the command in force and its waypoint index."""
+    if not tlog.exists() or not history:
+        return []
+    ids = (LocalPositionNed.MSG_ID, Attitude.MSG_ID, VfrHud.MSG_ID)
+    t_first, t_last = history[0][0], history[-1][0]
+    tmax = airframe.thrust_max_n
+    att: Attitude | None = None
+    hud: VfrHud | None = None
+    rows: list[Row] = []
+    k = 0
+    for _, rec in iter_index(index_tlog(tlog, ids), ids):
+        if rec.sysid != sysid or rec.compid != 1:
+            continue
+        kind = type(rec)
+        if kind is Attitude:
+            att = rec
+            continue
+        if kind is VfrHud:
+            hud = rec
+            continue
+        t = rec.t_s
+        if att is None or hud is None or t < t_first - 1e-9 or t > t_last + 1e-9:
+            continue
+        while k + 1 < len(history) and history[k + 1][0] <= t + 1e-9:
+            k += 1
+        _, wp, cmd = history[k]
+        gamma = math.atan2(-rec.vd_mps, math.hypot(rec.vn_mps, rec.ve_mps))
+        rows.append(Row(t, rec.north_m, rec.east_m, -rec.down_m, math.atan2(rec.ve_mps, rec.vn_mps), hud.airspeed_mps,
+                        gamma, att.roll_rad,
+                        hud.throttle_pct / 100.0 * tmax, math.cos(gamma) / math.cos(att.roll_rad), cmd.gamma_rad,
+                        cmd.bank_rad, cmd.thrust_n, wp, cmd.heading_rad, cmd.speed_mps, cmd.load_factor))  # fmt: skip
+    return rows
+
+
+def failsafe_messages(tlog: Path, sysid: int) -> list[str]:
+    """ArduPlane's STATUSTEXTs of severity CRITICAL or worse, or announcing a failsafe (ArduPlane's
+    "Failsafe. Short event on ...", "Throttle failsafe on", ...; "... off" and "cleared" are not), in order."""
+    out: list[str] = []
+    for _, rec in iter_index(index_tlog(tlog, (Statustext.MSG_ID,)), (Statustext.MSG_ID,)):
+        if rec.sysid != sysid:
+            continue
+        text = rec.text.lower()
+        ended = text.endswith(" off") or "cleared" in text or "event off" in text
+        if rec.severity <= MAV_SEVERITY_CRITICAL or ("failsafe" in text and not ended):
+            out.append(rec.text)
+    return out

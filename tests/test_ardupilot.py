@@ -1,0 +1,201 @@
+"""``apf-mav sitl --ardupilot``: the local loop against the real ArduPlane firmware, and the new flags.
+
+Bad input (no such binary, not executable, one that exits at once or never speaks MAVLink, a flag
+that does not apply) is checked with real subprocesses and stand-in executables: one line, exit 2
+or 3, and no process left behind. The flights need an ArduPlane SITL build: set ``APF_ARDUPLANE``
+to the ``arduplane`` binary (see ``../shared/reference/arduplane-sitl.md``); without it they are
+skipped, saying so. The longer ones (the speed change, the angle-of-attack legs) are also ``slow``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from apf_mav.core.laps import lap
+from apf_mav.drivers.ardupilot import ardupilot_command, raised, run_ardupilot
+from apf_mav.drivers.sim import run as sim_run
+from apf_mav.errors import LinkFailure
+from apf_mav.formats.resolve import resolve_scenario
+
+ARDUPLANE = os.environ.get("APF_ARDUPLANE")
+needs_arduplane = pytest.mark.skipif(
+    not ARDUPLANE or not Path(ARDUPLANE).is_file(),
+    reason="APF_ARDUPLANE is not set to an ArduPlane SITL binary (build: ../shared/reference/arduplane-sitl.md)",
+)
+TOML = """
+name = "short"
+duration_s = 60.0
+airframe = "arduplane-sitl-plane"
+[start]
+north_m = 0.0
+east_m = 0.0
+alt_m = 100.0
+speed_mps = 22.0
+[mission]
+waypoints = [[300.0, 0.0, 100.0]]
+"""
+
+
+def cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "apf_mav.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)  # fmt: skip
+
+
+def one_line(p: subprocess.CompletedProcess[str], code: int, needle: str) -> None:
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == code, p.stderr
+    assert "Traceback" not in p.stderr and needle in lines[-1], p.stderr
+    assert len([ln for ln in lines if ln.startswith("apf-mav: error")]) == 1
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (["--ardupilot", "/nonexistent/arduplane"], "--ardupilot: no such file: '/nonexistent/arduplane'"),
+        (["--ardupilot", "/tmp"], "--ardupilot: not a file"),
+        (["--ardupilot", __file__], "--ardupilot: not executable"),
+        (["--alt-offset", "50"], "--alt-offset: applies to --ardupilot only"),
+        (["--ardupilot", sys.executable, "--loss", "0.1"], "--loss: is for the bundled plant; not with --ardupilot"),
+        (["--ardupilot", sys.executable, "--alt-offset", "-5"], "--alt-offset: must be within 0..10000 m"),
+        (["--ardupilot", sys.executable, "--alt-offset", "0", "--speedup", "1000"], "--speedup: must be within"),
+        (["--ardupilot", sys.executable, "--autopilot", "px4"], "--autopilot: ArduPlane SITL speaks ardupilot"),
+    ],
+)
+def test_bad_flags_one_line_exit_2(tmp_path: Path, extra: list[str], needle: str) -> None:
+    one_line(cli("sitl", "arduplane-figure8", "--out", str(tmp_path / "o"), *extra), 2, needle)
+
+
+def test_a_take_off_too_low_is_refused(tmp_path: Path) -> None:
+    f = tmp_path / "low.toml"
+    f.write_text(TOML.replace("alt_m = 100.0", "alt_m = 5.0").replace(", 100.0]", ", 5.0]"))
+    one_line(cli("sitl", str(f), "--ardupilot", sys.executable, "--alt-offset", "0", "--out", str(tmp_path / "o")),
+             2, "the take-off altitude (start alt_m + offset) is 5 m; ArduPlane needs at least 20 m")  # fmt: skip
+
+
+def stand_in(tmp_path: Path, body: str) -> Path:
+    """An executable that takes ArduPlane's arguments and does ``body`` (writing its PID first)."""
+    exe = tmp_path / "arduplane"
+    exe.write_text(f"#!/bin/sh\necho $$ > {tmp_path / 'pid'}\n{body}\n")
+    exe.chmod(0o755)
+    return exe
+
+
+def test_a_binary_that_exits_at_start_is_exit_3_with_its_words(tmp_path: Path) -> None:
+    exe = stand_in(tmp_path, 'echo "bind failed on port 5760 - Address already in use"; exit 1')
+    p = cli("sitl", "arduplane-figure8", "--ardupilot", str(exe), "--out", str(tmp_path / "o"), "--quiet")
+    one_line(p, 3, "ArduPlane exited with status 1 (ArduPlane: bind failed on port 5760 - Address already in use)")
+
+
+def test_no_mavlink_is_exit_3_and_the_process_is_stopped(tmp_path: Path) -> None:
+    exe = stand_in(tmp_path, "exec sleep 60")
+    sc = resolve_scenario("arduplane-figure8")
+    t0 = time.monotonic()
+    with pytest.raises(LinkFailure, match="no vehicle heartbeat on .* within 1.5 s"):
+        run_ardupilot(sc, tmp_path / "o", exe, status=False, wait_s=1.5)
+    assert time.monotonic() - t0 < 15.0
+    pid = int((tmp_path / "pid").read_text())
+    deadline = time.monotonic() + 5.0
+    while alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not alive(pid), "the stand-in ArduPlane was left running"
+
+
+def test_the_command_line_keeps_every_port_on_loopback_or_off(tmp_path: Path) -> None:
+    cmd = ardupilot_command(Path("/bin/arduplane"), 3, 14555, 5.0)
+    assert cmd[cmd.index("-I") + 1] == "3" and cmd[cmd.index("--model") + 1] == "plane"
+    assert cmd[cmd.index("--serial0") + 1] == "udpclient:127.0.0.1:14555"
+    for n in (1, 2, 5, 6, 7, 8):
+        assert cmd[cmd.index(f"--serial{n}") + 1] == "none"
+    assert cmd[cmd.index("--home") + 1] == "-35.363261000,149.165230000,584,353"
+
+
+def test_raised_moves_the_whole_scenario_up() -> None:
+    sc = resolve_scenario("paper-figure8-hemisphere")
+    up = raised(sc, 100.0)
+    assert [d for _, _, d in up.mission.waypoints_ned] == [d - 100.0 for _, _, d in sc.mission.waypoints_ned]
+    assert [o.down_m for o in up.obstacles] == [o.down_m - 100.0 for o in sc.obstacles]
+    assert up.start.down_m == sc.start.down_m - 100.0 and up.start.north_m == sc.start.north_m
+
+
+# ------------------------------------------------------------------------------ on the real firmware
+def fly_arduplane(tmp_path: Path, sc):  # type: ignore[no-untyped-def]
+    return run_ardupilot(sc, tmp_path / sc.name, ARDUPLANE, alt_offset_m=0.0, speedup=5.0, status=False)  # type: ignore[arg-type]
+
+
+def check_laps(sc, rows, own_rows) -> None:  # type: ignore[no-untyped-def]
+    ours, theirs = lap(own_rows, sc.mission, sc.airframe, 3, 7), lap(rows, sc.mission, sc.airframe, 3, 7)
+    assert max(theirs.closest_m) < 5.0, theirs.closest_m  # every lap-2 waypoint within 5 m (3D)
+    assert abs(theirs.time_s / ours.time_s - 1.0) <= 0.10, (theirs.time_s, ours.time_s)
+    assert abs(theirs.path_m / ours.path_m - 1.0) <= 0.10, (theirs.path_m, ours.path_m)
+    assert theirs.alt_below_lowest_wp_m < 10.0
+    return theirs  # type: ignore[return-value]
+
+
+@needs_arduplane
+def test_figure8_on_arduplane_two_laps(tmp_path: Path) -> None:
+    sc = resolve_scenario("arduplane-figure8")
+    res = fly_arduplane(tmp_path, sc)
+    s = res.summary
+    assert s["success"], s["failures"]
+    assert s["ardupilot_failsafes"] == [] and s["bridge_reason"] == "mission complete"
+    check_laps(sc, res.rows, sim_run(sc).rows)
+    out = tmp_path / sc.name
+    for name in ("trajectory.csv", "summary.json", "flight.tlog", "ardupilot.log"):
+        assert (out / name).stat().st_size > 0
+    assert json.loads((out / "summary.json").read_text())["takeoff_alt_m"] == 100.0
+
+
+@needs_arduplane
+@pytest.mark.slow
+def test_figure8_on_arduplane_with_a_speed_change_to_18(tmp_path: Path) -> None:
+    sc = resolve_scenario("arduplane-figure8")
+    sc = dataclasses.replace(sc, mission=dataclasses.replace(
+        sc.mission, speeds_mps=tuple(None if k < 4 else 18.0 for k in range(len(sc.mission)))))  # fmt: skip
+    res = fly_arduplane(tmp_path, sc)
+    assert res.summary["ardupilot_failsafes"] == []
+    theirs = check_laps(sc, res.rows, sim_run(sc).rows)
+    assert abs(theirs.mean_speed_mps - 18.0) < 0.5  # type: ignore[attr-defined]
+
+
+@needs_arduplane
+def test_the_cli_flies_arduplane_and_leaves_nothing_behind(tmp_path: Path) -> None:
+    f = tmp_path / "short.toml"
+    f.write_text(TOML)
+    p = cli("sitl", str(f), "--ardupilot", ARDUPLANE, "--speedup", "5", "--out", str(tmp_path / "o"),  # type: ignore[arg-type]
+            timeout=180.0)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "short: SUCCESS" in p.stdout and "ArduPlane failsafes: none" in p.stdout
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["alt_offset_m"] == 100.0 and s["takeoff_alt_m"] == 200.0
+    assert s["waypoints"][0]["alt_m"] == 200.0 and s["waypoints"][0]["closest_approach_m"] < 5.0
+    work = (tmp_path / "o" / "ardupilot").resolve()
+    assert processes_in(work) == [], "an ArduPlane process was left running"
+
+
+def processes_in(folder: Path) -> list[int]:
+    """PIDs of the processes whose working folder is ``folder`` (ArduPlane runs in OUT/ardupilot)."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                if Path(os.readlink(proc / "cwd")) == folder:
+                    pids.append(int(proc.name))
+            except OSError:
+                continue
+    return pids
