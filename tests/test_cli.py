@@ -155,6 +155,7 @@ def test_fly_without_a_vehicle_says_so_and_exits_3(tmp_path: Path):
 
 # ------------------------------------------------------------------ issue 11: the new keys and flags
 PLANE = 'airframe = {{ base = "arduplane-sitl-plane", {} }}\n'
+CHANGE = GOOD.replace("{", "{{").replace("}", "}}").replace("[mission]\n", "[mission]\nchange_speed = [{{{}}}]\n")
 NEW_KEYS = [
     ("cruise out of range", PLANE.format("speed_cruise_mps = 40.0") + GOOD, "speed_cruise_mps must be within"),
     ("half a lift curve", 'airframe = { base = "aerosonde", cl0 = 0.3 }\n' + GOOD,
@@ -162,11 +163,11 @@ NEW_KEYS = [
     ("negative lift slope", PLANE.format("cl_alpha_per_rad = -1.0") + GOOD, "cl_alpha_per_rad must be positive"),
     ("pitch limit sign", PLANE.format("pitch_min_deg = 5.0") + GOOD, "pitch_min_deg < 0 < pitch_max_deg"),
     ("pitch limit text", PLANE.format('pitch_max_deg = "high"') + GOOD, "pitch_max_deg must be a number"),
-    ("change_speed key", GOOD.replace("[mission]\n", "[mission]\nchange_speed = [{from_waypoint = 0, speed = 15.0}]\n"),
+    ("change_speed key", CHANGE.format("from_waypoint = 0, speed = 15.0"),
      "mission.change_speed[0]: unknown field 'speed'"),
-    ("change_speed index", GOOD.replace("[mission]\n", "[mission]\nchange_speed = [{from_waypoint = 3, speed_mps = 15.0}]\n"),
+    ("change_speed index", CHANGE.format("from_waypoint = 3, speed_mps = 15.0"),
      "mission.change_speed[0].from_waypoint: must be a waypoint index 0..0, got 3"),
-    ("change_speed range", GOOD.replace("[mission]\n", "[mission]\nchange_speed = [{from_waypoint = 0, speed_mps = 99.0}]\n"),
+    ("change_speed range", CHANGE.format("from_waypoint = 0, speed_mps = 99.0"),
      "mission.change_speed[0].speed_mps: must be within the airframe's speed_min..speed_max"),
 ]  # fmt: skip
 
