@@ -41,3 +41,15 @@ def test_inside_below_ground_and_start_heading_into_a_tower():
 def test_paper_scenarios_are_feasible():
     for name in ("paper-figure8", "paper-figure8-hemisphere"):
         assert check_scenario(load_scenario(name)) == []
+
+
+def test_a_speed_change_without_a_cruise_speed_is_warned():
+    from apf_mav.core.feasibility import check
+    from apf_mav.core.gains import Gains
+    from apf_mav.core.mission import Mission
+    from apf_mav.formats.airframes import builtin_airframe
+
+    m = Mission(((100.0, 0.0, -50.0), (200.0, 0.0, -50.0)), speeds_mps=(None, 18.0))
+    found = [str(f) for f in check(builtin_airframe(), Gains(), m, ())]
+    assert any("waypoint 1" in f and "has no speed_cruise_mps" in f for f in found), found
+    assert not check(builtin_airframe("arduplane-sitl-plane"), Gains(), m, ())

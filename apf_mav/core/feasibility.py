@@ -82,6 +82,10 @@ def check(
     r = turn_radius_m(airframe, airframe.speed_min_mps + gains.speed_margin_mps)
     out: list[Finding] = []
     wps = mission.waypoints_ned
+    changes = [i for i, v in enumerate(mission.speeds_mps or ()) if v is not None]
+    if changes and airframe.speed_cruise_mps is None:
+        out.append(Finding(f"waypoint {changes[0]}", f"a speed change (DO_CHANGE_SPEED) is not flown: airframe "
+                           f"{airframe.name!r} has no speed_cruise_mps (its speed follows the field)"))  # fmt: skip
     for i, wp in enumerate(wps):
         where = f"waypoint {i}"
         alt = alt_from_down(wp[2])
