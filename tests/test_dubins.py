@@ -26,6 +26,12 @@ def test_u_turn_is_half_a_circle() -> None:
     assert p.length_m == pytest.approx(math.pi * R, rel=1e-9) and p.word[0] == "R"
 
 
+def test_the_same_pose_is_no_path_at_all_even_a_rounding_error_away() -> None:
+    # found by hypothesis: a heading 2.2e-16 rad off made an angle of -2.2e-16, i.e. a full circle
+    assert shortest((0.0, 0.0, 0.0), (0.0, 0.0, 2.220446049250313e-16), R).length_m == pytest.approx(0.0, abs=1e-6)
+    assert shortest((5.0, 5.0, 1.0), (5.0, 5.0, 1.0), R).length_m == pytest.approx(0.0, abs=1e-6)
+
+
 def test_quarter_turn_then_straight() -> None:
     # from north-bound to east-bound, the goal R north and R + 50 east: a quarter circle and 50 m
     p = shortest((0.0, 0.0, 0.0), (R, R + 50.0, 0.5 * math.pi), R)

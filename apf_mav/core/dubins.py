@@ -35,7 +35,9 @@ class DubinsPath(NamedTuple):
 
 
 def _mod(a: float) -> float:
-    return a % TWO_PI
+    """``a`` in [0, 2 pi); within 1e-9 rad under 2 pi counts as 0 (a rounding error of -0.0 is no full circle)."""
+    m = a % TWO_PI
+    return 0.0 if TWO_PI - m < 1e-9 else m
 
 
 def _words(alpha: float, beta: float, d: float) -> list[tuple[str, float, float, float]]:
