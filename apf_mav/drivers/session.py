@@ -45,17 +45,13 @@ from ..core.law import safe_command
 from ..core.types import Command, GuidanceState, VehicleEstimate
 from ..mavlink.messages import (
     MAV_AUTOPILOT_INVALID,
-    MAV_CMD_DO_SET_MODE,
-    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_STATE_ACTIVE,
     MAV_TYPE_ONBOARD_CONTROLLER,
     Heartbeat,
     Record,
-    SetMode,
     Timesync,
-    command_long,
 )
-from ..mavlink.modes import Autopilot, guided_mode, mode_number
+from ..mavlink.modes import Autopilot, guided_mode, mode_requests
 from ..mavlink.setpoints import setpoint
 from .lockstep import LockstepReplies
 from .observer import CommandClock, Observer, Telemetry
@@ -215,14 +211,8 @@ class FlightSession:
             self._clock_ref = (self.tel.local.t_s, rx)
 
     def _set_mode(self, name: str) -> None:
-        number = mode_number(self.autopilot, name)
-        ts, _ = self._target()
-        self._send(SetMode(ts, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number))
-        if self.autopilot == "px4":
-            main, sub = (number >> 16) & 0xFF, (number >> 24) & 0xFF
-            self._send(command_long(self._target(), MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))
-        else:
-            self._send(command_long(self._target(), MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number))
+        for rec in mode_requests(self.autopilot, self._target(), name):
+            self._send(rec)
 
     def _finish(self, code: int, reason: str) -> None:
         """The end: a summary line (once the guidance exists) and :attr:`result`."""

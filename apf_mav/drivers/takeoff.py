@@ -22,25 +22,19 @@ from collections.abc import Sequence
 from ..mavlink.messages import (
     EKF_NAVIGATING,
     GPS_FIX_TYPE_3D_FIX,
-    MAV_AUTOPILOT_INVALID,
     MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_COMP_ID_AUTOPILOT1,
-    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-    MAV_MODE_FLAG_SAFETY_ARMED,
     MAV_RESULT_ACCEPTED,
-    NOT_A_VEHICLE,
     CommandAck,
     EkfStatusReport,
     GpsRawInt,
-    Heartbeat,
     ParamSet,
     ParamValue,
-    SetMode,
     command_long,
 )
-from ..mavlink.modes import mode_number
+from ..mavlink.modes import mode_number, mode_requests
+from .observer import Telemetry
 from .session_types import Action, Received, Say, Send
 
 RETRY_S = 1.0
@@ -63,9 +57,7 @@ class ArduPlaneTakeoff:
         self.done = False
         self.failure: str | None = None
         self.refusals: list[str] = []  # COMMAND_ACKs that were not ACCEPTED
-        self._target: int | None = None
-        self._armed = False
-        self._custom_mode: int | None = None
+        self._tel = Telemetry()  # the vehicle followed, armed, its mode: the session's own heartbeat rules
         self._fix = 0
         self._ekf = 0
         self._params_left = dict(self.params)
@@ -81,9 +73,10 @@ class ArduPlaneTakeoff:
         out = self._out = []
         if self.done or self.failure is not None:
             return out
-        for _, rec in received:
+        for rx, rec in received:
+            self._tel.update(rec, rx)
             self._take(rec)
-        if self._target is None:
+        if self._tel.target_system is None:
             return out
         if self._deadline is None:
             self._deadline = now + self.wait_s
@@ -116,17 +109,7 @@ class ArduPlaneTakeoff:
 
     def _take(self, rec: object) -> None:
         kind = type(rec)
-        if kind is Heartbeat:
-            hb: Heartbeat = rec  # type: ignore[assignment]
-            if hb.type in NOT_A_VEHICLE or hb.autopilot == MAV_AUTOPILOT_INVALID or hb.compid != MAV_COMP_ID_AUTOPILOT1:
-                return
-            if self._target is None:
-                self._target = hb.sysid
-            if hb.sysid == self._target:
-                self._armed = bool(hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
-                self._custom_mode = hb.custom_mode
-            return
-        if self._target is None or getattr(rec, "sysid", None) != self._target:
+        if getattr(rec, "sysid", None) != self._tel.target_system:
             return
         if kind is GpsRawInt:
             self._fix = rec.fix_type  # type: ignore[attr-defined]
@@ -147,13 +130,13 @@ class ArduPlaneTakeoff:
             self.stage = 1
         if self.stage == 1 and not self._params_left:
             self.stage = 2
-        if self.stage == 2 and self._armed:
+        if self.stage == 2 and self._tel.armed:
             self.stage = 3
-        if self.stage == 3 and self._custom_mode == mode_number("ardupilot", "TAKEOFF"):
+        if self.stage == 3 and self._tel.custom_mode == mode_number("ardupilot", "TAKEOFF"):
             self.done = True
 
     def _request(self) -> None:
-        target = (self._target or 1, MAV_COMP_ID_AUTOPILOT1)
+        target = (self._tel.target_system or 1, MAV_COMP_ID_AUTOPILOT1)
         if self.stage == 0:
             for kind in (GpsRawInt, EkfStatusReport):
                 self._send(command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, kind.MSG_ID, STATUS_INTERVAL_US))
@@ -163,6 +146,5 @@ class ArduPlaneTakeoff:
         elif self.stage == 2:
             self._send(command_long(target, MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
         else:
-            number = mode_number("ardupilot", "TAKEOFF")
-            self._send(SetMode(target[0], MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number))
-            self._send(command_long(target, MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number))
+            for rec in mode_requests("ardupilot", target, "TAKEOFF"):
+                self._send(rec)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Literal
 
+from .messages import MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CommandLong, SetMode, command_long
+
 Autopilot = Literal["ardupilot", "px4"]
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -79,6 +81,19 @@ def mode_number(autopilot: Autopilot, name: str) -> int:
         main, sub = _PX4_NAMED[name]
         return px4_custom_mode(main, sub)
     return ARDUPLANE_MODES[name]
+
+
+def mode_requests(autopilot: Autopilot, target: tuple[int, int], name: str) -> tuple[SetMode, CommandLong]:
+    """How to ask ``target`` (system, component) for mode ``name``: SET_MODE and MAV_CMD_DO_SET_MODE (PX4 takes
+    the main and sub mode as params 2 and 3, ArduPilot the mode number as param 2); sent together, the
+    autopilot acts on whichever it handles."""
+    number = mode_number(autopilot, name)
+    flag = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if autopilot == "px4":
+        params: tuple[float, ...] = (flag, (number >> 16) & 0xFF, (number >> 24) & 0xFF)
+    else:
+        params = (flag, number)
+    return SetMode(target[0], flag, number), command_long(target, MAV_CMD_DO_SET_MODE, *params)
 
 
 def mode_name(autopilot: Autopilot, custom_mode: int) -> str:
