@@ -305,10 +305,9 @@ def _cmd_sitl_ardupilot(args: argparse.Namespace, sc: Any, out_dir: Path) -> int
                            alt_offset_m=ALT_OFFSET_M if args.alt_offset is None else args.alt_offset,
                            speedup=1.0 if args.speedup is None else args.speedup, status=not args.quiet)  # fmt: skip
     if args.plot:
-        from .drivers.ardupilot import raised
         from .plots import plot_trajectory
 
-        flown = raised(sc, result.summary["alt_offset_m"])
+        flown = result.scenario
         plot_trajectory(result.rows, out_dir, airframe=sc.airframe, mission=flown.mission, obstacles=flown.obstacles,
                         title=f"{sc.name} (ArduPlane SITL)")  # fmt: skip
     if not args.quiet:

@@ -37,7 +37,7 @@ from ..core.types import Command
 from ..errors import InputError, LinkFailure
 from ..formats.resolve import MissionSpec, ObstacleSpec
 from ..formats.scenario import Scenario
-from ..formats.tlog import index_tlog, iter_index
+from ..formats.tlog import TlogIndex, index_tlog, iter_index
 from ..formats.trajectory import Row
 from ..mavlink.messages import (
     MAV_SEVERITY_CRITICAL,
@@ -49,7 +49,7 @@ from ..mavlink.messages import (
 from .bridge import Bridge
 from .session import EXIT_LINK, FlightSession, SessionConfig, SessionResult
 from .sim import SimResult, scenario_summary, write_outputs
-from .sitl import free_udp_port, stop_process
+from .sitl import free_udp_port, in_force, stop_process
 from .takeoff import ArduPlaneTakeoff
 
 ALT_OFFSET_M = 100.0  # the paper's 5 m is not a safe height for a real aircraft
@@ -57,6 +57,7 @@ HOME = (-35.363261, 149.165230, 584.0, 353.0)  # CMAC (ArduPilot's own test fiel
 ENGAGE_BELOW_TAKEOFF_M = 10.0  # GUIDED once this close below the take-off altitude (ArduPlane levels off short)
 MAX_INSTANCE = 60
 WAIT_S = 30.0  # for ArduPlane's first MAVLink, its position, ...
+LOG_IDS = (LocalPositionNed.MSG_ID, Attitude.MSG_ID, VfrHud.MSG_ID, Statustext.MSG_ID)  # what the outputs read
 TAKEOFF_WAIT_S = 120.0  # for each take-off stage (GPS+EKF, parameters, arming, TAKEOFF), local time
 
 
@@ -65,6 +66,7 @@ class ArduPilotResult:
     bridge: SessionResult
     rows: list[Row]
     summary: dict[str, Any]
+    scenario: Scenario  # the scenario as flown: raised by the altitude offset
 
 
 def check_binary(path: str | Path) -> Path:
@@ -195,10 +197,15 @@ def run_ardupilot(
         tail = log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()[-2:]
         raise LinkFailure(f"{result.reason}" + (f" (ArduPlane: {' / '.join(tail)})" if tail else "")
                           + f"; see {log_path}")  # fmt: skip
-    rows = telemetry_rows(out_dir / "flight.tlog", sc.airframe, session.history, session.tel.target_system or 1)
+    tlog = out_dir / "flight.tlog"
+    rows: list[Row] = []
+    if session.history:
+        index = index_tlog(tlog, LOG_IDS)  # read once for the trajectory and the failsafes
+        sysid = session.tel.target_system or 1
+        rows = telemetry_rows(index, sc.airframe, session.history, sysid)
     if not rows:
-        raise LinkFailure(f"no telemetry of the guided flight in {out_dir / 'flight.tlog'} ({result.reason})")
-    alerts = failsafe_messages(out_dir / "flight.tlog", session.tel.target_system or 1)
+        raise LinkFailure(f"no telemetry of the guided flight in {tlog} ({result.reason})")
+    alerts = failsafe_messages(index, sysid)
     summary = scenario_summary(flown, rows, {
         "driver": f"ardupilot-sitl-speedup-{speedup:g}",
         "ardupilot": str(exe),
@@ -216,52 +223,45 @@ def run_ardupilot(
         summary["success"] = False
         summary["failures"].append(f"bridge: {result.reason}")
     write_outputs(SimResult(flown, rows, summary), out_dir)
-    return ArduPilotResult(result, rows, summary)
+    return ArduPilotResult(result, rows, summary, flown)
 
 
 # ---------------------------------------------------------------------------------------- the log
-def telemetry_rows(tlog: Path, airframe: Airframe, history: Sequence[tuple[float, int, Command]],
+def telemetry_rows(index: TlogIndex, airframe: Airframe, history: Sequence[tuple[float, int, Command]],
                    sysid: int) -> list[Row]:  # fmt: skip
     """Trajectory rows from ArduPlane's telemetry in the tlog, one per LOCAL_POSITION_NED of the guided
     flight (first to last command), each with the command in force and its waypoint index."""
-    if not tlog.exists() or not history:
-        return []
     ids = (LocalPositionNed.MSG_ID, Attitude.MSG_ID, VfrHud.MSG_ID)
-    t_first, t_last = history[0][0], history[-1][0]
-    tmax = airframe.thrust_max_n
     att: Attitude | None = None
     hud: VfrHud | None = None
-    rows: list[Row] = []
-    k = 0
-    for _, rec in iter_index(index_tlog(tlog, ids), ids):
+    fixes: list[tuple[LocalPositionNed, Attitude, VfrHud]] = []
+    for _, rec in iter_index(index, ids):
         if rec.sysid != sysid or rec.compid != 1:
             continue
         kind = type(rec)
         if kind is Attitude:
             att = rec
-            continue
-        if kind is VfrHud:
+        elif kind is VfrHud:
             hud = rec
-            continue
-        t = rec.t_s
-        if att is None or hud is None or t < t_first - 1e-9 or t > t_last + 1e-9:
-            continue
-        while k + 1 < len(history) and history[k + 1][0] <= t + 1e-9:
-            k += 1
-        _, wp, cmd = history[k]
-        gamma = math.atan2(-rec.vd_mps, math.hypot(rec.vn_mps, rec.ve_mps))
-        rows.append(Row(t, rec.north_m, rec.east_m, -rec.down_m, math.atan2(rec.ve_mps, rec.vn_mps), hud.airspeed_mps,
-                        gamma, att.roll_rad,
-                        hud.throttle_pct / 100.0 * tmax, math.cos(gamma) / math.cos(att.roll_rad), cmd.gamma_rad,
-                        cmd.bank_rad, cmd.thrust_n, wp, cmd.heading_rad, cmd.speed_mps, cmd.load_factor))  # fmt: skip
+        elif att is not None and hud is not None:
+            fixes.append((rec, att, hud))
+    tmax = airframe.thrust_max_n
+    rows: list[Row] = []
+    for i, (_, wp, cmd) in in_force([f[0].t_s for f in fixes], history):
+        pos, att, hud = fixes[i]
+        gamma = math.atan2(-pos.vd_mps, math.hypot(pos.vn_mps, pos.ve_mps))
+        rows.append(Row(pos.t_s, pos.north_m, pos.east_m, -pos.down_m, math.atan2(pos.ve_mps, pos.vn_mps),
+                        hud.airspeed_mps, gamma, att.roll_rad, hud.throttle_pct / 100.0 * tmax,
+                        math.cos(gamma) / math.cos(att.roll_rad), cmd.gamma_rad, cmd.bank_rad, cmd.thrust_n, wp,
+                        cmd.heading_rad, cmd.speed_mps, cmd.load_factor))  # fmt: skip
     return rows
 
 
-def failsafe_messages(tlog: Path, sysid: int) -> list[str]:
+def failsafe_messages(index: TlogIndex, sysid: int) -> list[str]:
     """ArduPlane's STATUSTEXTs of severity CRITICAL or worse, or announcing a failsafe (ArduPlane's
     "Failsafe. Short event on ...", "Throttle failsafe on", ...; "... off" and "cleared" are not), in order."""
     out: list[str] = []
-    for _, rec in iter_index(index_tlog(tlog, (Statustext.MSG_ID,)), (Statustext.MSG_ID,)):
+    for _, rec in iter_index(index, (Statustext.MSG_ID,)):
         if rec.sysid != sysid:
             continue
         text = rec.text.lower()

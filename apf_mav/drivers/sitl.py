@@ -190,14 +190,22 @@ def _flown_rows(truth: Path, history: Sequence[tuple[float, int, Any]]) -> list[
     if not truth.exists() or not history:
         return []
     rows = read_csv(truth)
+    return [rows[i]._replace(wp_index=h[1]) for i, h in in_force([r.t_s for r in rows], history)]
+
+
+def in_force(times: Sequence[float], history: Sequence[tuple[Any, ...]]) -> list[tuple[int, Any]]:
+    """(index, history entry) for each of ``times`` (ascending) within the guided flight, from the first to
+    the last command sent (``history``: the session's (vehicle time, ...) per command): the entry of the
+    last command sent at or before it."""
+    if not history:
+        return []
     t0, t_end = history[0][0], history[-1][0]
-    out: list[Row] = []
+    out: list[tuple[int, Any]] = []
     k = 0
-    for r in rows:
-        t = r.t_s
+    for i, t in enumerate(times):
         if t < t0 - 1e-9 or t > t_end + 1e-9:
             continue
         while k + 1 < len(history) and history[k + 1][0] <= t + 1e-9:
             k += 1
-        out.append(r._replace(wp_index=history[k][1]))
+        out.append((i, history[k]))
     return out
