@@ -40,7 +40,7 @@ from .missions import (
     MissionItem,
     geo_mission_from_items,
 )
-from .tables import check_keys, finite, number, speed_changes_from_table, waypoints_from_table
+from .tables import finite, mission_from_table
 
 
 def _int_field(value: Any, where: str) -> int:
@@ -180,15 +180,10 @@ def read_mission_toml(path: str | Path) -> LocalMission:
         table = data.get("mission")
         if not isinstance(table, dict):
             raise InputError("mission", "missing [mission] table (waypoints = [[north_m, east_m, alt_m], ...])")
-        check_keys(table, {"waypoints", "acceptance_radius_m", "change_speed"}, "mission")
-        wps = waypoints_from_table(table)
-        speeds = speed_changes_from_table(table, len(wps))
-        radius = number(table, "acceptance_radius_m", "mission", DEFAULT_ACCEPTANCE_RADIUS_M)
-        if radius <= 0:
-            raise InputError("mission.acceptance_radius_m", f"must be positive, got {radius!r}")
+        m = mission_from_table(table, default_radius_m=DEFAULT_ACCEPTANCE_RADIUS_M)
     except InputError as exc:
         raise InputError(str(path), str(exc)) from None
-    return LocalMission(str(path), wps, radius, speeds_mps=speeds)
+    return LocalMission(str(path), m.waypoints_ned, m.acceptance_radius_m, speeds_mps=m.speeds_mps)
 
 
 def read_mission(path: str | Path) -> GeoMission | LocalMission:

@@ -35,7 +35,7 @@ from ..errors import InputError
 from .airframes import BUILTIN_AIRFRAMES, airframe_from_mapping, builtin_airframe, load_airframe
 from .files import load_toml
 from .obstacles import obstacle_from_table
-from .tables import check_keys, number, speed_changes_from_table, table, waypoints_from_table
+from .tables import check_keys, mission_from_table, number, table
 
 BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere", "arduplane-figure8")
 
@@ -136,10 +136,7 @@ def scenario_from_mapping(
         thrust_n=number(start_t, "thrust_n", "start") if "thrust_n" in start_t else None,
     )
     mission_t = table(data, "mission", "scenario")
-    check_keys(mission_t, {"waypoints", "acceptance_radius_m", "change_speed"}, "mission")
-    wps = waypoints_from_table(mission_t)
-    speeds = speed_changes_from_table(mission_t, len(wps), (af.speed_min_mps, af.speed_max_mps))
-    mission = Mission(wps, number(mission_t, "acceptance_radius_m", "mission", 5.0), speeds_mps=speeds)
+    mission = mission_from_table(mission_t, (af.speed_min_mps, af.speed_max_mps))
     obstacles_raw = data.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         raise InputError("obstacles", f"must be an array of tables ([[obstacles]]), got {obstacles_raw!r}")

@@ -6,7 +6,10 @@ import math
 from typing import Any
 
 from ..core.frames import down_from_alt
+from ..core.mission import Mission
 from ..errors import InputError
+
+MISSION_KEYS = {"waypoints", "acceptance_radius_m", "change_speed"}
 
 
 def number(table: dict[str, Any], key: str, where: str, default: float | None = None) -> float:
@@ -88,3 +91,13 @@ def speed_changes_from_table(
         current = at.get(k, current)
         speeds.append(current)
     return tuple(speeds)
+
+
+def mission_from_table(
+    mission: dict[str, Any], speed_range: tuple[float, float] | None = None, default_radius_m: float = 5.0
+) -> Mission:
+    """The ``[mission]`` table of a scenario or a mission TOML file: waypoints, acceptance radius, change_speed."""
+    check_keys(mission, MISSION_KEYS, "mission")
+    wps = waypoints_from_table(mission)
+    speeds = speed_changes_from_table(mission, len(wps), speed_range)
+    return Mission(wps, number(mission, "acceptance_radius_m", "mission", default_radius_m), speeds_mps=speeds)
