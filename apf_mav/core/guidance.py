@@ -40,7 +40,7 @@ class Guidance:
         self._v_floor = airframe.speed_min_mps + gains.speed_margin_mps
         self._tan_bank = math.tan(min(abs(airframe.bank_min_rad), airframe.bank_max_rad))
         # the radius a level turn at the bank limit has at the speed floor: the scale of every escape manoeuvre
-        self.turn_radius_m = turn_radius_m(airframe, airframe.speed_min_mps + gains.speed_margin_mps)
+        self.turn_radius_m = turn_radius_m(airframe, self._v_floor)
 
     def initial_state(self) -> GuidanceState:
         return GuidanceState(0, math.inf, None, None)

@@ -16,10 +16,10 @@ from typing import NamedTuple
 
 from .airframe import Airframe
 from .dubins import lap_lower_bound
+from .law import turn_radius_m
 from .mission import Mission
 from .types import TrajectoryRow
 
-G = 9.80665
 SETTLE_S = 10.0  # the lap's mean speed leaves out its first seconds (a speed change settling)
 
 
@@ -56,7 +56,7 @@ def lap(rows: Sequence[TrajectoryRow], mission: Mission, airframe: Airframe, fir
     i1 = next((i for i, r in enumerate(rows) if r.wp_index > b), len(rows) - 1)
     seg = rows[i0 : i1 + 1]
     path = sum(math.dist((p.north_m, p.east_m, p.alt_m), (q.north_m, q.east_m, q.alt_m)) for p, q in zip(seg, seg[1:]))
-    radius = min(speeds) ** 2 / (G * math.tan(airframe.bank_max_rad))
+    radius = turn_radius_m(airframe, min(speeds))
     bound, _ = lap_lower_bound(list(wps[a:b]), radius, closed=True)
     settled = [r.speed_mps for r in seg if r.t_s > seg[0].t_s + SETTLE_S]
     closest = []
