@@ -8,6 +8,7 @@ from apf_mav.core.frames import (
     alt_from_down,
     down_from_alt,
     euler_to_quaternion,
+    flight_path_angle,
     quaternion_to_euler,
     thrust_fraction,
     thrust_newtons,
@@ -33,6 +34,16 @@ def test_alt_and_down():
 def test_velocity_ned_heading_east_climbing():
     vn, ve, vd = velocity_ned(10.0, math.pi / 2, math.radians(30))
     assert (vn, ve, vd) == pytest.approx((0.0, 10 * math.cos(math.radians(30)), -5.0), abs=1e-12)
+
+
+@given(st.floats(1.0, 100.0), st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5))
+def test_flight_path_angle_inverts_velocity_ned(speed, heading, gamma):
+    assert flight_path_angle(*velocity_ned(speed, heading, gamma)) == pytest.approx(gamma, abs=1e-12)
+
+
+def test_flight_path_angle_signs():
+    assert flight_path_angle(10.0, 0.0, -10.0) == pytest.approx(math.pi / 4)  # climbing: NED down negative
+    assert flight_path_angle(0.0, 0.0, 0.0) == 0.0
 
 
 def test_quaternion_known_values():

@@ -38,6 +38,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from apf_mav.core.airframe import Airframe, pitch_from_gamma  # noqa: E402
+from apf_mav.core.frames import flight_path_angle  # noqa: E402
 from apf_mav.core.laps import Lap, lap  # noqa: E402
 from apf_mav.formats.resolve import resolve_scenario  # noqa: E402
 from apf_mav.formats.scenario import Scenario, scenario_from_mapping  # noqa: E402
@@ -111,7 +112,7 @@ def pitch_samples(tlog: Path, sysid: int = 1) -> list[tuple[float, float, float,
         if kind is VfrHud:
             v = rec.airspeed_mps
         elif kind is LocalPositionNed:
-            gamma = math.atan2(-rec.vd_mps, math.hypot(rec.vn_mps, rec.ve_mps))
+            gamma = flight_path_angle(rec.vn_mps, rec.ve_mps, rec.vd_mps)
         else:
             out.append((rec.t_s, v, rec.roll_rad, gamma, rec.pitch_rad))
     return out

@@ -35,6 +35,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from .frames import flight_path_angle
 from .types import VehicleEstimate
 
 
@@ -123,7 +124,7 @@ class Estimator:
         if self.last_fix_accepted and t == measured.t_s:
             return measured
         (n, e, d), (vn, ve, vd) = self.state_at(t)
-        gamma = math.atan2(-vd, math.hypot(vn, ve))
+        gamma = flight_path_angle(vn, ve, vd)
         return measured._replace(t_s=t, north_m=n, east_m=e, down_m=d, gamma_rad=gamma)
 
 

@@ -39,6 +39,11 @@ def velocity_ned(speed_mps: float, heading_rad: float, gamma_rad: float) -> tupl
     return (horizontal * math.cos(heading_rad), horizontal * math.sin(heading_rad), -speed_mps * math.sin(gamma_rad))
 
 
+def flight_path_angle(vn_mps: float, ve_mps: float, vd_mps: float) -> float:
+    """The flight-path angle (climb positive) of a NED velocity: the inverse of :func:`velocity_ned`'s gamma."""
+    return math.atan2(-vd_mps, math.hypot(vn_mps, ve_mps))
+
+
 def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
     """Unit quaternion (w, x, y, z) rotating LOCAL_NED into BODY_FRD for aerospace Z-Y-X Euler angles.
 

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.airframe import Airframe
+from ..core.frames import flight_path_angle, thrust_newtons
 from ..core.types import Command
 from ..errors import InputError, LinkFailure
 from ..formats.resolve import MissionSpec, ObstacleSpec
@@ -249,9 +250,9 @@ def telemetry_rows(index: TlogIndex, airframe: Airframe, history: Sequence[tuple
     rows: list[Row] = []
     for i, (_, wp, cmd) in in_force([f[0].t_s for f in fixes], history):
         pos, att, hud = fixes[i]
-        gamma = math.atan2(-pos.vd_mps, math.hypot(pos.vn_mps, pos.ve_mps))
+        gamma = flight_path_angle(pos.vn_mps, pos.ve_mps, pos.vd_mps)
         rows.append(Row(pos.t_s, pos.north_m, pos.east_m, -pos.down_m, math.atan2(pos.ve_mps, pos.vn_mps),
-                        hud.airspeed_mps, gamma, att.roll_rad, hud.throttle_pct / 100.0 * tmax,
+                        hud.airspeed_mps, gamma, att.roll_rad, thrust_newtons(hud.throttle_pct / 100.0, tmax),
                         math.cos(gamma) / math.cos(att.roll_rad), cmd.gamma_rad, cmd.bank_rad, cmd.thrust_n, wp,
                         cmd.heading_rad, cmd.speed_mps, cmd.load_factor))  # fmt: skip
     return rows

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from ..core.frames import flight_path_angle
 from ..core.geo import GeoOrigin, geodetic_to_ned
 from ..core.types import VehicleEstimate
 from ..mavlink.messages import (
@@ -132,7 +133,7 @@ class Telemetry:
         if fix is None:
             return None
         t, (x, y, z), (vx, vy, vz) = fix
-        gamma = math.atan2(-vz, math.hypot(vx, vy))
+        gamma = flight_path_angle(vx, vy, vz)
         return VehicleEstimate(t, x, y, z, self.attitude.yaw_rad, self.airspeed_mps, gamma, self.attitude.roll_rad)
 
 

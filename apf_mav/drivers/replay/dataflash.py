@@ -12,7 +12,7 @@ import math
 import time
 from typing import Any
 
-from ...core.frames import wrap_pi
+from ...core.frames import flight_path_angle, wrap_pi
 from ...core.geo import GeoOrigin, geodetic_to_ned
 from ...core.types import VehicleEstimate
 from ...errors import InputError
@@ -122,7 +122,7 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
                 north, east, down = geodetic_to_ned(m.Lat, m.Lng, m.Alt, origin)
                 gamma = 0.0
                 if vel is not None:
-                    gamma = math.atan2(-vel[3], math.hypot(vel[1], vel[2]))
+                    gamma = flight_path_angle(vel[1], vel[2], vel[3])
                 est = VehicleEstimate(t, north, east, down, att[3], speed, gamma, att[1])
                 if not clock.due(est):
                     continue
