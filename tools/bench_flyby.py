@@ -40,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from apf_mav.core.airframe import Airframe, pitch_from_gamma  # noqa: E402
 from apf_mav.core.frames import flight_path_angle  # noqa: E402
 from apf_mav.core.laps import Lap, lap  # noqa: E402
+from apf_mav.drivers.sitl import in_force  # noqa: E402
 from apf_mav.formats.resolve import resolve_scenario  # noqa: E402
 from apf_mav.formats.scenario import Scenario, scenario_from_mapping  # noqa: E402
 from apf_mav.formats.trajectory import Row  # noqa: E402
@@ -129,16 +130,14 @@ def aoa(binary: str, speedup: float, out: Path) -> None:
         sc = level_legs_scenario(af)
         where = out / label.replace(" ", "-")
         rows, summary = ardupilot(sc, binary, speedup, where)
-        leg_of = {round(r.t_s, 3): r.wp_index for r in rows}  # the rows are the LOCAL_POSITION_NED times
-        times = sorted(leg_of.items())
+        samples = pitch_samples(where / "flight.tlog")
+        legs = in_force([smp[0] for smp in samples], [(r.t_s, r.wp_index) for r in rows])  # the waypoint flown to
         parts = []
         for leg, speed in zip((1, 3, 5), LEVEL_SPEEDS):
             errs = []
-            k = 0
-            for t, v, roll, gamma, pitch in pitch_samples(where / "flight.tlog"):
-                while k + 1 < len(times) and times[k + 1][0] <= t:
-                    k += 1
-                if not times or times[k][1] != leg or abs(roll) > math.radians(2.0) or abs(v - speed) > 0.5:
+            for i, (_, wp) in legs:
+                _, v, roll, gamma, pitch = samples[i]
+                if wp != leg or abs(roll) > math.radians(2.0) or abs(v - speed) > 0.5:
                     continue
                 n = math.cos(gamma) / math.cos(roll)
                 errs.append(pitch_from_gamma(af, gamma, v, n) - pitch)
