@@ -16,6 +16,8 @@ from . import __version__
 from .errors import InputError, LinkFailure
 from .options import add_guidance_options
 
+FAULT_FLAGS = ("loss", "latency_ms", "jitter_ms", "gps_glitch", "blackout", "seed")  # sitl: passed to sitl-plant
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -275,7 +277,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         raise InputError("--alt-offset", "applies to --ardupilot only (the bundled plant starts in the air)")
     lockstep = args.speedup is None
     plant_args: list[str] = []
-    for flag in ("loss", "latency_ms", "jitter_ms", "gps_glitch", "blackout", "seed"):
+    for flag in FAULT_FLAGS:
         value = getattr(args, flag)
         if value is not None:
             plant_args.append(f"--{flag.replace('_', '-')}={value}")
@@ -295,8 +297,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 def _cmd_sitl_ardupilot(args: argparse.Namespace, sc: Any, out_dir: Path) -> int:
     from .drivers.ardupilot import ALT_OFFSET_M, run_ardupilot
 
-    for flag in ("lockstep", "resume", "signing_key", "loss", "latency_ms", "jitter_ms", "gps_glitch", "blackout",
-                 "seed"):  # fmt: skip
+    for flag in ("lockstep", "resume", "signing_key", *FAULT_FLAGS):  # the bundled plant's own
         if getattr(args, flag) not in (None, False):
             raise InputError(f"--{flag.replace('_', '-')}", "is for the bundled plant; not with --ardupilot")
     if args.autopilot != "ardupilot":
