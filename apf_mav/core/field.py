@@ -299,6 +299,17 @@ def surfaces_at(params: Params, n: float, e: float, d: float) -> list[tuple[floa
     return out
 
 
+def surface_distance(param: tuple[str, float, float, float, float, float], n: float, e: float, d: float) -> float:
+    """One obstacle's surface distance at point (n, e, d), from its :func:`obstacle_params` tuple."""
+    shape, cn, ce, cd, r, h = param
+    if shape == "cylinder":
+        return _surface(shape, cn, ce, cd, r, h, n, e, d)[0]
+    dd = d - cd
+    if shape == "hemisphere" and dd > 0.0:
+        dd = 0.0
+    return math.sqrt((n - cn) ** 2 + (e - ce) ** 2 + dd * dd) - r
+
+
 def min_clearance_m(obstacles: tuple[Obstacle, ...], n: float, e: float, d: float) -> float:
     """Smallest surface distance from point (n, e, d) to any obstacle (inf without obstacles)."""
     best = math.inf

@@ -96,7 +96,7 @@ def _law(
     gamma_c = _clamp(math.atan2(-ud, u_h), af.gamma_min_rad, af.gamma_max_rad)  # eq. (17)
     psi_c = math.atan2(ue, un) if u_h > 0.0 else psi  # eq. (18)
     e_psi = wrap_pi(psi_c - psi)
-    if goal_ned is not None and e_psi != 0.0 and _goal_inside_turn_circle(af, est, v, e_psi, goal_ned):
+    if goal_ned is not None and e_psi != 0.0 and goal_inside_turn_circle(af, est, v, e_psi, goal_ned):
         e_psi = 0.0
         psi_c = psi
     # eqs. (19)-(21): x_b = (cos th cos psi, cos th sin psi, -sin th), th = gamma for the point mass
@@ -114,17 +114,29 @@ def _law(
     n_c = min(math.hypot(a, b), af.load_factor_max)
     phi_c = math.atan2(b, a if a > 1e-3 else 1e-3)  # eq. (24), upright
     phi_c = _clamp(phi_c, af.bank_min_rad, af.bank_max_rad)
-    if g.speed_protect_mps > 0.0:
-        # speed protection: within speed_protect_mps above V_min, climb and bank give way to airspeed
-        w = (v - af.speed_min_mps) / g.speed_protect_mps
-        if w < 1.0:
-            w = w if w > 0.0 else 0.0
-            gamma_c = min(gamma_c, af.gamma_max_rad * w)  # no climb at V_min: trade height for speed
-            phi_c = _clamp(phi_c, af.bank_min_rad * (0.5 + 0.5 * w), af.bank_max_rad * (0.5 + 0.5 * w))
-            n_c = min(n_c, 1.0 / math.cos(phi_c) if abs(phi_c) > 1e-9 else n_c)
-    thrust = af.drag_n(v, n_c) + g.omega_v_per_s * af.mass_kg * (v_c - v) + af.weight_n * math.sin(gam)  # eq. (22)
-    thrust = _clamp(thrust, af.thrust_min_n, af.thrust_max_n)
-    return Command(thrust, phi_c, gamma_c, wrap_pi(psi_c), v_c, n_c)
+    w = speed_protection(af, g, v)
+    if w < 1.0:  # speed protection: within speed_protect_mps above V_min, climb and bank give way to airspeed
+        gamma_c = min(gamma_c, af.gamma_max_rad * w)  # no climb at V_min: trade height for speed
+        phi_c = _clamp(phi_c, af.bank_min_rad * (0.5 + 0.5 * w), af.bank_max_rad * (0.5 + 0.5 * w))
+        n_c = min(n_c, 1.0 / math.cos(phi_c) if abs(phi_c) > 1e-9 else n_c)
+    return Command(thrust_cmd_n(af, g, v, v_c, n_c, gam), phi_c, gamma_c, wrap_pi(psi_c), v_c, n_c)
+
+
+def speed_protection(af: Airframe, g: Gains, v: float) -> float:
+    """The speed protection's weight at airspeed ``v``: 1 above V_min + ``speed_protect_mps``, falling to 0 at V_min.
+
+    Below 1 the climb limit is ``gamma_max`` times it and the bank limits ``(0.5 + 0.5 w)`` times theirs.
+    """
+    if g.speed_protect_mps <= 0.0:
+        return 1.0
+    w = (v - af.speed_min_mps) / g.speed_protect_mps
+    return 1.0 if w >= 1.0 else w if w > 0.0 else 0.0
+
+
+def thrust_cmd_n(af: Airframe, g: Gains, v: float, v_c: float, n_c: float, gam: float) -> float:
+    """Eq. (22), saturated: T_rc = D(v, n_c) + omega_v m (v_c - v) + m g sin(gamma)."""
+    thrust = af.drag_n(v, n_c) + g.omega_v_per_s * af.mass_kg * (v_c - v) + af.weight_n * math.sin(gam)
+    return _clamp(thrust, af.thrust_min_n, af.thrust_max_n)
 
 
 def turn_radius_m(af: Airframe, speed_mps: float) -> float:
@@ -132,9 +144,10 @@ def turn_radius_m(af: Airframe, speed_mps: float) -> float:
     return speed_mps * speed_mps / (af.gravity_mps2 * math.tan(min(abs(af.bank_min_rad), af.bank_max_rad)))
 
 
-def _goal_inside_turn_circle(
+def goal_inside_turn_circle(
     af: Airframe, est: VehicleEstimate, v: float, e_psi: float, goal: tuple[float, float, float]
 ) -> bool:
+    """Whether ``goal`` lies inside the bank-limited turn circle on the side ``e_psi`` turns to (right if > 0)."""
     r = turn_radius_m(af, v * math.cos(est.gamma_rad))
     dn = goal[0] - est.north_m
     de = goal[1] - est.east_m
