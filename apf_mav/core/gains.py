@@ -50,6 +50,14 @@ class Gains:
     # issue 11: an airframe with a cruise speed flies its mission at it (apf_mav.core.guidance)
     fly_by_turns: bool = True  # turn through a waypoint toward the next one (apf_mav.core.flyby)
     fly_by_turn_fraction: float = 0.8  # the fly-by arc's turn rate, a fraction of the bank limit's (room to correct)
+    # issue 12: the last-resort safety layer under the APF (apf_mav.core.guard)
+    guard_horizon_s: float = 3.0  # how far ahead a held command is predicted; 0 = no guard
+    guard_step_s: float = 0.25  # the prediction's sample spacing
+    guard_margin_m: float = 4.0  # a predicted path keeps this (plus half a sample's flight): the model's error
+    guard_release_m: float = 2.0  # an escape ends once the APF's path is clear by this much more
+    capture_pass_radii: float = 0.0  # a missed pass within this many acceptance radii: a final (4: worse); 0 = off
+    capture_final_radii: float = 3.0  # the final's length, in turn radii at the speed floor
+    guard_wait_s: float = 0.5  # the APF keeps control while an escape would still be clear after this much more
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -69,6 +77,11 @@ _NON_NEGATIVE = {
     "escape_after_s",
     "speed_protect_mps",
     "lookahead_s",
+    "guard_horizon_s",
+    "guard_margin_m",
+    "guard_release_m",
+    "guard_wait_s",
+    "capture_pass_radii",
 }
 
 
@@ -120,4 +133,6 @@ def paper_form() -> Gains:
         escape_after_s=0.0,
         speed_protect_mps=0.0,
         lookahead_s=0.0,
+        guard_horizon_s=0.0,
+        capture_pass_radii=0.0,
     )

@@ -12,11 +12,13 @@ from __future__ import annotations
 import math
 
 from .airframe import Airframe
-from .field import Obstacle, attraction, min_clearance_m, obstacle_params, repulsion_and_senses, surfaces_at
+from .capture import Capture, run_up_point
+from .field import Obstacle, attraction, obstacle_params, repulsion_and_senses, surfaces_at
 from .flyby import fly_by
 from .frames import wrap_pi
 from .gains import Gains
-from .law import command_law, safe_command, turn_radius_m
+from .guard import Guard
+from .law import command_law, goal_inside_turn_circle, safe_command, turn_radius_m
 from .mission import Mission
 from .types import Command, GuidanceState, LegProgress, Vector, VehicleEstimate
 
@@ -41,6 +43,9 @@ class Guidance:
         self._tan_bank = math.tan(min(abs(airframe.bank_min_rad), airframe.bank_max_rad))
         # the radius a level turn at the bank limit has at the speed floor: the scale of every escape manoeuvre
         self.turn_radius_m = turn_radius_m(airframe, self._v_floor)
+        self.capture = (Capture(self.obstacles, self.turn_radius_m, gains.capture_pass_radii, gains.capture_final_radii,
+                                0.5 * gains.influence_m) if gains.capture_pass_radii > 0.0 else None)  # fmt: skip
+        self.guard = Guard(airframe, gains, self._params) if gains.guard_horizon_s > 0.0 and self.obstacles else None
 
     def initial_state(self) -> GuidanceState:
         return GuidanceState(0, math.inf, None, None)
@@ -59,7 +64,7 @@ class Guidance:
     def _step(self, gs: GuidanceState, est: VehicleEstimate) -> tuple[Command, GuidanceState]:
         wps = self.mission.waypoints_ned
         radii = self._radii
-        idx, best, u_prev, t_prev, senses, progress, start = gs  # unpacked once: this is the hot path
+        idx, best, u_prev, t_prev, senses, progress, start, guard, approach = gs  # unpacked once: this is the hot path
         pos = (est.north_m, est.east_m, est.down_m)
         isfinite = math.isfinite
         if not (isfinite(pos[0]) and isfinite(pos[1]) and isfinite(pos[2]) and isfinite(est.t_s)):
@@ -79,25 +84,35 @@ class Guidance:
         if idx >= len(wps):
             return safe_command(self.airframe, self.gains, est), GuidanceState(idx, best, u_prev, est.t_s, (), None,
                                                                                 start)  # fmt: skip
-        if idx != idx0:  # a new leg: rotation senses, progress and escapes start afresh
-            senses, progress = (), None
+        if idx != idx0:  # a new leg: rotation senses, progress, escapes and approaches start afresh
+            senses, progress, approach = (), None, None
         g = self.gains
         goal = wps[idx]
+        if self.capture is not None:
+            approach = self.capture.update(pos, goal, radii[idx], best, dist, approach)
+            if approach is not None and approach.stage == 1:
+                goal = approach.run_up_ned
         if g.escape_after_s > 0.0:
             senses, progress = self._progress(est, goal, senses, progress or NO_PROGRESS)
             if progress.escape_wp_ned is not None:
                 goal = progress.escape_wp_ned
         gn, ge, gd = goal
         att = attraction(g, pos[0], pos[1], pos[2], gn, ge, gd)  # eq. (13)
-        hold_goal: Vector | None = goal if g.turn_circle_hold else None
+        hold = g.turn_circle_hold
         turn_rate = 0.0
+        if approach is not None and approach.stage == 2:  # the straight final: the attraction follows the line
+            assert self.capture is not None
+            dn_, de_ = self.capture.final_direction(pos, approach, goal)
+            a_h = math.hypot(att[0], att[1])
+            att = (a_h * dn_, a_h * de_, att[2])
+            hold = False
         v_cmd = None
         if self._cruise is not None:
             if start is None:
                 start = pos
             v_cmd = self._leg_speed(idx)
             fb = None
-            if g.fly_by_turns and idx + 1 < len(wps) and goal is wps[idx]:
+            if g.fly_by_turns and idx + 1 < len(wps) and goal is wps[idx] and approach is None:
                 v = est.airspeed_mps if isfinite(est.airspeed_mps) else v_cmd
                 radius = v_cmd * v_cmd / (self.airframe.gravity_mps2 * self._tan_bank * g.fly_by_turn_fraction)
                 fb = fly_by(pos, v, wps[idx - 1] if idx else start, goal, wps[idx + 1], radius,
@@ -106,22 +121,31 @@ class Guidance:
                 a_h = math.hypot(att[0], att[1])
                 att = (a_h * fb.dir_n, a_h * fb.dir_e, att[2])
                 turn_rate = fb.turn_rate_rps
-                hold_goal = None
+                hold = False
+        pursuit = hold and turn_rate == 0.0
+        hold_goal: Vector | None = None
+        at_pos = None
         if self.obstacles:
-            q, surfaces = pos, None
+            at_pos = surfaces_at(self._params, *pos)
+            q, surfaces = pos, at_pos
             if g.lookahead_s > 0.0:
-                q, surfaces = self._lookahead_point(est, pos)
+                q, surfaces = self._lookahead_point(est, pos, at_pos)
             rep, used = repulsion_and_senses(
                 g, self.obstacles, q[0], q[1], q[2], gn, ge, est.heading_rad, gd,
                 senses if g.rotation_latch else None, surfaces,
             )  # eq. (14)  # fmt: skip
             if g.rotation_latch:
                 senses = _merge_senses(senses, used)
+            if hold and (rep[0] != 0.0 or rep[1] != 0.0):  # a surface in range: the hold acts on the attraction
+                att, hold = self._hold_attraction(est, att, goal), False
             r = (att[0] + rep[0], att[1] + rep[1], att[2] + rep[2])  # eq. (15)
+            if turn_rate != 0.0 and (rep[0] != 0.0 or rep[1] != 0.0):
+                # the fly-by arc's feed-forward yields to the field: weighted by the attraction's share
+                a_h, r_h = math.hypot(att[0], att[1]), math.hypot(rep[0], rep[1])
+                turn_rate *= a_h / (a_h + r_h)
         else:
             r = att
         if v_cmd is not None:  # cruise: the field gives the direction, the mission the speed
-            pursuit = turn_rate == 0.0 and hold_goal is not None
             u_eq, v_cmd = self._cruise_velocity(est, r, att, v_cmd, goal, pursuit, radii[idx])
         else:
             scale = 1.0 / g.damping_n_s_per_m
@@ -142,8 +166,27 @@ class Guidance:
             max_down = (-pos[2] - g.ground_floor_m) / g.ground_tau_s
             if u[2] > max_down:
                 u = (u[0], u[1], max_down)
+        if hold:  # nothing in range: the command law holds the heading (the same turn, the speed of eq. 21 kept)
+            hold_goal = goal
         cmd = command_law(self.airframe, g, est, u, hold_goal, v_cmd, turn_rate)  # eqs. (17)-(24)
-        return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress, start)
+        if self.guard is not None and at_pos is not None:  # the last-resort layer (apf_mav.core.guard)
+            cmd, guard = self.guard.apply(est, cmd, guard, [s[0] for s in at_pos])
+        return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress, start, guard, approach)
+
+    def _hold_attraction(self, est: VehicleEstimate, att: Vector, goal: Vector) -> Vector:
+        """The turn-circle hold, on the attraction alone: a goal inside the turn circle on the side the attraction
+        turns to cannot be reached by turning now, so the attraction is taken along the heading (its magnitude
+        and climb kept). The repulsion of eq. (15) is added afterwards: the hold never suppresses a turn away
+        from a surface (issue 12: holding the whole command flew the aircraft wings-level into towers)."""
+        psi = est.heading_rad
+        if not math.isfinite(psi):
+            return att
+        e_att = wrap_pi(math.atan2(att[1], att[0]) - psi)
+        v = est.airspeed_mps if est.airspeed_mps > 1.0 else 1.0
+        if e_att == 0.0 or not goal_inside_turn_circle(self.airframe, est, v, e_att, goal):
+            return att
+        a_h = math.hypot(att[0], att[1])
+        return (a_h * math.cos(psi), a_h * math.sin(psi), att[2])
 
     def _leg_speed(self, idx: int) -> float:
         """The cruise airspeed of the leg to waypoint ``idx``: the mission's (DO_CHANGE_SPEED), else the airframe's."""
@@ -187,7 +230,7 @@ class Guidance:
         return (r[0] * k, r[1] * k, r[2] * k), v
 
     def _lookahead_point(
-        self, est: VehicleEstimate, pos: Vector
+        self, est: VehicleEstimate, pos: Vector, at_pos: list[tuple[float, float, float, float]]
     ) -> tuple[Vector, list[tuple[float, float, float, float]]]:
         """Where the repulsion is taken, and the obstacles' surfaces seen from there: the point
         ``lookahead_s`` ahead on the velocity, if nearer a surface.
@@ -201,7 +244,6 @@ class Guidance:
         ch = math.cos(est.gamma_rad) if math.isfinite(est.gamma_rad) else 1.0
         sg = math.sin(est.gamma_rad) if math.isfinite(est.gamma_rad) else 0.0
         psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
-        at_pos = surfaces_at(self._params, *pos)
         here = min([s[0] for s in at_pos])
         if here - f > self.gains.influence_m:  # nothing in reach from here or from the point ahead
             return pos, at_pos
@@ -235,30 +277,10 @@ class Guidance:
         return senses, LegProgress(dist, t, None, None, p.escapes + 1)
 
     def _run_up_point(self, est: VehicleEstimate, wp: Vector) -> Vector:
-        """A virtual waypoint 3 turn radii from ``wp`` with a clear straight line back to it.
-
-        Of twelve bearings about the waypoint, those whose line to the waypoint clears every
-        surface by the most are taken (at least half the influence distance when any do);
-        among them, the one nearest the aircraft's own bearing from the waypoint.
-        """
-        length = 3.0 * self.turn_radius_m
+        """The escape's virtual waypoint: 3 turn radii from ``wp`` on a clear line back to it (12 bearings)."""
         own = math.atan2(est.east_m - wp[1], est.north_m - wp[0])
-        best_key: tuple[float, float] | None = None
-        best_pt = wp
-        need = 0.5 * self.gains.influence_m
-        for k in range(12):
-            ang = own + k * math.pi / 6.0
-            cn, ce = math.cos(ang), math.sin(ang)
-            clear = math.inf
-            for j in range(1, 11):
-                f = length * j / 10.0
-                clear = min(clear, min_clearance_m(self.obstacles, wp[0] + f * cn, wp[1] + f * ce, wp[2]))
-            off = abs(wrap_pi(ang - own))
-            key = (0.0 if clear >= need else -clear, off)
-            if best_key is None or key < best_key:
-                best_key = key
-                best_pt = (wp[0] + length * cn, wp[1] + length * ce, wp[2])
-        return best_pt
+        return run_up_point(self.obstacles, wp, own, 3.0 * self.turn_radius_m, 0.5 * self.gains.influence_m,
+                            bearings=12)  # fmt: skip
 
 
 def _merge_senses(latched: tuple[int, ...], used: tuple[int, ...]) -> tuple[int, ...]:

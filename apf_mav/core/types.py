@@ -51,6 +51,23 @@ class GuidanceState(NamedTuple):
     senses: tuple[int, ...] = ()  # swirl rotation sense latched per obstacle for this waypoint (0: none yet)
     progress: LegProgress | None = None  # orbit / local-minimum detection on this leg (Gains.escape_after_s)
     start_ned: Vector | None = None  # where the flight began: the first leg's start, for its fly-by turn
+    guard: GuardState | None = None  # the safety layer's running escape (apf_mav.core.guard); None: the APF flies
+    approach: Approach | None = None  # a final approach after a missed pass (apf_mav.core.capture); None: none
+
+
+class Approach(NamedTuple):
+    """A final approach to the active waypoint set up after a pass that did not capture it."""
+
+    run_up_ned: Vector  # F: where the straight final starts
+    stage: int  # 1: flying to F; 2: flying the final F -> waypoint
+    passes: int  # passes that did not capture, this waypoint
+    best_m: float  # closest approach to the waypoint in stage 2
+
+
+class GuardState(NamedTuple):
+    """The escape the safety layer is flying (:data:`apf_mav.core.guard.ESCAPES`)."""
+
+    escape: int
 
 
 class LegProgress(NamedTuple):
