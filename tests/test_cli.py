@@ -117,13 +117,13 @@ def test_airframe_override_flag(tmp_path: Path):
 
 
 def test_unflyable_mission_is_warned_before_flight(tmp_path: Path):
-    # a waypoint 8 m in front of a tower face, arrived at head-on: no room to turn at a 30 m radius
-    f = tmp_path / "wall.toml"
-    f.write_text(GOOD.replace("[[100.0, 0.0, 10.0]]", "[[100.0, 0.0, 10.0], [200.0, 0.0, 10.0]]")
-                 + '[[obstacles]]\nshape = "cylinder"\nnorth_m = 113.0\neast_m = 0.0\nradius_m = 5.0\n'
-                 'height_m = 60.0\n')  # fmt: skip
+    # a waypoint in a pocket of three towers 10 m from it: no straight final of a turn diameter clears them
+    f = tmp_path / "pocket.toml"
+    towers = "".join(f'[[obstacles]]\nshape = "cylinder"\nnorth_m = {n}\neast_m = {e}\nradius_m = 14.0\n'
+                     f'height_m = 60.0\n' for n, e in ((124.0, 0.0), (100.0, 24.0), (100.0, -24.0)))  # fmt: skip
+    f.write_text(GOOD.replace("[[100.0, 0.0, 10.0]]", "[[100.0, 0.0, 10.0], [0.0, 200.0, 10.0]]") + towers)
     p = run("sim", str(f), "--out", str(tmp_path / "o"))
-    assert "apf-mav: warning: waypoint" in p.stderr
+    assert "apf-mav: warning: waypoint 0" in p.stderr and "no straight final" in p.stderr, p.stderr
 
 
 @pytest.mark.parametrize(

@@ -3,16 +3,19 @@
 A fixed-wing aircraft cannot stop or turn on the spot: at the speed floor
 V_min + margin and the bank limit it turns on a circle of radius
 r = v^2 / (g tan(phi_max)) (about 30 m for the Aerosonde at 13 m/s). What this checks,
-for the start and each waypoint, with the neighbours that fix the direction of arrival:
+for the start and each waypoint:
 
 * **inside**: a waypoint (or the start) inside an obstacle, or below ground;
 * **below floor**: a waypoint under the guidance's altitude floor (``Gains.ground_floor_m``),
   which the guidance will not descend to;
-* **no room to turn**: the aircraft arrives along the leg from the previous point and,
-  before it has flown one turn radius past the waypoint, that straight line meets a
-  surface: there is no room to turn away (a waypoint in front of a wall, closer to it
-  than the radius allows);
-* **start**: the first turn radius straight ahead of the start meets a surface.
+* **no final**: no straight final of one turn diameter (2 r) toward the waypoint, at its altitude, and on
+  past it by one turn radius (where the aircraft flies on after capturing it), keeps the safety layer's
+  clearance (``guard_margin_m`` plus half a prediction step) from every surface, on any of 24 bearings:
+  the guidance's capture (:mod:`apf_mav.core.capture`) has no approach that works (a waypoint in a pocket
+  between surfaces, or closer to one than the margin);
+* **start**: from the start (its heading, the speed floor or the given speed, wings level), no escape of
+  the safety layer (:mod:`apf_mav.core.guard`: straight on, full bank either way, full climb, full
+  descent, each held for its horizon) keeps clear of every surface: contact cannot be avoided.
 
 The check is conservative in one direction only: a warning means the mission as typed
 is very likely unflyable; no warning does not prove it flyable (the guidance still has
@@ -22,14 +25,16 @@ to find the way). Each finding is one line naming the waypoint and the obstacle.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .airframe import Airframe
-from .field import Obstacle
+from .field import Obstacle, obstacle_params, surface_distance
 from .frames import alt_from_down
 from .gains import Gains
+from .guard import Guard
 from .law import turn_radius_m
 from .mission import Mission
+from .types import VehicleEstimate
 
 Point = tuple[float, float, float]
 
@@ -54,16 +59,37 @@ def _nearest(obstacles: tuple[Obstacle, ...], p: Point) -> tuple[float, Obstacle
     return best, which
 
 
-def _first_hit(obstacles: tuple[Obstacle, ...], p: Point, u: Point, length_m: float) -> tuple[float, Obstacle] | None:
-    """Distance along the ray p + s u (0 < s <= length) at which it first touches a surface, by 1 m steps."""
-    steps = max(1, int(math.ceil(length_m)))
-    for k in range(1, steps + 1):
-        s = length_m * k / steps
+def _ray_clearance(obstacles: tuple[Obstacle, ...], p: Point, u: Point, length_m: float,
+                   need_m: float) -> tuple[float, Obstacle | None]:  # fmt: skip
+    """The smallest surface distance along the segment p + s u (0 <= s <= length) and its obstacle, stepping by
+    what the distance allows (it is 1-Lipschitz); stops early once under ``need_m``."""
+    s, best, which = 0.0, math.inf, None
+    while s <= length_m:
         q = (p[0] + s * u[0], p[1] + s * u[1], p[2] + s * u[2])
         d, ob = _nearest(obstacles, q)
-        if ob is not None and d <= 0.0:
-            return s, ob
-    return None
+        if d < best:
+            best, which = d, ob
+        if d < need_m:
+            break
+        s += max(d - need_m, 0.25)
+    return best, which
+
+
+def _no_final(obstacles: tuple[Obstacle, ...], wp: Point, r: float, need_m: float) -> tuple[float, Obstacle] | None:
+    """(best clearance, the obstacle that limits it) when no final of 2 r plus r past ``wp`` is clear by ``need_m``
+    on any of 24 bearings; None when one is."""
+    best, limit = -math.inf, None
+    for k in range(24):
+        ang = k * math.pi / 12.0
+        u = (math.cos(ang), math.sin(ang), 0.0)
+        start = (wp[0] + 2.0 * r * u[0], wp[1] + 2.0 * r * u[1], wp[2])
+        clear, ob = _ray_clearance(obstacles, start, (-u[0], -u[1], 0.0), 3.0 * r, need_m)
+        if clear >= need_m:
+            return None
+        if clear > best:
+            best, limit = clear, ob
+    assert limit is not None
+    return best, limit
 
 
 def _name(ob: Obstacle) -> str:
@@ -77,9 +103,13 @@ def check(
     obstacles: tuple[Obstacle, ...],
     start: Point | None = None,
     start_heading_rad: float | None = None,
+    start_speed_mps: float | None = None,
 ) -> list[Finding]:
     """Feasibility findings for a mission (empty when nothing is wrong); see the module docs."""
     r = turn_radius_m(airframe, airframe.speed_min_mps + gains.speed_margin_mps)
+    g_guard = gains if gains.guard_horizon_s > 0.0 else replace(gains, guard_horizon_s=Gains().guard_horizon_s)
+    guard = Guard(airframe, g_guard, obstacle_params(obstacles))
+    need = guard.threshold_m(airframe.speed_min_mps + gains.speed_margin_mps)
     out: list[Finding] = []
     wps = mission.waypoints_ned
     changes = [i for i, v in enumerate(mission.speeds_mps or ()) if v is not None]
@@ -97,30 +127,24 @@ def check(
         if ob is not None and d <= 0.0:
             out.append(Finding(where, f"inside obstacle {_name(ob)!r} ({-d:.1f} m deep)"))
             continue
-        prev = wps[i - 1] if i > 0 else start
-        if prev is None or ob is None or d >= r:
+        if ob is None or d >= 3.0 * r:
             continue
-        leg = (wp[0] - prev[0], wp[1] - prev[1], wp[2] - prev[2])
-        length = math.sqrt(sum(x * x for x in leg))
-        if length < 1e-6:
-            continue
-        u = (leg[0] / length, leg[1] / length, leg[2] / length)
-        hit = _first_hit(obstacles, wp, u, r)
-        if hit is not None:
-            s, what = hit
-            out.append(Finding(
-                where,
-                f"{d:.1f} m from obstacle {_name(what)!r}: arriving from the previous point the aircraft meets it "
-                f"{s:.0f} m past the waypoint, inside the minimum turn radius {r:.0f} m",
-            ))  # fmt: skip
+        no_final = _no_final(obstacles, wp, r, need)
+        if no_final is not None:
+            clear, what = no_final
+            out.append(Finding(where, f"{d:.1f} m from obstacle {_name(ob)!r}: no straight final of {2 * r:.0f} m "
+                               f"(one turn diameter) and {r:.0f} m on past it keeps {need:.1f} m from the surfaces "
+                               f"on any bearing (the best passes {clear:.1f} m from {_name(what)!r})"))  # fmt: skip
     if start is not None and start_heading_rad is not None:
         d, ob = _nearest(obstacles, start)
         if ob is not None and d <= 0.0:
             out.append(Finding("start", f"inside obstacle {_name(ob)!r}"))
-        else:
-            u = (math.cos(start_heading_rad), math.sin(start_heading_rad), 0.0)
-            hit = _first_hit(obstacles, start, u, r)
-            if hit is not None:
-                what = f"heading into obstacle {_name(hit[1])!r} {hit[0]:.0f} m ahead"
-                out.append(Finding("start", f"{what}, inside the turn radius {r:.0f} m"))
+        elif ob is not None and d < guard.reach_m(airframe.speed_max_mps):
+            v = start_speed_mps if start_speed_mps is not None else airframe.speed_min_mps + gains.speed_margin_mps
+            est = VehicleEstimate(0.0, *start, start_heading_rad, v, 0.0, 0.0)
+            f0 = [surface_distance(p, *start) for p in guard.params]
+            if not guard.has_escape(est, f0):
+                out.append(Finding("start", f"no escape avoids contact: {d:.1f} m from obstacle {_name(ob)!r}, "
+                                   f"straight on, full bank either way, full climb and descent all meet a surface "
+                                   f"within {guard.n * guard.dt:g} s"))  # fmt: skip
     return out

@@ -209,4 +209,5 @@ def load_gains(path: str | Path, base: Gains | None = None) -> Gains:
 def check_scenario(sc: Scenario) -> list[Finding]:
     """The pre-flight feasibility check (:func:`apf_mav.core.feasibility.check`) of a scenario, its start included."""
     s = sc.start
-    return check(sc.airframe, sc.gains, sc.mission, sc.obstacles, (s.north_m, s.east_m, s.down_m), s.heading_rad)
+    return check(sc.airframe, sc.gains, sc.mission, sc.obstacles, (s.north_m, s.east_m, s.down_m), s.heading_rad,
+                 s.airspeed_mps)
