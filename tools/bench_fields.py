@@ -5,8 +5,13 @@
 
 Draws ``--fields`` fields from :func:`random_fields.random_field`, flies each with the
 ``apf-mav sim`` engine under every gain set and scores it with :func:`random_fields.score`.
-Prints, side by side, the success rate and the failure classes per gain set, the fields that
-the feasibility check flags, and fields/s. The gain sets:
+Prints, side by side per gain set: the success rate on all fields and per geometry class of the
+mix (issue 12: on-leg, beside-wp-tower, start-tower, wp-sphere, grazing-tower, plain); the
+success rate on the *flyable* fields, those the feasibility check
+(:func:`apf_mav.formats.scenario.check_scenario`) does not flag, and the contacts among them
+(the target is zero); the failure classes (primary and any); and fields/s. ``--failures``
+lists each failed field of the default with its geometry, flagged or flyable, and its classes.
+The gain sets:
 
 * ``default``: :class:`apf_mav.core.gains.Gains` (with any ``--set`` overrides);
 * ``paper``: :func:`apf_mav.core.gains.paper_form`, plain paper APF: eq. (13) unbounded, eq. (14)
@@ -27,7 +32,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from random_fields import FAILURE_CLASSES, FieldScore, random_field, run_sets  # noqa: E402
+from random_fields import FAILURE_CLASSES, GEOMETRIES, FieldScore, random_field, run_sets  # noqa: E402
 
 from apf_mav.core.gains import Gains, paper_form  # noqa: E402
 from apf_mav.formats.scenario import check_scenario  # noqa: E402
@@ -69,20 +74,28 @@ def _parse_set(items: list[str]) -> dict[str, object]:
 
 
 def report(results: dict[str, list[FieldScore]], flagged: set[int], elapsed_s: float) -> str:
+    """The side-by-side table; ``flagged``: indices of the fields the feasibility check flags."""
     names = list(results)
-    n = len(next(iter(results.values())))
+    first = results[names[0]]
+    n = len(first)
     width = max(12, *(len(x) for x in names)) + 2
-    lines = [f"{'':24s}" + "".join(f"{x:>{width}s}" for x in names)]
+    lines = [f"{'':32s}" + "".join(f"{x:>{width}s}" for x in names)]
 
     def row(label: str, values: list[str]) -> None:
-        lines.append(f"{label:24s}" + "".join(f"{v:>{width}s}" for v in values))
+        lines.append(f"{label:32s}" + "".join(f"{v:>{width}s}" for v in values))
+
+    def successes(label: str, idx: list[int]) -> None:
+        row(label, [f"{sum(results[x][i].success for i in idx)}/{len(idx)}" for x in names])
 
     ok = {x: sum(s.success for s in results[x]) for x in names}
     row("success", [f"{ok[x]}/{n} {100 * ok[x] / n:.1f}%" for x in names])
-    on_leg = [i for i, s in enumerate(results[names[0]]) if s.on_leg]
-    row("  obstacle on a leg", [f"{sum(results[x][i].success for i in on_leg)}/{len(on_leg)}" for x in names])
-    clean = [i for i in range(n) if i not in flagged]
-    row("  not flagged infeasible", [f"{sum(results[x][i].success for i in clean)}/{len(clean)}" for x in names])
+    for g in GEOMETRIES:
+        idx = [i for i, s in enumerate(first) if s.geometry == g]
+        if idx:
+            successes(f"  {g} ({sum(i in flagged for i in idx)} flagged)", idx)
+    flyable = [i for i in range(n) if i not in flagged]
+    successes("flyable (not flagged)", flyable)
+    row("contacts on flyable fields", [str(sum("contact" in results[x][i].failures for i in flyable)) for x in names])
     lines.append("failure classes (primary):")
     for cls in FAILURE_CLASSES:
         row(f"  {cls}", [str(sum(s.primary == cls for s in results[x])) for x in names])
@@ -92,6 +105,9 @@ def report(results: dict[str, list[FieldScore]], flagged: set[int], elapsed_s: f
     if "paper" in ok and "default" in ok:
         ratio = ok["default"] / ok["paper"] if ok["paper"] else float("inf")
         lines.append(f"default / paper successes: {ratio:.1f}x")
+    if "default" in results:
+        contacts = sum("contact" in results["default"][i].failures for i in flyable)
+        lines.append(f"contacts on flyable fields: {contacts} (default; the target is zero)")
     flights = n * len(names)
     lines.append(f"{flights} flights in {elapsed_s:.1f} s: {flights / elapsed_s:.1f} fields/s")
     return "\n".join(lines)
@@ -119,10 +135,13 @@ def main() -> int:
     print("paper = plain paper APF: eq. (13) unbounded, eq. (14) radial, U = R/lambda, no apf-mav addition")
     print(report(results, flagged, elapsed))
     if args.failures:
-        for s in results["default"]:
+        print("failed fields (default):")
+        for i, s in enumerate(results["default"]):
             if not s.success:
-                print(f"  {s.name}: {','.join(s.failures)} reached {s.waypoints_reached}/{s.waypoints} "
-                      f"clearance {s.min_clearance_m:.1f} m min alt {s.min_alt_m:.1f} m")  # fmt: skip
+                status = "flagged" if i in flagged else "flyable"
+                print(f"  {s.name} {s.geometry} {status}: {','.join(s.failures)} reached "
+                      f"{s.waypoints_reached}/{s.waypoints} clearance {s.min_clearance_m:.1f} m "
+                      f"min alt {s.min_alt_m:.1f} m")  # fmt: skip
     return 0
 
 

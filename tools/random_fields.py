@@ -9,14 +9,35 @@ every machine and Python version):
 * 3-12 obstacles: ground hemispheres (radius 8-30 m), towers taller than the route
   (radius 3-10 m), floating spheres (radius 5-15 m, their bottom at least 3 m up);
   half are dropped near a leg, half anywhere in the square;
-* the start and every waypoint at least 10 m from every surface;
-* a third of the fields (``index % 3 == 0``) with an obstacle squarely on a leg between
-  two waypoints: the leg passes through it near its middle, a head-on approach.
+* the start and every waypoint at least 10 m from every surface.
 
-The start points at the first waypoint at 13 m/s (V_min + 1, as the paper scenarios), and
-the first 50 m straight ahead of it are also 10 m clear of every surface: the aircraft
-takes over in flight, and one spawned a turn radius in front of a wall is lost whatever
-the guidance does (that is what :mod:`apf_mav.core.feasibility` warns about).
+The mix goes by index (issue 12), one deliberately placed obstacle per field, its name
+telling the geometry (:func:`field_geometry`):
+
+* a third (``index % 3 == 0``), ``on-leg``: an obstacle squarely on a leg between two
+  waypoints, the leg passing through it near its middle (a head-on approach);
+* a third (``index % 3 == 1``), one of four hard geometries in turn (``(index // 3) % 4``),
+  each a tower 10-40 m taller than the route with a radius of 5-15 m unless said otherwise:
+
+  - ``beside-wp-tower``: a tower whose surface is 10-20 m (horizontal) from a waypoint,
+    abeam of it to 30 deg past it as seen along the arriving leg (the field case: a
+    waypoint 18 m from a 14.6 m-radius tower);
+  - ``start-tower``: a tower whose surface is 11-25 m from the start, the start heading
+    0-35 deg off the bearing of its centre. The start's 50 m run-up rule below is waived
+    for that tower, so some of these have no escape at full bank: the feasibility check
+    is expected to refuse them;
+  - ``wp-sphere``: a floating sphere (radius 5-15 m, its bottom at least 3 m up) whose
+    surface is 10-15 m from a waypoint, its centre within 5 m of the waypoint's altitude;
+    where a low waypoint leaves no room for that, a ground dome (``wp-sphere-dome``);
+  - ``grazing-tower``: a tower whose surface passes 0.5-8 m beside the straight line of a
+    leg between two waypoints (not through it), abeam of the point 0.3-0.7 along it;
+* the last third (``index % 3 == 2``), ``plain``: random obstacles only.
+
+The start flies at 13 m/s (V_min + 1, as the paper scenarios), pointing at the first
+waypoint (but for ``start-tower``), and the first 50 m straight ahead of it are also 10 m
+clear of every surface (but that tower): the aircraft takes over in flight, and one
+spawned a turn radius in front of a wall is lost whatever the guidance does (that is what
+:mod:`apf_mav.core.feasibility` warns about).
 
 :func:`score` judges one flight: every waypoint reached in order (within the 5 m
 acceptance radius), no contact with any surface, never below ground, commands and
@@ -110,12 +131,130 @@ def _on_leg_obstacle(rng: random.Random, a: Point, b: Point, top_alt_m: float) -
 
 START_RUN_M = 50.0
 
+GEOMETRIES = ("on-leg", "beside-wp-tower", "start-tower", "wp-sphere", "grazing-tower", "plain")
+"""The field classes of the mix, as :func:`field_geometry` names them (obstacle name prefixes but ``plain``)."""
+HARD_GEOMETRIES = GEOMETRIES[1:5]  # the ``index % 3 == 1`` third, in turn
+HARD_TOWER_RADIUS_M = (5.0, 15.0)
+BESIDE_WP_SURFACE_M = (10.0, 20.0)
+BESIDE_WP_PAST_DEG = 30.0  # 0 = abeam of the waypoint, up to this far past it along the arriving leg
+START_TOWER_SURFACE_M = (11.0, 25.0)
+START_TOWER_OFF_DEG = 35.0
+WP_SPHERE_SURFACE_M = (10.0, 15.0)
+WP_SPHERE_ALT_M = 5.0  # the centre within this of the waypoint's altitude
+SPHERE_BOTTOM_M = 3.0
+GRAZING_GAP_M = (0.5, 8.0)
+GRAZING_FRACTION = (0.3, 0.7)
 
-def _keep_clear(pts: Sequence[Point]) -> list[Point]:
-    """The points every surface must stay 10 m from: start, waypoints, and the start's first 50 m."""
+_DESCRIPTIONS = {
+    "on-leg": " (obstacle on a leg)",
+    "beside-wp-tower": " (tower beside a waypoint)",
+    "start-tower": " (start near a tower)",
+    "wp-sphere": " (waypoint near a sphere)",
+    "grazing-tower": " (leg grazing a tower)",
+    "plain": "",
+}
+
+
+def geometry_of_index(index: int) -> str:
+    """The geometry class field number ``index`` is drawn with (the mix in the module docstring)."""
+    if index % 3 == 0:
+        return "on-leg"
+    if index % 3 == 1:
+        return HARD_GEOMETRIES[(index // 3) % 4]
+    return "plain"
+
+
+def field_geometry(sc: Scenario) -> str:
+    """The geometry class of a drawn field, from its obstacles' names: one of :data:`GEOMETRIES`."""
+    for ob in sc.obstacles:
+        for g in GEOMETRIES[:5]:
+            if ob.name.startswith(g):
+                return g
+    return "plain"
+
+
+def _unit_h(a: Point, b: Point) -> tuple[float, float]:
+    h = math.hypot(b[0] - a[0], b[1] - a[1])
+    return (b[0] - a[0]) / h, (b[1] - a[1]) / h
+
+
+def _hard_tower(rng: random.Random, n: float, e: float, r: float, top_alt_m: float, name: str) -> Obstacle:
+    return Obstacle("cylinder", n, e, 0.0, r, height_m=top_alt_m + rng.uniform(10.0, 40.0), name=name)
+
+
+def _beside_wp_tower(rng: random.Random, pts: Sequence[Point], n_wp: int, top_alt_m: float) -> Obstacle:
+    """A tower 10-20 m (surface, horizontal) from a waypoint, abeam to 30 deg past it along the arriving leg."""
+    k = rng.randint(1, n_wp)
+    un, ue = _unit_h(pts[k - 1], pts[k])
+    side = rng.choice((-1.0, 1.0))
+    pn, pe = -ue * side, un * side  # abeam
+    past = math.radians(rng.uniform(0.0, BESIDE_WP_PAST_DEG))
+    r = rng.uniform(*HARD_TOWER_RADIUS_M)
+    dist = r + rng.uniform(*BESIDE_WP_SURFACE_M)
+    n = pts[k][0] + dist * (math.cos(past) * pn + math.sin(past) * un)
+    e = pts[k][1] + dist * (math.cos(past) * pe + math.sin(past) * ue)
+    return _hard_tower(rng, n, e, r, top_alt_m, "beside-wp-tower")
+
+
+def _start_tower(rng: random.Random, start: Point, top_alt_m: float) -> tuple[Obstacle, float]:
+    """A tower 11-25 m (surface) from the start, and the start heading: 0-35 deg off the bearing of its centre."""
+    bearing = rng.uniform(-math.pi, math.pi)
+    r = rng.uniform(*HARD_TOWER_RADIUS_M)
+    dist = r + rng.uniform(*START_TOWER_SURFACE_M)
+    n = start[0] + dist * math.cos(bearing)
+    e = start[1] + dist * math.sin(bearing)
+    off = rng.choice((-1.0, 1.0)) * math.radians(rng.uniform(0.0, START_TOWER_OFF_DEG))
+    heading = math.atan2(math.sin(bearing + off), math.cos(bearing + off))
+    return _hard_tower(rng, n, e, r, top_alt_m, "start-tower"), heading
+
+
+def _wp_sphere(rng: random.Random, pts: Sequence[Point], n_wp: int) -> Obstacle:
+    """A floating sphere 10-15 m (surface) from a waypoint, its centre within 5 m of the waypoint's altitude.
+
+    A waypoint too low for that (the sphere's bottom must be 3 m up) gets a ground dome 10-15 m from it instead.
+    """
+    k = rng.randint(1, n_wp)
+    wn, we, wd = pts[k]
+    alt = -wd
+    bearing = rng.uniform(-math.pi, math.pi)
+    gap = rng.uniform(*WP_SPHERE_SURFACE_M)
+    r = rng.uniform(5.0, 15.0)
+    dz_lo = max(-WP_SPHERE_ALT_M, r + SPHERE_BOTTOM_M - alt)
+    if dz_lo <= WP_SPHERE_ALT_M:
+        dz = rng.uniform(dz_lo, WP_SPHERE_ALT_M)  # centre altitude - waypoint altitude
+        h = math.sqrt((r + gap) ** 2 - dz * dz)
+        return Obstacle("sphere", wn + h * math.cos(bearing), we + h * math.sin(bearing), wd - dz, r,
+                        name="wp-sphere")  # fmt: skip
+    r = rng.uniform(8.0, 30.0)
+    h = math.sqrt((r + gap) ** 2 - alt * alt)  # r + gap >= 18 m > alt here (alt < r_sphere - 2 <= 13 m)
+    return Obstacle("hemisphere", wn + h * math.cos(bearing), we + h * math.sin(bearing), 0.0, r,
+                    name="wp-sphere-dome")  # fmt: skip
+
+
+def _grazing_tower(rng: random.Random, pts: Sequence[Point], n_wp: int, top_alt_m: float) -> Obstacle:
+    """A tower whose surface passes 0.5-8 m beside a leg between two waypoints, abeam of a point 0.3-0.7 along it."""
+    k = rng.randrange(1, n_wp)
+    a, b = pts[k], pts[k + 1]
+    f = rng.uniform(*GRAZING_FRACTION)
+    un, ue = _unit_h(a, b)
+    side = rng.choice((-1.0, 1.0))
+    r = rng.uniform(*HARD_TOWER_RADIUS_M)
+    dist = r + rng.uniform(*GRAZING_GAP_M)
+    n = a[0] + f * (b[0] - a[0]) - ue * side * dist
+    e = a[1] + f * (b[1] - a[1]) + un * side * dist
+    return _hard_tower(rng, n, e, r, top_alt_m, "grazing-tower")
+
+
+def _keep_clear(pts: Sequence[Point], heading_rad: float | None = None) -> list[Point]:
+    """The points every surface must stay 10 m from: start, waypoints, and the start's first 50 m.
+
+    The run-up is straight along ``heading_rad``, by default the bearing of the first waypoint.
+    """
     s, w = pts[0], pts[1]
-    h = math.hypot(w[0] - s[0], w[1] - s[1])
-    un, ue = (w[0] - s[0]) / h, (w[1] - s[1]) / h
+    if heading_rad is None:
+        un, ue = _unit_h(s, w)
+    else:
+        un, ue = math.cos(heading_rad), math.sin(heading_rad)
     run = [(s[0] + f * un, s[1] + f * ue, s[2]) for f in (10.0, 20.0, 30.0, 40.0, START_RUN_M)]
     return [*pts, *run]
 
@@ -134,26 +273,53 @@ def time_limit_s(path_m: float) -> float:
     return TIME_FACTOR * path_m / TIME_SPEED_MPS + TIME_MARGIN_S
 
 
+def _placed(
+    rng: random.Random, geometry: str, pts: Sequence[Point], n_wp: int, top_alt_m: float
+) -> tuple[Obstacle, float | None] | None:
+    """The deliberately placed obstacle of ``geometry`` (and the start heading it sets), None if it found no room.
+
+    Every placement keeps the start and the waypoints 10 m clear, and the start's run-up but for a start tower.
+    """
+    keep = _keep_clear(pts)
+    for _try in range(50):
+        heading: float | None = None
+        if geometry == "on-leg":
+            k = rng.randrange(1, n_wp)
+            ob = _on_leg_obstacle(rng, pts[k], pts[k + 1], top_alt_m)
+            if _clear(ob, keep):
+                return ob, None
+            continue
+        if geometry == "beside-wp-tower":
+            ob = _beside_wp_tower(rng, pts, n_wp, top_alt_m)
+        elif geometry == "start-tower":
+            ob, heading = _start_tower(rng, pts[0], top_alt_m)
+        elif geometry == "wp-sphere":
+            ob = _wp_sphere(rng, pts, n_wp)
+        else:
+            ob = _grazing_tower(rng, pts, n_wp, top_alt_m)
+        if _in_square(ob.north_m, ob.east_m) and _clear(ob, pts if heading is not None else keep):
+            return ob, heading
+    return None
+
+
 def random_field(seed: int, index: int, gains: Gains | None = None, airframe: Airframe | None = None) -> Scenario:
     """Field number ``index`` of the run seeded ``seed``, flown with ``gains`` (default :class:`Gains`)."""
     rng = random.Random(seed * 1_000_003 + index)
     n_wp = rng.randint(3, 6)
     n_obs = rng.randint(3, 12)
-    on_leg = index % 3 == 0
+    geometry = geometry_of_index(index)
     for _attempt in range(100):
         pts = _route(rng, n_wp + 1)
-        keep = _keep_clear(pts)
         top = max(-p[2] for p in pts)
         obstacles: list[Obstacle] = []
-        if on_leg:
-            for _try in range(50):
-                k = rng.randrange(1, n_wp)
-                ob = _on_leg_obstacle(rng, pts[k], pts[k + 1], top)
-                if _clear(ob, keep):
-                    obstacles.append(ob)
-                    break
-            else:
+        heading: float | None = None
+        if geometry != "plain":
+            placed = _placed(rng, geometry, pts, n_wp, top)
+            if placed is None:
                 continue
+            obstacles.append(placed[0])
+            heading = placed[1]
+        keep = _keep_clear(pts, heading)  # the run-up along the start heading, for every other obstacle
         tries = 0
         while len(obstacles) < n_obs and tries < 500:
             tries += 1
@@ -175,7 +341,8 @@ def random_field(seed: int, index: int, gains: Gains | None = None, airframe: Ai
     else:  # pragma: no cover - the limits above leave plenty of room
         raise RuntimeError(f"could not draw field {seed}/{index}")
     s = pts[0]
-    heading = math.atan2(pts[1][1] - s[1], pts[1][0] - s[0])
+    if heading is None:
+        heading = math.atan2(pts[1][1] - s[1], pts[1][0] - s[0])
     sc = Scenario(
         name=f"field-{seed}-{index}",
         airframe=airframe or builtin_airframe(),
@@ -185,7 +352,7 @@ def random_field(seed: int, index: int, gains: Gains | None = None, airframe: Ai
         start=StartState(s[0], s[1], s[2], heading, START_SPEED_MPS),
         duration_s=1.0,
         success=SuccessCriteria(min_clearance_m=0.0),
-        description=f"random field {index} of seed {seed}" + (" (obstacle on a leg)" if on_leg else ""),
+        description=f"random field {index} of seed {seed}" + _DESCRIPTIONS[geometry],
     )
     return _with_duration(sc)
 
@@ -222,6 +389,7 @@ class FieldScore:
     flight_time_s: float
     time_limit_s: float
     on_leg: bool
+    geometry: str  # one of GEOMETRIES, from field_geometry
 
     @property
     def primary(self) -> str:
@@ -277,6 +445,7 @@ def score(sc: Scenario, rows: Sequence[Row]) -> FieldScore:
         flight_time_s=rows[-1].t_s,
         time_limit_s=sc.duration_s,
         on_leg="on-leg" in " ".join(ob.name for ob in sc.obstacles),
+        geometry=field_geometry(sc),
     )
 
 
