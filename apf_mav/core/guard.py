@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 from .airframe import Airframe
 from .field import Params, surface_distance
+from .frames import wrap_pi
 from .gains import Gains
 from .law import speed_protection, thrust_cmd_n
 from .types import Command, GuardState, VehicleEstimate
@@ -97,7 +98,7 @@ class Guard:
         if v_c is not None:
             v = self.mean_speed(v, v_c, bank, gamma)
         step = v * dt
-        thr = self.g.guard_margin_m + 0.5 * step
+        thr = self.threshold_m(v)
         path = _Path(self.af, est, v, bank, gamma)
         at = path.at
         cache: list[tuple[float, float, float] | None] = [None] * (n + 1)
@@ -141,9 +142,8 @@ class Guard:
         if clear and (state is None or own.clearance_m >= self.threshold_m(v) + self.g.guard_release_m):
             return cmd, None
         cands = self._escapes(est, v, cmd)
-        if state is not None and state.escape < len(cands) and cands[state.escape] is not None:
-            held = cands[state.escape]
-            assert held is not None
+        held = cands[state.escape] if state is not None else None
+        if held is not None:
             esc = self._command(est, v, cmd, held)
             p = self.predict(est, v, held[0], held[1], f0, esc.speed_mps)
             if p.conflict_k > self.n:  # the running escape is still clear: keep it
@@ -155,7 +155,7 @@ class Guard:
             c = cands[i]
             if c is None:
                 continue
-            p = self.predict(est, v, c[0], c[1], f0, max(cmd.speed_mps, self.v_floor))
+            p = self.predict(est, v, c[0], c[1], f0, self._speed_cmd(cmd))
             key = (p.conflict_k, p.clearance_m)
             if key > best_key:
                 best_key, best = key, i
@@ -171,7 +171,7 @@ class Guard:
         v = self.speed(est)
         cmd = cmd or Command(0.0, 0.0, 0.0, 0.0, v, 1.0)
         for c in self._escapes(est, v, cmd):
-            p = self.predict(est, v, c[0], c[1], f0, max(cmd.speed_mps, self.v_floor)) if c is not None else None
+            p = self.predict(est, v, c[0], c[1], f0, self._speed_cmd(cmd)) if c is not None else None
             if p is not None and p.conflict_k > self.n:
                 return True
         return False
@@ -189,15 +189,18 @@ class Guard:
         return [(cmd.bank_rad, cmd.gamma_rad), (af.bank_max_rad * lim, cmd.gamma_rad),
                 (af.bank_min_rad * lim, cmd.gamma_rad), (0.0, climb), descend]  # fmt: skip
 
+    def _speed_cmd(self, cmd: Command) -> float:
+        """An escape's speed command: the APF's, never under the speed floor."""
+        return max(cmd.speed_mps, self.v_floor)
+
     def _command(self, est: VehicleEstimate, v: float, cmd: Command, c: tuple[float, float]) -> Command:
         bank, gamma = c
-        v_c = max(cmd.speed_mps, self.v_floor)
+        v_c = self._speed_cmd(cmd)
         n_c = min(math.cos(gamma) / math.cos(bank), self.af.load_factor_max)
         gam = est.gamma_rad if math.isfinite(est.gamma_rad) else 0.0
         psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
         heading = psi + self.af.gravity_mps2 * math.tan(bank) / v * self.n * self.dt  # where the escape heads
-        return Command(thrust_cmd_n(self.af, self.g, v, v_c, n_c, gam), bank, gamma,
-                       (heading + math.pi) % (2.0 * math.pi) - math.pi, v_c, n_c)  # fmt: skip
+        return Command(thrust_cmd_n(self.af, self.g, v, v_c, n_c, gam), bank, gamma, wrap_pi(heading), v_c, n_c)
 
 
 class _Path:
@@ -252,7 +255,7 @@ class _Path:
         psi += w * (t - t0)
         bank = self.bank + (self.phi0 - self.bank) * math.exp(-t / self.tb)
         gamma = self.gamma + (self.gam0 - self.gamma) * math.exp(-t / self.tg)
-        return VehicleEstimate(self.t0 + t, n, e, d, (psi + math.pi) % (2.0 * math.pi) - math.pi, self.v, gamma, bank)
+        return VehicleEstimate(self.t0 + t, n, e, d, wrap_pi(psi), self.v, gamma, bank)
 
 
 def _arc(psi: float, w: float, vh: float, t: float) -> tuple[float, float]:

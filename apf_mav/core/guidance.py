@@ -123,7 +123,6 @@ class Guidance:
                 turn_rate = fb.turn_rate_rps
                 hold = False
         pursuit = hold and turn_rate == 0.0
-        hold_goal: Vector | None = None
         at_pos = None
         if self.obstacles:
             at_pos = surfaces_at(self._params, *pos)
@@ -136,10 +135,11 @@ class Guidance:
             )  # eq. (14)  # fmt: skip
             if g.rotation_latch:
                 senses = _merge_senses(senses, used)
-            if hold and (rep[0] != 0.0 or rep[1] != 0.0):  # a surface in range: the hold acts on the attraction
+            in_range = rep[0] != 0.0 or rep[1] != 0.0
+            if hold and in_range:  # a surface in range: the hold acts on the attraction alone
                 att, hold = self._hold_attraction(est, att, goal), False
             r = (att[0] + rep[0], att[1] + rep[1], att[2] + rep[2])  # eq. (15)
-            if turn_rate != 0.0 and (rep[0] != 0.0 or rep[1] != 0.0):
+            if turn_rate != 0.0 and in_range:
                 # the fly-by arc's feed-forward yields to the field: weighted by the attraction's share
                 a_h, r_h = math.hypot(att[0], att[1]), math.hypot(rep[0], rep[1])
                 turn_rate *= a_h / (a_h + r_h)
@@ -166,9 +166,8 @@ class Guidance:
             max_down = (-pos[2] - g.ground_floor_m) / g.ground_tau_s
             if u[2] > max_down:
                 u = (u[0], u[1], max_down)
-        if hold:  # nothing in range: the command law holds the heading (the same turn, the speed of eq. 21 kept)
-            hold_goal = goal
-        cmd = command_law(self.airframe, g, est, u, hold_goal, v_cmd, turn_rate)  # eqs. (17)-(24)
+        # still holding (nothing in range): the command law holds the heading, the speed of eq. (21) kept
+        cmd = command_law(self.airframe, g, est, u, goal if hold else None, v_cmd, turn_rate)  # eqs. (17)-(24)
         if self.guard is not None and at_pos is not None:  # the last-resort layer (apf_mav.core.guard)
             cmd, guard = self.guard.apply(est, cmd, guard, [s[0] for s in at_pos])
         return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress, start, guard, approach)
