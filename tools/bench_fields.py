@@ -105,9 +105,6 @@ def report(results: dict[str, list[FieldScore]], flagged: set[int], elapsed_s: f
     if "paper" in ok and "default" in ok:
         ratio = ok["default"] / ok["paper"] if ok["paper"] else float("inf")
         lines.append(f"default / paper successes: {ratio:.1f}x")
-    if "default" in results:
-        contacts = sum("contact" in results["default"][i].failures for i in flyable)
-        lines.append(f"contacts on flyable fields: {contacts} (default; the target is zero)")
     flights = n * len(names)
     lines.append(f"{flights} flights in {elapsed_s:.1f} s: {flights / elapsed_s:.1f} fields/s")
     return "\n".join(lines)

@@ -100,13 +100,18 @@ def _route(rng: random.Random, n_points: int) -> list[Point]:
             return pts
 
 
+def _tower(rng: random.Random, n: float, e: float, r: float, top_alt_m: float, name: str) -> Obstacle:
+    """A tower of radius ``r`` on the ground at (n, e), 10-40 m taller than the route's top."""
+    return Obstacle("cylinder", n, e, 0.0, r, height_m=top_alt_m + rng.uniform(10.0, 40.0), name=name)
+
+
 def _random_obstacle(rng: random.Random, n: float, e: float, top_alt_m: float, i: int) -> Obstacle:
     kind = rng.choice(("hemisphere", "cylinder", "sphere"))
     if kind == "hemisphere":
         return Obstacle("hemisphere", n, e, 0.0, rng.uniform(8.0, 30.0), name=f"hemisphere-{i}")
     if kind == "cylinder":
         r = rng.uniform(3.0, 10.0)
-        return Obstacle("cylinder", n, e, 0.0, r, height_m=top_alt_m + rng.uniform(10.0, 40.0), name=f"tower-{i}")
+        return _tower(rng, n, e, r, top_alt_m, f"tower-{i}")
     r = rng.uniform(5.0, 15.0)
     return Obstacle("sphere", n, e, -rng.uniform(r + 3.0, max(r + 3.0, 60.0)), r, name=f"sphere-{i}")
 
@@ -122,7 +127,7 @@ def _on_leg_obstacle(rng: random.Random, a: Point, b: Point, top_alt_m: float) -
         return Obstacle("hemisphere", n, e, 0.0, r, name="on-leg-hemisphere")
     if kind == "cylinder":
         r = rng.uniform(3.0, 10.0)
-        return Obstacle("cylinder", n, e, 0.0, r, height_m=top_alt_m + rng.uniform(10.0, 40.0), name="on-leg-tower")
+        return _tower(rng, n, e, r, top_alt_m, "on-leg-tower")
     r = rng.uniform(5.0, 15.0)
     if alt < r + 3.0:  # too low for a floating sphere: a dome instead
         return Obstacle("hemisphere", n, e, 0.0, alt + rng.uniform(5.0, 12.0), name="on-leg-hemisphere")
@@ -178,10 +183,6 @@ def _unit_h(a: Point, b: Point) -> tuple[float, float]:
     return (b[0] - a[0]) / h, (b[1] - a[1]) / h
 
 
-def _hard_tower(rng: random.Random, n: float, e: float, r: float, top_alt_m: float, name: str) -> Obstacle:
-    return Obstacle("cylinder", n, e, 0.0, r, height_m=top_alt_m + rng.uniform(10.0, 40.0), name=name)
-
-
 def _beside_wp_tower(rng: random.Random, pts: Sequence[Point], n_wp: int, top_alt_m: float) -> Obstacle:
     """A tower 10-20 m (surface, horizontal) from a waypoint, abeam to 30 deg past it along the arriving leg."""
     k = rng.randint(1, n_wp)
@@ -193,7 +194,7 @@ def _beside_wp_tower(rng: random.Random, pts: Sequence[Point], n_wp: int, top_al
     dist = r + rng.uniform(*BESIDE_WP_SURFACE_M)
     n = pts[k][0] + dist * (math.cos(past) * pn + math.sin(past) * un)
     e = pts[k][1] + dist * (math.cos(past) * pe + math.sin(past) * ue)
-    return _hard_tower(rng, n, e, r, top_alt_m, "beside-wp-tower")
+    return _tower(rng, n, e, r, top_alt_m, "beside-wp-tower")
 
 
 def _start_tower(rng: random.Random, start: Point, top_alt_m: float) -> tuple[Obstacle, float]:
@@ -205,7 +206,7 @@ def _start_tower(rng: random.Random, start: Point, top_alt_m: float) -> tuple[Ob
     e = start[1] + dist * math.sin(bearing)
     off = rng.choice((-1.0, 1.0)) * math.radians(rng.uniform(0.0, START_TOWER_OFF_DEG))
     heading = math.atan2(math.sin(bearing + off), math.cos(bearing + off))
-    return _hard_tower(rng, n, e, r, top_alt_m, "start-tower"), heading
+    return _tower(rng, n, e, r, top_alt_m, "start-tower"), heading
 
 
 def _wp_sphere(rng: random.Random, pts: Sequence[Point], n_wp: int) -> Obstacle:
@@ -242,7 +243,7 @@ def _grazing_tower(rng: random.Random, pts: Sequence[Point], n_wp: int, top_alt_
     dist = r + rng.uniform(*GRAZING_GAP_M)
     n = a[0] + f * (b[0] - a[0]) - ue * side * dist
     e = a[1] + f * (b[1] - a[1]) + un * side * dist
-    return _hard_tower(rng, n, e, r, top_alt_m, "grazing-tower")
+    return _tower(rng, n, e, r, top_alt_m, "grazing-tower")
 
 
 def _keep_clear(pts: Sequence[Point], heading_rad: float | None = None) -> list[Point]:
@@ -388,7 +389,6 @@ class FieldScore:
     min_alt_m: float
     flight_time_s: float
     time_limit_s: float
-    on_leg: bool
     geometry: str  # one of GEOMETRIES, from field_geometry
 
     @property
@@ -444,7 +444,6 @@ def score(sc: Scenario, rows: Sequence[Row]) -> FieldScore:
         min_alt_m=min_alt,
         flight_time_s=rows[-1].t_s,
         time_limit_s=sc.duration_s,
-        on_leg="on-leg" in " ".join(ob.name for ob in sc.obstacles),
         geometry=field_geometry(sc),
     )
 
