@@ -16,6 +16,7 @@ from random_fields import (
     LEG_MAX_M,
     LEG_MIN_M,
     START_RUN_M,
+    START_TOWER_SURFACE_M,
     field_geometry,
     geometry_of_index,
     random_field,
@@ -73,7 +74,7 @@ def _check_placement(sc: Scenario, geometry: str) -> None:
         assert any(beside(p, w) for p, w in zip(pts, pts[1:]))
     elif geometry == "start-tower":
         rho, dn, de = _horizontal(ob, start)
-        assert 11.0 - EPS <= ob.surface(*start)[0] <= 25.0 + EPS
+        assert START_TOWER_SURFACE_M[0] - EPS <= ob.surface(*start)[0] <= START_TOWER_SURFACE_M[1] + EPS
         off = math.remainder(sc.start.heading_rad - math.atan2(de, dn), math.tau)
         assert abs(off) <= math.radians(35.0) + EPS
     elif geometry == "wp-sphere":

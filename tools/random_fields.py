@@ -22,7 +22,7 @@ telling the geometry (:func:`field_geometry`):
   - ``beside-wp-tower``: a tower whose surface is 10-20 m (horizontal) from a waypoint,
     abeam of it to 30 deg past it as seen along the arriving leg (the field case: a
     waypoint 18 m from a 14.6 m-radius tower);
-  - ``start-tower``: a tower whose surface is 11-25 m from the start, the start heading
+  - ``start-tower``: a tower whose surface is 11-50 m from the start, the start heading
     0-35 deg off the bearing of its centre. The start's 50 m run-up rule below is waived
     for that tower, so some of these have no escape at full bank: the feasibility check
     is expected to refuse them;
@@ -142,7 +142,7 @@ HARD_GEOMETRIES = GEOMETRIES[1:5]  # the ``index % 3 == 1`` third, in turn
 HARD_TOWER_RADIUS_M = (5.0, 15.0)
 BESIDE_WP_SURFACE_M = (10.0, 20.0)
 BESIDE_WP_PAST_DEG = 30.0  # 0 = abeam of the waypoint, up to this far past it along the arriving leg
-START_TOWER_SURFACE_M = (11.0, 25.0)
+START_TOWER_SURFACE_M = (11.0, 50.0)
 START_TOWER_OFF_DEG = 35.0
 WP_SPHERE_SURFACE_M = (10.0, 15.0)
 WP_SPHERE_ALT_M = 5.0  # the centre within this of the waypoint's altitude
@@ -198,7 +198,7 @@ def _beside_wp_tower(rng: random.Random, pts: Sequence[Point], n_wp: int, top_al
 
 
 def _start_tower(rng: random.Random, start: Point, top_alt_m: float) -> tuple[Obstacle, float]:
-    """A tower 11-25 m (surface) from the start, and the start heading: 0-35 deg off the bearing of its centre."""
+    """A tower 11-50 m (surface) from the start, and the start heading: 0-35 deg off the bearing of its centre."""
     bearing = rng.uniform(-math.pi, math.pi)
     r = rng.uniform(*HARD_TOWER_RADIUS_M)
     dist = r + rng.uniform(*START_TOWER_SURFACE_M)

@@ -177,6 +177,7 @@ def repulsion_and_senses(
     gd: float | None = None,
     senses: tuple[int, ...] | None = None,
     surfaces: list[tuple[float, float, float, float]] | None = None,
+    goal_dist_m: float | None = None,
 ) -> tuple[tuple[float, float, float], tuple[int, ...]]:
     """Eq. (14) summed over the obstacles, and the rotation sense used for each (+1, -1; 0 out of range).
 
@@ -190,7 +191,10 @@ def repulsion_and_senses(
     d0 = gains.influence_m
     kr = gains.repulsion_decay_per_m
     k_rep = gains.repulsion_n
-    d_goal = math.sqrt((gn - n) ** 2 + (ge - e) ** 2 + (gd - d) ** 2) if gd is not None else math.inf
+    if goal_dist_m is not None:
+        d_goal = goal_dist_m
+    else:
+        d_goal = math.sqrt((gn - n) ** 2 + (ge - e) ** 2 + (gd - d) ** 2) if gd is not None else math.inf
     paper = gains.repulsion == "paper"
     floor = 0.0 if paper else math.exp(-kr * d0)
     scale = 1.0 if paper else 1.0 / (1.0 - floor)

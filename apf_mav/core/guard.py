@@ -91,10 +91,12 @@ class Guard:
         return min(max(v_bar, 1.0), af.speed_max_mps)
 
     def predict(self, est: VehicleEstimate, v: float, bank: float, gamma: float, f0: list[float],
-                v_c: float | None = None) -> Prediction:  # fmt: skip
-        """The path of (``bank``, ``gamma``) held over the horizon at the speed command ``v_c`` (None: the speed
-        held), against the obstacles whose current surface distances are ``f0``."""
-        dt, n = self.dt, self.n
+                v_c: float | None = None, n: int | None = None) -> Prediction:  # fmt: skip
+        """The path of (``bank``, ``gamma``) held over the horizon (``n`` samples; None: the horizon's) at the
+        speed command ``v_c`` (None: the speed held), against the obstacles whose current surface distances are
+        ``f0``."""
+        dt = self.dt
+        n = self.n if n is None else n
         if v_c is not None:
             v = self.mean_speed(v, v_c, bank, gamma)
         step = v * dt
@@ -141,8 +143,9 @@ class Guard:
         clear = own.conflict_k > self.n
         if clear and (state is None or own.clearance_m >= self.threshold_m(v) + self.g.guard_release_m):
             return cmd, None
-        cands = self._escapes(est, v, cmd)
-        held = cands[state.escape] if state is not None else None
+        held = None
+        if state is not None:  # a bank escape holds the flight-path angle it engaged with, within today's limits
+            held = self._escapes(est, v, cmd, state.gamma_rad)[state.escape]
         if held is not None:
             esc = self._command(est, v, cmd, held)
             p = self.predict(est, v, held[0], held[1], f0, esc.speed_mps)
@@ -150,20 +153,23 @@ class Guard:
                 return esc, state
         if state is None and self.can_wait(est, v, cmd):
             return cmd, None
+        cands = self._escapes(est, v, cmd)
+        long = 2 * self.n
+        own = self.predict(est, v, cmd.bank_rad, cmd.gamma_rad, f0, cmd.speed_mps, long)
         best_key, best = (own.conflict_k, own.clearance_m), 0
         for i in range(1, len(cands)):
             c = cands[i]
             if c is None:
                 continue
-            p = self.predict(est, v, c[0], c[1], f0, self._speed_cmd(cmd))
+            p = self.predict(est, v, c[0], c[1], f0, self._speed_cmd(cmd), long)
             key = (p.conflict_k, p.clearance_m)
             if key > best_key:
                 best_key, best = key, i
-        if best == 0:
+        if best == 0 or best_key[0] <= self.n and self.n < own.conflict_k:
             return cmd, None
         c = cands[best]
         assert c is not None
-        return self._command(est, v, cmd, c), GuardState(best)
+        return self._command(est, v, cmd, c), GuardState(best, c[1])
 
     def has_escape(self, est: VehicleEstimate, f0: list[float], cmd: Command | None = None) -> bool:
         """Whether some escape (or ``cmd``, by default level flight straight on) is clear over the horizon: the
@@ -176,18 +182,24 @@ class Guard:
                 return True
         return False
 
-    def _escapes(self, est: VehicleEstimate, v: float, cmd: Command) -> list[tuple[float, float] | None]:
-        """(bank, flight-path angle) of each of :data:`ESCAPES` at this airspeed (None: not offered)."""
-        af = self.af
-        w = speed_protection(af, self.g, v)
+    def _escapes(self, est: VehicleEstimate, v: float, cmd: Command,
+                 gamma: float | None = None) -> list[tuple[float, float] | None]:  # fmt: skip
+        """(bank, flight-path angle) of each of :data:`ESCAPES` at this airspeed (None: not offered); the bank
+        escapes fly ``gamma`` (None: the APF's), within the climb limit and the altitude floor's descent."""
+        af, g = self.af, self.g
+        w = speed_protection(af, g, v)
         lim = 0.5 + 0.5 * w if w < 1.0 else 1.0
         climb = af.gamma_max_rad * w
+        gam = cmd.gamma_rad if gamma is None else min(gamma, climb)
+        if g.ground_floor_m > 0.0:
+            sink = max(-est.down_m - g.ground_floor_m, 0.0) / g.ground_tau_s
+            gam = max(gam, -math.asin(min(sink / v, 1.0)))
         descend: tuple[float, float] | None = (0.0, af.gamma_min_rad)
         alt_end = -est.down_m + v * self.n * self.dt * math.sin(af.gamma_min_rad)
-        if alt_end < max(self.g.ground_floor_m, 0.0) + self.g.guard_margin_m:
+        if alt_end < max(g.ground_floor_m, 0.0) + g.guard_margin_m:
             descend = None
-        return [(cmd.bank_rad, cmd.gamma_rad), (af.bank_max_rad * lim, cmd.gamma_rad),
-                (af.bank_min_rad * lim, cmd.gamma_rad), (0.0, climb), descend]  # fmt: skip
+        return [(cmd.bank_rad, cmd.gamma_rad), (af.bank_max_rad * lim, gam), (af.bank_min_rad * lim, gam),
+                (0.0, climb), descend]  # fmt: skip
 
     def _speed_cmd(self, cmd: Command) -> float:
         """An escape's speed command: the APF's, never under the speed floor."""

@@ -131,7 +131,7 @@ class Guidance:
                 q, surfaces = self._lookahead_point(est, pos, at_pos)
             rep, used = repulsion_and_senses(
                 g, self.obstacles, q[0], q[1], q[2], gn, ge, est.heading_rad, gd,
-                senses if g.rotation_latch else None, surfaces,
+                senses if g.rotation_latch else None, surfaces, min(math.dist(pos, goal), math.dist(q, goal)),
             )  # eq. (14)  # fmt: skip
             if g.rotation_latch:
                 senses = _merge_senses(senses, used)

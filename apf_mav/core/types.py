@@ -68,6 +68,7 @@ class GuardState(NamedTuple):
     """The escape the safety layer is flying (:data:`apf_mav.core.guard.ESCAPES`)."""
 
     escape: int
+    gamma_rad: float = 0.0  # the flight-path angle a bank escape holds: the APF's when it engaged
 
 
 class LegProgress(NamedTuple):
