@@ -57,13 +57,15 @@ class Gains:
     guard_release_m: float = 2.0  # an escape ends once the APF's path is clear by this much more
     capture_pass_radii: float = 0.0  # a missed pass within this many acceptance radii: a final (4: worse); 0 = off
     capture_final_radii: float = 3.0  # the final's length, in turn radii at the speed floor
-    guard_wait_s: float = 0.5  # the APF keeps control while an escape would still be clear after this much more
+    guard_wait_s: float = 0.25  # the APF keeps control while an escape would still be clear after this much more
+    pursuit_arc: bool = True  # a pursuit turn flies the arc through the goal (apf_mav.core.guidance._arc_rate)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-_BOOLEAN = {"speed_from_attraction", "turn_circle_hold", "rotation_latch", "swirl_head_on", "fly_by_turns"}
+_BOOLEAN = {"speed_from_attraction", "turn_circle_hold", "rotation_latch", "swirl_head_on", "fly_by_turns",
+            "pursuit_arc"}
 _NON_NEGATIVE = {
     "attraction_cap_m",
     "repulsion_n",
@@ -135,4 +137,5 @@ def paper_form() -> Gains:
         lookahead_s=0.0,
         guard_horizon_s=0.0,
         capture_pass_radii=0.0,
+        pursuit_arc=False,
     )

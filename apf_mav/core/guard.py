@@ -44,6 +44,7 @@ from .types import Command, GuardState, VehicleEstimate
 
 ESCAPES = ("command", "right", "left", "climb", "descend")
 """Index 0 is the APF's own command; a :class:`GuardState` names the running escape by its index."""
+STICK = 2  # samples of conflict time by which another escape must beat the running one
 
 
 class Prediction(NamedTuple):
@@ -154,6 +155,8 @@ class Guard:
         if state is None and self.can_wait(est, v, cmd):
             return cmd, None
         cands = self._escapes(est, v, cmd)
+        if held is not None and state is not None:
+            cands[state.escape] = held
         long = 2 * self.n
         own = self.predict(est, v, cmd.bank_rad, cmd.gamma_rad, f0, cmd.speed_mps, long)
         best_key, best = (own.conflict_k, own.clearance_m), 0
@@ -162,7 +165,9 @@ class Guard:
             if c is None:
                 continue
             p = self.predict(est, v, c[0], c[1], f0, self._speed_cmd(cmd), long)
-            key = (p.conflict_k, p.clearance_m)
+            # the running escape is left only for one whose conflict comes STICK samples later: when every
+            # path conflicts, flipping between them each step flies none of them
+            key = (p.conflict_k + (STICK if state is not None and i == state.escape else 0), p.clearance_m)
             if key > best_key:
                 best_key, best = key, i
         if best == 0 or best_key[0] <= self.n and self.n < own.conflict_k:
@@ -190,6 +195,9 @@ class Guard:
         w = speed_protection(af, g, v)
         lim = 0.5 + 0.5 * w if w < 1.0 else 1.0
         climb = af.gamma_max_rad * w
+        # the climb the speed protection still allows at the end of the horizon: a climb at full thrust bleeds speed
+        v_end = 2.0 * self.mean_speed(v, self._speed_cmd(cmd), 0.0, climb) - v
+        climb = af.gamma_max_rad * min(w, speed_protection(af, g, v_end))
         gam = cmd.gamma_rad if gamma is None else min(gamma, climb)
         if g.ground_floor_m > 0.0:
             sink = max(-est.down_m - g.ground_floor_m, 0.0) / g.ground_tau_s

@@ -123,6 +123,8 @@ class Guidance:
                 turn_rate = fb.turn_rate_rps
                 hold = False
         pursuit = hold and turn_rate == 0.0
+        if pursuit and g.pursuit_arc:
+            turn_rate = self._arc_rate(est, goal, radii[idx])
         at_pos = None
         if self.obstacles:
             at_pos = surfaces_at(self._params, *pos)
@@ -186,6 +188,29 @@ class Guidance:
             return att
         a_h = math.hypot(att[0], att[1])
         return (a_h * math.cos(psi), a_h * math.sin(psi), att[2])
+
+    def _arc_rate(self, est: VehicleEstimate, goal: Vector, radius_m: float) -> float:
+        """The turn rate fed forward on a pursuit: what the heading loop lacks to fly the arc through the goal.
+
+        The circle tangent to the velocity through a goal at horizontal distance d and bearing eta off the heading
+        has the turn rate 2 v sin(eta) / d. The heading loop alone gives omega_psi * eta, which is less once the
+        goal is near: the aircraft then passes it abeam, and a pass that misses by a little repeats every circuit
+        (the orbit of issue 12). The difference is fed forward, as the fly-by arc's; none while the goal is inside
+        the turn circle, where the hold flies straight on, nor within two acceptance radii (``radius_m``), where
+        the goal is being passed and 1 / d would make the rate a function of float rounding."""
+        psi, v = est.heading_rad, est.airspeed_mps
+        if not (math.isfinite(psi) and math.isfinite(v)) or v <= 1.0:
+            return 0.0
+        dn, de = goal[0] - est.north_m, goal[1] - est.east_m
+        d = math.hypot(dn, de)
+        if d < radius_m or d < 1e-6:
+            return 0.0
+        eta = wrap_pi(math.atan2(de, dn) - psi)
+        if eta == 0.0 or goal_inside_turn_circle(self.airframe, est, v, eta, goal):
+            return 0.0
+        need = 2.0 * v * math.cos(est.gamma_rad) * math.sin(eta) / d
+        have = self.gains.omega_psi_per_s * eta
+        return need - have if abs(need) > abs(have) else 0.0
 
     def _leg_speed(self, idx: int) -> float:
         """The cruise airspeed of the leg to waypoint ``idx``: the mission's (DO_CHANGE_SPEED), else the airframe's."""
