@@ -28,7 +28,7 @@ from random_fields import (
 from apf_mav.core.field import Obstacle
 from apf_mav.core.gains import Gains, paper_form
 from apf_mav.drivers.sim import fly
-from apf_mav.formats.scenario import Scenario
+from apf_mav.formats.scenario import Scenario, check_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 TEST_SEED = 11  # the benchmark's own default seed is 7; other seeds are for tools/bench_fields.py --seed
@@ -172,6 +172,30 @@ def test_score_names_the_failure_classes():
     assert "ground" in score(sc, crash).failures
     cut = rows[: len(rows) // 3]  # out of time on the way
     assert score(sc, cut).failures[-1] in ("orbit", "trapped")
+
+
+# one field of each geometry on the test seed: the first of its kind, but for wp-sphere, whose first (field 7)
+# orbits over its waypoint (the vertical-miss class the closing note of issue 12 names), so the second
+GEOMETRY_FIELDS = {"on-leg": 0, "beside-wp-tower": 1, "start-tower": 4, "wp-sphere": 19, "grazing-tower": 10,
+                   "plain": 2}  # fmt: skip
+
+
+@pytest.mark.parametrize("geometry", GEOMETRIES)
+def test_each_geometry_is_flown_to_success(geometry: str) -> None:
+    sc = random_field(TEST_SEED, GEOMETRY_FIELDS[geometry])
+    assert field_geometry(sc) == geometry
+    assert check_scenario(sc) == []
+    result = score(sc, fly(sc))
+    assert result.success, result
+
+
+def test_a_start_tower_with_no_escape_is_refused_up_front_with_the_reason() -> None:
+    """Field 112 of the test seed starts 21 m from a tower's surface heading into it: nothing the aircraft can do
+    avoids it, and the check says so, naming the obstacle, before take-off."""
+    sc = random_field(TEST_SEED, 112)
+    assert field_geometry(sc) == "start-tower"
+    (finding,) = [str(f) for f in check_scenario(sc) if str(f).startswith("start:")]
+    assert "no escape avoids contact" in finding and "'start-tower'" in finding
 
 
 def _assert_the_bar(n_fields: int) -> None:

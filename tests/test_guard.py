@@ -134,3 +134,41 @@ def test_from_any_state_with_an_escape_the_guidance_never_flies_into_contact(dis
         for _ in range(SUB):
             s = dyn.step(s, cmd.thrust_n, cmd.bank_rad, cmd.gamma_rad, h)
             assert ob.surface(s.north_m, s.east_m, s.down_m)[0] > 0.0, (k, s)
+
+
+def test_the_guard_sample_spacing_is_bounded():
+    import pytest
+
+    from apf_mav.core.gains import gains_from_mapping
+    from apf_mav.errors import InputError
+
+    assert gains_from_mapping({"guard_step_s": 0.1}, "gains").guard_step_s == 0.1
+    for bad in (0.001, 2.0):
+        with pytest.raises(InputError, match=r"guard_step_s must be within \[0.02, 1.0\]"):
+            gains_from_mapping({"guard_step_s": bad}, "gains")
+
+
+def test_a_pursuit_turn_feeds_forward_the_arc_through_the_goal():
+    """The circle tangent to the velocity through a goal at distance d, eta off the heading, turns at
+    2 v sin(eta) / d: what the heading loop (omega_psi eta) lacks of that is fed forward, and nothing while the
+    goal is inside the turn circle (the hold) or within the acceptance radius."""
+    g = Guidance(AF, G, Mission(((0.0, 0.0, -30.0),)), ())
+    v = 14.0
+    r = turn_radius_m(AF, v)
+    fed = 0
+    for d, eta_deg in ((30.0, 20.0), (20.0, 10.0), (40.0, 30.0), (3.0 * r, 20.0)):
+        eta = math.radians(eta_deg)
+        # the aircraft d from the goal, heading eta left of the goal's bearing (the goal on its right)
+        est = VehicleEstimate(0.0, -d, 0.0, -30.0, -eta, v, 0.0, 0.0)
+        rate = g._arc_rate(est, (0.0, 0.0, -30.0), 5.0)
+        need = 2.0 * v * math.sin(eta) / d
+        assert math.isclose(rate, need - G.omega_psi_per_s * eta if need > G.omega_psi_per_s * eta else 0.0,
+                            abs_tol=1e-12)  # fmt: skip
+        assert rate >= 0.0
+        fed += rate > 0.0
+    assert fed == 2  # near goals: the loop alone under-turns; far ones: it turns enough
+    # the goal inside the turn circle: d < 2 R sin(eta)
+    est = VehicleEstimate(0.0, -r, 0.0, -30.0, -math.radians(80.0), v, 0.0, 0.0)
+    assert g._arc_rate(est, (0.0, 0.0, -30.0), 5.0) == 0.0
+    est = VehicleEstimate(0.0, -4.0, 0.0, -30.0, -0.3, v, 0.0, 0.0)
+    assert g._arc_rate(est, (0.0, 0.0, -30.0), 5.0) == 0.0

@@ -88,6 +88,9 @@ _NON_NEGATIVE = {
 
 
 _FRACTIONS = {"fly_by_turn_fraction"}
+# the guard's sample spacing: under 0.02 s a prediction costs more than a step's budget; over 1 s the aircraft flies
+# 13-25 m between samples, and the conflict threshold (margin + half a sample's flight) swallows the field
+_RANGES = {"guard_step_s": (0.02, 1.0)}
 
 
 def gains_from_mapping(data: dict[str, Any], where: str, base: Gains | None = None) -> Gains:
@@ -112,6 +115,9 @@ def gains_from_mapping(data: dict[str, Any], where: str, base: Gains | None = No
             raise InputError(where, f"{key} must be positive, got {value!r}")
         elif key in _FRACTIONS and value > 1:
             raise InputError(where, f"{key} must be within (0, 1], got {value!r}")
+        elif key in _RANGES and not _RANGES[key][0] <= value <= _RANGES[key][1]:
+            lo, hi = _RANGES[key]
+            raise InputError(where, f"{key} must be within [{lo}, {hi}], got {value!r}")
         values[key] = value
     return Gains(**values)
 
