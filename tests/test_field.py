@@ -1,10 +1,10 @@
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apf_mav.core.field import Obstacle, attraction, repulsion, resultant
+from apf_mav.core.field import Obstacle, attraction, obstacle_params, repulsion, resultant, surface_distance
 from apf_mav.core.gains import Gains
 
 SPHERE = Obstacle("sphere", 10.0, 20.0, -30.0, 5.0, name="ball")
@@ -101,3 +101,13 @@ def test_swirl_turns_toward_the_goal_side():
 def test_resultant_is_finite_everywhere(n, e, d, gn, ge, psi):
     r, att = resultant(Gains(), (SPHERE, HEMI, TOWER), n, e, d, (gn, ge, -20.0), psi)
     assert all(math.isfinite(x) for x in r + att)
+
+
+@given(st.floats(-60, 60), st.floats(-60, 60), st.floats(-80, 20),
+       st.sampled_from(("sphere", "hemisphere", "cylinder")))
+@settings(max_examples=400, deadline=None)
+def test_the_guards_surface_distance_is_the_surfaces(n: float, e: float, d: float, shape: str) -> None:
+    """surface_distance (the guard's distance-only form) equals Obstacle.surface's distance everywhere."""
+    ob = Obstacle(shape, 3.0, -4.0, 0.0 if shape != "sphere" else -20.0, 10.0, 40.0 if shape == "cylinder" else 0.0)
+    (param,) = obstacle_params((ob,))
+    assert math.isclose(surface_distance(param, n, e, d), ob.surface(n, e, d)[0], rel_tol=1e-12, abs_tol=1e-9)

@@ -306,8 +306,13 @@ def surfaces_at(params: Params, n: float, e: float, d: float) -> list[tuple[floa
 def surface_distance(param: tuple[str, float, float, float, float, float], n: float, e: float, d: float) -> float:
     """One obstacle's surface distance at point (n, e, d), from its :func:`obstacle_params` tuple."""
     shape, cn, ce, cd, r, h = param
-    if shape == "cylinder":
-        return _surface(shape, cn, ce, cd, r, h, n, e, d)[0]
+    if shape == "cylinder":  # _surface's distance without its normal (the guard's hot loop)
+        radial = math.sqrt((n - cn) ** 2 + (e - ce) ** 2) - r
+        top = cd - h
+        vertical = top - d if d < top else d - cd if d > cd else -min(d - top, cd - d)
+        if vertical <= 0.0:
+            return radial if radial > vertical or radial > 0.0 else vertical
+        return vertical if radial <= 0.0 else math.sqrt(radial * radial + vertical * vertical)
     dd = d - cd
     if shape == "hemisphere" and dd > 0.0:
         dd = 0.0

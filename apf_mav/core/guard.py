@@ -18,11 +18,16 @@ style of fixed-wing collision avoidance (predict, then pick the best manoeuvre):
   few evaluations (sphere tracing on the sample grid). The ground is left to the altitude floor
   (``Gains.ground_floor_m``): its rate-limited descent is not a constant command.
 * **Escapes.** When the APF's command conflicts within the horizon, the guard predicts the escapes: full bank
-  right, full bank left (the APF's flight-path angle kept), full climb and full descent (wings level; the
-  descent only when it stays above the floor), and the escape already running. Each bank and climb limit is
-  the command law's at this airspeed (its speed protection included). The best is the one whose first conflict
-  comes latest (none within the horizon is best), then the one with the most clearance, then the first in
-  that order: deterministic. An escape no better than the APF's own command is not taken.
+  right, full bank left (the APF's flight-path angle kept, and held while the escape runs: an escape whose
+  climb changed with the APF's every step would not be the path predicted), full climb and full descent
+  (wings level; the descent only when it stays above the floor; a bank escape's descent within the floor's).
+  Each bank limit is the command law's at this airspeed (its speed protection included); the climb is the one
+  the speed protection still allows at the horizon's end (a full-thrust climb bleeds speed, and a climb
+  planned at today's speed was the one that flew into towers). They are ranked over twice the horizon (an
+  escape clear for 3 s that leads into a trap loses to one clear for 6 s): the best is the one whose first
+  conflict comes latest, then the one with the most clearance, then the first in that order: deterministic.
+  An escape no better than the APF's own command is not taken; the running escape is left only for one whose
+  conflict comes ``STICK`` samples later (flipping each step between paths that all conflict flies none).
 * **Release.** The running escape is kept while the APF's command conflicts, or is clear by less than
   ``guard_release_m`` more than the threshold (hysteresis: no chattering between the two). A running escape
   that comes into conflict itself is chosen afresh among all, the APF's command included.
