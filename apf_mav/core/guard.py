@@ -20,14 +20,19 @@ style of fixed-wing collision avoidance (predict, then pick the best manoeuvre):
 * **Escapes.** When the APF's command conflicts within the horizon, the guard predicts the escapes: full bank
   right, full bank left (the APF's flight-path angle kept, and held while the escape runs: an escape whose
   climb changed with the APF's every step would not be the path predicted), full climb and full descent
-  (wings level; the descent only when it stays above the floor; a bank escape's descent within the floor's).
+  (wings level; the descent only when it stays above the floor; a bank escape's descent within the floor's),
+  and level flight at the APF's bank (the gentlest: a dive toward a low waypoint held for 3 s meets the
+  ground's domes, levelling off is enough, and a full climb there ruins the approach).
   Each bank limit is the command law's at this airspeed (its speed protection included); the climb is the one
   the speed protection still allows at the horizon's end (a full-thrust climb bleeds speed, and a climb
   planned at today's speed was the one that flew into towers). They are ranked over twice the horizon (an
   escape clear for 3 s that leads into a trap loses to one clear for 6 s): the best is the one whose first
-  conflict comes latest, then the one with the most clearance, then the first in that order: deterministic.
+  conflict comes latest; among those clear over all of it, the one that departs least from the APF's command
+  (level, then a bank, then a climb or descent); among the others, the one with the most clearance; then the
+  first in that order: deterministic.
   An escape no better than the APF's own command is not taken; the running escape is left only for one whose
-  conflict comes ``STICK`` samples later (flipping each step between paths that all conflict flies none).
+  conflict comes ``STICK`` samples later (flipping each step between paths that all conflict flies none), but
+  never for one clear over the horizon when it is not.
 * **Release.** The running escape is kept while the APF's command conflicts, or is clear by less than
   ``guard_release_m`` more than the threshold (hysteresis: no chattering between the two). A running escape
   that comes into conflict itself is chosen afresh among all, the APF's command included.
@@ -47,9 +52,14 @@ from .gains import Gains
 from .law import speed_protection, thrust_cmd_n
 from .types import Command, GuardState, VehicleEstimate
 
-ESCAPES = ("command", "right", "left", "climb", "descend")
+ESCAPES = ("command", "right", "left", "climb", "descend", "level")
 """Index 0 is the APF's own command; a :class:`GuardState` names the running escape by its index."""
 STICK = 2  # samples of conflict time by which another escape must beat the running one
+_DEVIATION = (0, 2, 2, 3, 3, 1)  # how far each escape departs from the APF's command: the gentlest clear one wins
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
 
 
 class Prediction(NamedTuple):
@@ -151,7 +161,7 @@ class Guard:
             return cmd, None
         held = None
         if state is not None:  # a bank escape holds the flight-path angle it engaged with, within today's limits
-            held = self._escapes(est, v, cmd, state.gamma_rad)[state.escape]
+            held = self._escapes(est, v, cmd, state.gamma_rad, state.bank_rad)[state.escape]
         if held is not None:
             esc = self._command(est, v, cmd, held)
             p = self.predict(est, v, held[0], held[1], f0, esc.speed_mps)
@@ -164,7 +174,7 @@ class Guard:
             cands[state.escape] = held
         long = 2 * self.n
         own = self.predict(est, v, cmd.bank_rad, cmd.gamma_rad, f0, cmd.speed_mps, long)
-        best_key, best = (own.conflict_k, own.clearance_m), 0
+        best_key, best = (own.conflict_k, -math.inf, own.clearance_m), 0
         for i in range(1, len(cands)):
             c = cands[i]
             if c is None:
@@ -172,14 +182,18 @@ class Guard:
             p = self.predict(est, v, c[0], c[1], f0, self._speed_cmd(cmd), long)
             # the running escape is left only for one whose conflict comes STICK samples later: when every
             # path conflicts, flipping between them each step flies none of them
-            key = (p.conflict_k + (STICK if state is not None and i == state.escape else 0), p.clearance_m)
+            k = p.conflict_k
+            if state is not None and i == state.escape:  # but never above a path clear over the horizon
+                k = min(k + STICK, self.n) if k <= self.n else k + STICK
+            # clear over the whole long horizon: the least change to the APF's command (the gentlest escape)
+            key = (k, -_DEVIATION[i], 0.0) if p.conflict_k > long else (k, -math.inf, p.clearance_m)
             if key > best_key:
                 best_key, best = key, i
         if best == 0 or best_key[0] <= self.n and self.n < own.conflict_k:
             return cmd, None
         c = cands[best]
         assert c is not None
-        return self._command(est, v, cmd, c), GuardState(best, c[1])
+        return self._command(est, v, cmd, c), GuardState(best, c[1], c[0])
 
     def has_escape(self, est: VehicleEstimate, f0: list[float], cmd: Command | None = None) -> bool:
         """Whether some escape (or ``cmd``, by default level flight straight on) is clear over the horizon: the
@@ -192,10 +206,11 @@ class Guard:
                 return True
         return False
 
-    def _escapes(self, est: VehicleEstimate, v: float, cmd: Command,
-                 gamma: float | None = None) -> list[tuple[float, float] | None]:  # fmt: skip
+    def _escapes(self, est: VehicleEstimate, v: float, cmd: Command, gamma: float | None = None,
+                 bank: float | None = None) -> list[tuple[float, float] | None]:  # fmt: skip
         """(bank, flight-path angle) of each of :data:`ESCAPES` at this airspeed (None: not offered); the bank
-        escapes fly ``gamma`` (None: the APF's), within the climb limit and the altitude floor's descent."""
+        escapes fly ``gamma`` (None: the APF's), within the climb limit and the altitude floor's descent; the
+        level escape the bank ``bank`` (None: the APF's)."""
         af, g = self.af, self.g
         w = speed_protection(af, g, v)
         lim = 0.5 + 0.5 * w if w < 1.0 else 1.0
@@ -211,8 +226,9 @@ class Guard:
         alt_end = -est.down_m + v * self.n * self.dt * math.sin(af.gamma_min_rad)
         if alt_end < max(g.ground_floor_m, 0.0) + g.guard_margin_m:
             descend = None
+        level = (_clamp(cmd.bank_rad if bank is None else bank, af.bank_min_rad * lim, af.bank_max_rad * lim), 0.0)
         return [(cmd.bank_rad, cmd.gamma_rad), (af.bank_max_rad * lim, gam), (af.bank_min_rad * lim, gam),
-                (0.0, climb), descend]  # fmt: skip
+                (0.0, climb), descend, level]  # fmt: skip
 
     def _speed_cmd(self, cmd: Command) -> float:
         """An escape's speed command: the APF's, never under the speed floor."""

@@ -69,6 +69,7 @@ class GuardState(NamedTuple):
 
     escape: int
     gamma_rad: float = 0.0  # the flight-path angle a bank escape holds: the APF's when it engaged
+    bank_rad: float = 0.0  # the bank the level escape holds: the APF's when it engaged
 
 
 class LegProgress(NamedTuple):
