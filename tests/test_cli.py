@@ -219,3 +219,13 @@ def test_gains_and_radius_take_effect(tmp_path: Path):
             "--quiet")  # fmt: skip
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert p.returncode in (0, 1) and s["gains"]["omega_psi_per_s"] == 0.3 and s["acceptance_radius_m"] == 9.0
+
+
+@pytest.mark.parametrize("speedup", ["0", "-2", "nan", "1000"])
+def test_sitl_speedup_out_of_range_is_refused(tmp_path: Path, speedup: str):
+    """Issue 13: ``--speedup 0`` used to fly at 1x (0 was read as "not given"); every value outside 0.1..100 is a
+    one-line error before anything starts."""
+    p = run("sitl", "paper-figure8", "--speedup", speedup, "--out", str(tmp_path / "o"), "--quiet")
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "--speedup: must be within 0.1..100" in p.stderr
+    assert not (tmp_path / "o" / "summary.json").exists()
