@@ -281,9 +281,9 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         value = getattr(args, flag)
         if value is not None:
             plant_args.append(f"--{flag.replace('_', '-')}={value}")
-    result = run_sitl(sc, out_dir, lockstep=lockstep, speedup=1.0 if lockstep else args.speedup, autopilot=args.autopilot,
-                      status=not args.quiet, plant_args=tuple(plant_args), signing_key_file=args.signing_key,
-                      resume=args.resume)  # fmt: skip
+    result = run_sitl(sc, out_dir, lockstep=lockstep, speedup=1.0 if lockstep else args.speedup,
+                      autopilot=args.autopilot, status=not args.quiet, plant_args=tuple(plant_args),
+                      signing_key_file=args.signing_key, resume=args.resume)  # fmt: skip
     if args.plot:
         from .plots import plot_trajectory
 

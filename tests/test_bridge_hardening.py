@@ -131,6 +131,34 @@ def test_fuzzing_left_the_bridge_flying(flying_bridge) -> None:
     assert est is not None and abs(est.north_m) < 1000.0  # nobody moved our aircraft to 500, 500
 
 
+def test_other_systems_traffic_is_other_not_bad(flying_bridge) -> None:
+    """Issue 13: a ground station's heartbeats (system 255) through a router were "38 packets dropped": normal
+    traffic of other systems is counted apart, and the status line and the summary say so."""
+    _, link, port, th, _ = flying_bridge
+    gcs = ml.MAVLink(None, srcSystem=255, srcComponent=190)
+    other_vehicle = ml.MAVLink(None, srcSystem=2, srcComponent=1)
+    packets = [gcs.heartbeat_encode(6, 8, 0, 0, 4).pack(gcs) for _ in range(38)]
+    packets += [other_vehicle.heartbeat_encode(1, 3, 129, 12, 4).pack(other_vehicle) for _ in range(5)]
+    bad0, other0 = link.rejected, link.other
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for data in packets:
+            sock.sendto(data, ("127.0.0.1", port))
+            time.sleep(0.002)
+    finally:
+        sock.close()
+    end = time.monotonic() + 5.0
+    while link.other < other0 + len(packets) and time.monotonic() < end:
+        time.sleep(0.02)
+    assert th.is_alive()
+    assert (link.rejected - bad0, link.other - other0) == (0, 43)
+    session = link.sessions[0]  # the I/O loop hands its counts to the session on its next turn
+    end = time.monotonic() + 2.0
+    while session.packets_other != link.other and time.monotonic() < end:
+        time.sleep(0.01)
+    assert (session.packets_rejected, session.packets_other) == (link.rejected, link.other)
+
+
 def test_a_flood_does_not_stall_the_command_stream(flying_bridge) -> None:
     bridge, _, port, th, _ = flying_bridge
     rate_pps = int(os.environ.get("APF_FLOOD_PPS", "20000"))

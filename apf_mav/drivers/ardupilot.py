@@ -217,6 +217,7 @@ def run_ardupilot(
         "commands_sent": result.commands_sent,
         "fixes_rejected": result.fixes_rejected,
         "packets_rejected": result.packets_rejected,
+        "packets_other": result.packets_other,
         "ardupilot_failsafes": alerts,
         "wall_time_s": round(wall_s, 1),
     }, judge_flown_limits=False)  # fmt: skip

@@ -85,7 +85,10 @@ class Bridge:
         self.transport: Transport | None = None
         self.tlog: TlogWriter | None = None
         self.codecs: list[Codec] = []
-        self.rejected = 0  # datagrams and packets dropped: not MAVLink, bad CRC or signature, not our vehicle
+        self.rejected = 0  # datagrams and packets dropped as bad: not MAVLink, bad CRC or signature
+        # other systems' traffic (a ground station's heartbeats through a router, another vehicle): normal, not bad;
+        # a datagram from another system is not parsed, so it counts here whatever its CRC
+        self.other = 0
         self.quality = LinkQuality()
         self.abort_if: Callable[[], str | None] | None = None  # polled: a reason ends every session (peer died)
         self.helpers: list[Helper] = []  # stepped beside the first session, sent as it (a take-off, ...)
@@ -132,7 +135,10 @@ class Bridge:
                     sysid = (data[5] if magic == MAGIC_V2 and len(data) > 6
                              else data[3] if magic == MAGIC_V1 and len(data) > 4 else -1)  # fmt: skip
                     if sysid not in targets:
-                        self.rejected += 1
+                        if sysid < 0:
+                            self.rejected += 1
+                        else:
+                            self.other += 1
                         continue
                 parser.reset()  # each datagram on its own: a cut packet cannot swallow the next one
             try:
@@ -159,6 +165,8 @@ class Bridge:
             followed = targets is None or msg.get_srcSystem() in targets
             if followed:
                 self.quality.count(msg)
+            else:
+                self.other += 1
             good = good or followed
             rec = decode(msg)
             if rec is not None:
@@ -186,7 +194,8 @@ class Bridge:
     def _show_status(self, parts: tuple[str, ...]) -> None:
         if not self.status:
             return
-        line = "apf-mav: " + " | ".join((*parts, f"link {self.quality.percent:.0f}% ({self.rejected} bad)"))
+        link = f"link {self.quality.percent:.0f}% ({self.rejected} bad, {self.other} other)"
+        line = "apf-mav: " + " | ".join((*parts, link))
         if self._live:  # a terminal: one status line, rewritten in place
             print("\r" + line.ljust(self._status_width), end="", file=self.out, flush=True)
             self._status_width = len(line)
@@ -235,7 +244,7 @@ class Bridge:
         now = time.monotonic()
         for i, s in enumerate(self.sessions):
             if not s.done:
-                s.packets_rejected = self.rejected
+                s.packets_rejected, s.packets_other = self.rejected, self.other
                 self._do(i, s.step(received, now))
         for h in self.helpers:
             if not h.done and h.failure is None:

@@ -101,6 +101,7 @@ class FlightSession:
         self.history: list[tuple[float, int, Command]] = []  # (vehicle time, waypoint index, command) sent
         self.last_command: Command | None = None
         self.packets_rejected = 0  # counted by the I/O loop
+        self.packets_other = 0  # other systems' traffic, counted by the I/O loop
         self._out: list[Action] = []
         self._last_hb_sent = -math.inf
         self._last_status = -math.inf
@@ -221,10 +222,11 @@ class FlightSession:
         resets = kf.resets if kf is not None else 0
         if self.gstate is not None:
             self._say(f"{reason}; {self.commands_sent} commands sent, {rejected} position fixes refused by the "
-                      f"estimator, {self.packets_rejected} packets dropped")  # fmt: skip
+                      f"estimator, {self.packets_rejected} bad packets dropped, {self.packets_other} from other "
+                      f"systems")  # fmt: skip
         wp = self.gstate.wp_index if self.gstate is not None else 0
         self.result = SessionResult(code, reason, self.commands_sent, wp, self.latencies_s, rejected, resets,
-                                    self.packets_rejected)  # fmt: skip
+                                    self.packets_rejected, self.packets_other)  # fmt: skip
         self.phase = Phase.DONE
 
     def _fail_link(self, reason: str) -> None:

@@ -88,7 +88,8 @@ class SessionResult:
     latencies_s: list[float] = field(default_factory=list)  # position received -> command made
     fixes_rejected: int = 0  # positions the estimator's gate refused (glitches)
     estimator_resets: int = 0
-    packets_rejected: int = 0  # counted by the I/O loop: not MAVLink, bad CRC or signature, not our vehicle
+    packets_rejected: int = 0  # counted by the I/O loop: not MAVLink, bad CRC or signature
+    packets_other: int = 0  # counted by the I/O loop: other systems' traffic (normal, not bad)
 
 
 class Phase(Enum):

@@ -160,6 +160,7 @@ def run_sitl(
             "fixes_rejected": result.fixes_rejected,
             "estimator_resets": result.estimator_resets,
             "packets_rejected": result.packets_rejected,
+            "packets_other": result.packets_other,
             "plant_args": list(plant_args),
         },
     )
