@@ -67,6 +67,32 @@ def test_lockstep_matches_sim_to_float32_rounding(lockstep_and_sim):
     assert worst < 5e-5
 
 
+def _log_tool(name: str, tlog: Path) -> str:
+    """pymavlink's own log tool ``name`` (installed beside this Python) on ``tlog``: its output."""
+    tool = Path(sys.executable).parent / name
+    assert tool.exists(), f"pymavlink's {name} is not installed beside {sys.executable}"
+    p = subprocess.run([sys.executable, str(tool), str(tlog)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    return p.stdout
+
+
+def test_log_tools_see_the_simulated_duration_of_a_lockstep_tlog(lockstep_and_sim):
+    """Issue 13: lockstep runs ~30x real time, and with wall-clock stamps mavsummarize.py called a 54.7 s flight
+    2 s. The tlog now carries the vehicle's time (the plant's step markers)."""
+    _, out = lockstep_and_sim
+    flown = json.loads((out / "sitl" / "summary.json").read_text())["flight_time_s"]
+    text = _log_tool("mavsummarize.py", out / "sitl" / "flight.tlog")
+    line = next(x for x in text.splitlines() if x.startswith("Total time (mm:ss):"))
+    minutes, seconds = (int(v) for v in line.rsplit(" ", 1)[1].split(":"))
+    # mavsummarize prints round(t / 60) and round(t % 60): the t of that pair within half a minute of the minutes
+    total = next(60 * k + seconds for k in range(minutes + 1) if abs(60 * k + seconds - 60 * minutes) <= 30)
+    assert abs(total - flown) <= 1.0, text
+    text = _log_tool("mavflighttime.py", out / "sitl" / "flight.tlog")
+    line = next(x for x in text.splitlines() if x.startswith("Total time in air:"))
+    minutes, seconds = (int(v) for v in line.rsplit(" ", 1)[1].split(":"))
+    assert abs(60 * minutes + seconds - flown) <= 1.5, text  # it truncates to whole seconds
+
+
 def test_the_tlog_reads_back_with_our_commands(lockstep_and_sim):
     from conftest_plant import pymavlink_mavutil
 

@@ -28,7 +28,7 @@ from typing import Any, Protocol, TextIO
 
 from ..formats.tlog import TlogWriter
 from ..mavlink.dialect import ARDUPILOTMEGA, Codec
-from ..mavlink.messages import decode, encode
+from ..mavlink.messages import Timesync, decode, encode
 from ..mavlink.transport import Address, Transport, open_transport
 from .session import FlightSession, Received, Say, Send, SessionConfig, SessionResult, Status
 
@@ -96,6 +96,11 @@ class Bridge:
         self._status_shown = False
         self._status_width = 0
         self._interrupted = False
+        # the tlog's clock: wall time, but in lockstep the vehicle's (the plant's step markers), so that log tools
+        # (mavsummarize.py, mavflightmodes.py) see the simulated flight's duration: origin + vehicle seconds
+        self._lockstep = any(s.cfg.lockstep for s in self.sessions)
+        self._tlog_origin: float | None = None
+        self._vehicle_s = 0.0
 
     # ------------------------------------------------------------------ the link
     def open(self) -> None:
@@ -161,7 +166,7 @@ class Bridge:
                 self.rejected += 1
                 continue
             if self.tlog is not None:
-                self.tlog.write(bytes(msg.get_msgbuf()))
+                self.tlog.write(bytes(msg.get_msgbuf()), self._tlog_time())
             followed = targets is None or msg.get_srcSystem() in targets
             if followed:
                 self.quality.count(msg)
@@ -171,6 +176,10 @@ class Bridge:
             rec = decode(msg)
             if rec is not None:
                 received.append((now, rec))
+                if self._lockstep and followed and type(rec) is Timesync and rec.tc1 == 0:
+                    self._vehicle_s = rec.ts1 * 1e-9  # a step marker: the vehicle's time in ns
+                    if self._tlog_origin is None:
+                        self._tlog_origin = time.time() - self._vehicle_s
         if good and self.transport is not None:
             self.transport.answer(addr)
 
@@ -181,7 +190,11 @@ class Bridge:
         assert self.transport is not None
         self.transport.send(data)
         if self.tlog is not None:
-            self.tlog.write(data)
+            self.tlog.write(data, self._tlog_time())
+
+    def _tlog_time(self) -> float | None:
+        """A tlog record's Unix time: None (now) but in lockstep once the vehicle's clock is known."""
+        return None if self._tlog_origin is None else self._tlog_origin + self._vehicle_s
 
     # ------------------------------------------------------------------ people
     def say(self, text: str) -> None:
