@@ -88,9 +88,16 @@ def plot_trajectory(
     for ob in obstacles:
         x, y, z = _obstacle_surface(ob)
         ax.plot_surface(x, y, z, color="grey", alpha=0.4, linewidth=0)
+    # the box spans what is drawn: the track, the waypoints and every obstacle (its extent on each axis)
+    ob_n = [ob.north_m + k * ob.radius_m for ob in obstacles for k in (-1.0, 1.0)]
+    ob_e = [ob.east_m + k * ob.radius_m for ob in obstacles for k in (-1.0, 1.0)]
+    ob_alt = [-ob.down_m + (ob.height_m if ob.shape == "cylinder" else ob.radius_m) for ob in obstacles]
+    box, exaggeration = box_aspect(north + [w[0] for w in wps] + ob_n, east + [w[1] for w in wps] + ob_e,
+                                   alt + [alt_from_down(w[2]) for w in wps] + ob_alt)  # fmt: skip
+    ax.set_box_aspect(box)
     ax.set_xlabel("x = north (m)")
     ax.set_ylabel("y = east (m)")
-    ax.set_zlabel("z = altitude (m)")
+    ax.set_zlabel("z = altitude (m)" if exaggeration == 1.0 else f"z = altitude (m), vertical x{exaggeration:g}")
     ax.set_title(title or "Generated trajectory")
     ax.legend(loc="upper left")
     written.append(_save(fig, out_dir / "trajectory_3d.png", plt))
@@ -124,8 +131,8 @@ def plot_trajectory(
     ]  # fmt: skip
     for fname, name, ylabel, column, cmd_column, scale, lines in series:
         fig, ax = plt.subplots(figsize=(7, 3.5))
-        ax.plot(t, [v * scale for v in col(column)], lw=1.4, label=column)
-        ax.plot(t, [v * scale for v in col(cmd_column)], lw=0.9, ls="--", label=cmd_column)
+        ax.plot(t, [v * scale for v in col(column)], lw=1.4, label="flown")
+        ax.plot(t, [v * scale for v in col(cmd_column)], lw=0.9, ls="--", label="commanded")
         for extra_name, pts in (overlays or {}).items():
             if extra_name == cmd_column and pts:
                 ax.plot([p[0] for p in pts], [p[1] * scale for p in pts], lw=0.9, ls=":", label="logged command")
@@ -138,6 +145,29 @@ def plot_trajectory(
         ax.legend(fontsize=7, loc="best")
         written.append(_save(fig, out_dir / fname, plt))
     return written
+
+
+MIN_HEIGHT_SHARE = 0.2  # the 3D box's height, at least this share of its larger horizontal side
+
+
+Box = tuple[float, float, float]
+
+
+def box_aspect(north: Sequence[float], east: Sequence[float], alt: Sequence[float]) -> tuple[Box, float]:
+    """The 3D view's box (north, east, altitude extents) at one scale on every axis, and the vertical
+    exaggeration applied where the flight's height range is under ``MIN_HEIGHT_SHARE`` of its plan (a round
+    number, stated on the axis): 20 m of height against 200 m of plan drawn at one scale is a flat sheet, and
+    drawn at matplotlib's default cube a 15 m dome looked like a spike."""
+    def extent(v: Sequence[float]) -> float:
+        return max(max(v) - min(v), 1.0)
+
+    n, e, h = extent(north), extent(east), extent(alt)
+    side = max(n, e)
+    exaggeration = 1.0
+    if h < MIN_HEIGHT_SHARE * side:
+        raw = MIN_HEIGHT_SHARE * side / h
+        exaggeration = next((k for k in (2.0, 5.0, 10.0, 20.0, 50.0) if k >= raw), 100.0)
+    return (n, e, h * exaggeration), exaggeration
 
 
 def _save(fig, path: Path, plt) -> Path:  # type: ignore[no-untyped-def]

@@ -229,3 +229,15 @@ def test_sitl_speedup_out_of_range_is_refused(tmp_path: Path, speedup: str):
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "--speedup: must be within 0.1..100" in p.stderr
     assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_the_3d_view_is_at_one_scale_or_says_its_vertical_exaggeration():
+    from apf_mav.plots import box_aspect
+
+    # 200 m of plan, 20 m of height: drawn at one scale it is a sheet; x2 and it says so
+    assert box_aspect([0.0, 200.0], [0.0, 100.0], [10.0, 30.0]) == ((200.0, 100.0, 40.0), 2.0)
+    # 200 m by 200 m with 60 m of height: one scale
+    assert box_aspect([0.0, 200.0], [-100.0, 100.0], [0.0, 60.0]) == ((200.0, 200.0, 60.0), 1.0)
+    # a level flight (no height range at all) stays drawable
+    box, k = box_aspect([0.0, 500.0], [0.0, 10.0], [30.0, 30.0])
+    assert k == 100.0 and box == (500.0, 10.0, 100.0)
