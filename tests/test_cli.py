@@ -241,3 +241,19 @@ def test_the_3d_view_is_at_one_scale_or_says_its_vertical_exaggeration():
     # a level flight (no height range at all) stays drawable
     box, k = box_aspect([0.0, 500.0], [0.0, 10.0], [30.0, 30.0])
     assert k == 100.0 and box == (500.0, 10.0, 100.0)
+
+
+def test_the_readme_explains_every_output_column():
+    """Issue 13: the README's column tables name every column of trajectory.csv and replay.csv, and no other."""
+    import re
+
+    from apf_mav.core.types import TRAJECTORY_COLUMNS
+    from apf_mav.drivers.replay import COLUMNS
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("### Output columns", 1)[1].split("\n## ", 1)[0]
+    traj, rep = section.split("`replay.csv`", 1)
+    for table, columns in ((traj, TRAJECTORY_COLUMNS), (rep, COLUMNS)):
+        rows = [row.split("|")[1] for row in table.splitlines() if row.startswith("| `")]
+        named = {c for cell in rows for c in re.findall(r"`(\w+)`", cell)}
+        assert named == set(columns), (sorted(named ^ set(columns)))
