@@ -40,7 +40,11 @@ class Commands:
             "COMMAND_LONG": self._on_command_long,
             "COMMAND_INT": self._on_command_int,
             "SET_MODE": self._on_set_mode,
+            "REQUEST_DATA_STREAM": self._on_request_data_stream,
         }
+
+    def _on_request_data_stream(self, msg: Any) -> None:  # no answer, as ArduPilot
+        self.telemetry.request_data_stream(msg.req_stream_id, msg.req_message_rate, msg.start_stop)
 
     def _on_set_attitude_target(self, msg: Any) -> None:
         res = self.ap.attitude_target(self.sim.t_s, msg.type_mask, tuple(msg.q), msg.thrust)

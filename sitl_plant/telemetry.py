@@ -52,6 +52,17 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
 }
+# REQUEST_DATA_STREAM's groups as ArduPilot defines them (libraries/GCS_MAVLink/GCS_MAVLink_Parameters.cpp,
+# STREAM_*_msgs, ArduPilot 90700977c5), for the messages this plant sends: a request sets every message of the
+# group (ALL: every group) to the requested rate, or stops them (GCS_Param.cpp, handle_request_data_stream)
+DATA_STREAMS: dict[int, tuple[int, ...]] = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_MISSION_CURRENT,
+                                        M.MAVLINK_MSG_ID_GPS_RAW_INT),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_SYSTEM_TIME,),
+}  # fmt: skip
 SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -130,6 +141,17 @@ class Telemetry:
             self.interval_us[mid] = max(round(interval_us), self.sim.dt_us)
         self._next_due_us[mid] = self.sim.t_us
         return M.MAV_RESULT_ACCEPTED
+
+    def request_data_stream(self, stream_id: int, rate_hz: int, start_stop: int) -> None:
+        """REQUEST_DATA_STREAM as ArduPilot answers it: every message of the group (or of all groups) at
+        ``rate_hz``, or off (start_stop 0, or a rate of 0); another start_stop is ignored."""
+        if start_stop not in (0, 1):
+            return
+        every = stream_id == M.MAV_DATA_STREAM_ALL
+        groups = list(DATA_STREAMS.values()) if every else [DATA_STREAMS.get(stream_id, ())]
+        for group in groups:
+            for mid in group:
+                self.set_interval(mid, 1e6 / rate_hz if start_stop == 1 and rate_hz > 0 else -1)
 
     def after_autopilot(self) -> None:
         """What the autopilot's last update has to report: events, items reached, mode changes, current item."""

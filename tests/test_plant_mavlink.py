@@ -293,6 +293,40 @@ def test_px4_flavour_is_recognised() -> None:
         assert wait_for(m, "COMMAND_ACK").result == M.MAV_RESULT_DENIED  # no setpoint stream yet
 
 
+def _rates(m: Any, wall_s: float) -> dict[str, float]:
+    """Messages per vehicle second over ``wall_s`` of wall time (the plant runs SPEEDUP x)."""
+    counts: dict[str, int] = {}
+
+    def count(msg: Any) -> None:
+        counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+
+    pump(m, wall_s, count)
+    return {k: v / (wall_s * SPEEDUP) for k, v in counts.items()}
+
+
+def test_request_data_stream_resets_its_group_as_ardupilot_does() -> None:
+    """Issue 13: MAVProxy sends REQUEST_DATA_STREAM(all, 4 Hz) every 15 s and ArduPilot then resets every
+    message of every stream group to 4 Hz; the plant did nothing. A group request touches only its group,
+    start_stop 0 stops it, and SET_MESSAGE_INTERVAL still sets one message."""
+    port = free_udp_port()
+    with plant("--airborne", "50", "--speedup", str(SPEEDUP), port=port):
+        m = mavutil_link(port)
+        m.wait_heartbeat(timeout=10)
+        assert command(m, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 40_000) == 0
+        assert _rates(m, 1.0)["GLOBAL_POSITION_INT"] == pytest.approx(25.0, rel=0.15)
+        m.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_ALL, 4, 1)
+        pump(m, 0.2)
+        r = _rates(m, 1.0)
+        for kind in ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "SYS_STATUS"):
+            assert r[kind] == pytest.approx(4.0, rel=0.2), (kind, r)
+        assert r["HEARTBEAT"] == pytest.approx(1.0, rel=0.35)  # no stream group: untouched
+        m.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_POSITION, 0, 0)
+        pump(m, 0.2)
+        r = _rates(m, 1.0)
+        assert "GLOBAL_POSITION_INT" not in r and "LOCAL_POSITION_NED" not in r
+        assert r["ATTITUDE"] == pytest.approx(4.0, rel=0.2)
+
+
 @pytest.mark.parametrize(
     "argv",
     [
