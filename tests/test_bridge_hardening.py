@@ -190,3 +190,29 @@ def test_a_flood_does_not_stall_the_command_stream(flying_bridge) -> None:
     assert achieved > 0.5 * rate_pps, "the test could not flood hard enough to mean anything"
     assert flood_vehicle == pytest.approx(25.0, rel=0.10)  # the target rate, per vehicle second
     assert flood_wall >= 0.9 * quiet_wall
+
+
+def test_a_stations_4_hz_stream_request_is_noticed_and_undone(flying_bridge) -> None:
+    """Issue 13: behind MAVProxy (REQUEST_DATA_STREAM(all, 4 Hz) every 15 s; ArduPilot and the plant then reset
+    every stream to 4 Hz) the bridge flew on at 4 positions a second. It measures the position rate, asks for
+    its streams again, says so once, and the command rate comes back to >= 90 % of --rate."""
+    session, link, _, th, _ = flying_bridge
+    plant_addr = link.transport.peers[0]  # where the plant's datagrams come from
+    gcs = ml.MAVLink(None, srcSystem=255, srcComponent=190)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.sendto(gcs.request_data_stream_encode(1, 1, 0, 4, 1).pack(gcs), plant_addr)  # MAV_DATA_STREAM_ALL
+    finally:
+        sock.close()
+    asked = session.streams.requests
+    end = time.monotonic() + 8.0
+    while session.streams.requests == asked and time.monotonic() < end:
+        time.sleep(0.05)
+    assert session.streams.requests == asked + 1, "the fall to 4 Hz was not noticed"
+    time.sleep(3.0)  # > a window of vehicle time at the plant's 2x
+    assert th.is_alive()
+    hz = session.streams.measured_hz
+    assert hz is not None and hz >= 0.9 * session.cfg.rate_hz, hz
+    newest = session.history[-1][0]
+    recent = [vt for vt, _, _ in session.history if vt > newest - 1.0]
+    assert len(recent) >= 0.9 * session.cfg.rate_hz, len(recent)

@@ -72,7 +72,8 @@ from .session_types import (
     autopilot_of,
     target_of,
 )
-from .setup import SetUp
+from .setup import SetUp, stream_requests
+from .streams import StreamWatch
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_LINK", "EXIT_OK", "EXIT_TAKEOVER", "Action", "FlightSession",
            "Phase", "Received", "Say", "Send", "SessionConfig", "SessionResult", "Status"]  # fmt: skip
@@ -118,6 +119,7 @@ class FlightSession:
         self._last_mode_request_vt = -math.inf
         self.lockstep = LockstepReplies()
         self.setup = SetUp(cfg, self.obs, self.lockstep)
+        self.streams = StreamWatch(cfg.rate_hz)  # the position rate measured, the streams asked for again
         self._exit: tuple[int, str] | None = None
         self._exit_mode = cfg.on_exit
         self._takeoff_down_m: float | None = None
@@ -319,6 +321,12 @@ class FlightSession:
         if not self._commanding and self._engaging_since is not None:
             self._engage_step(guided, received, now)
         position_type = self.obs.position_type
+        if self.streams.update(received, position_type, tel.target_system):
+            if self.streams.requests == 1:
+                self._say(f"telemetry fell to {self.streams.measured_hz:.1f} positions/s of the {cfg.rate_hz:g} asked "
+                          f"for (another station's stream request?): asking again")  # fmt: skip
+            for rec in stream_requests(tel, cfg.rate_hz):
+                self._send(rec)
         if cfg.lockstep:
             self._lockstep_reply(received, self._commanding, now)
         elif self._commanding and any(type(rec) is position_type for _, rec in received):
@@ -461,6 +469,8 @@ class FlightSession:
             dist = math.dist((est.north_m, est.east_m, est.down_m), g.mission.waypoints_ned[k])
             parts.append(f"wp {min(gs.wp_index + 1, len(g.mission))}/{len(g.mission)} {dist:.0f} m")
             parts.append(f"speed {est.airspeed_mps:.1f} m/s")
+        if self.streams.measured_hz is not None:
+            parts.append(f"pos {self.streams.measured_hz:.0f}/s")
         if self.last_command is not None:
             parts.append(f"bank {math.degrees(self.last_command.bank_rad):+.0f} deg")
             parts.append(f"thrust {self.last_command.thrust_n / self.cfg.airframe.thrust_max_n:.2f}")

@@ -23,6 +23,7 @@ from ..mavlink.messages import (
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     Attitude,
+    CommandLong,
     GlobalPositionInt,
     GpsGlobalOrigin,
     HomePosition,
@@ -33,10 +34,16 @@ from ..mavlink.messages import (
 from ..mavlink.mission_protocol import MissionDownload
 from ..mavlink.modes import Autopilot
 from .lockstep import LockstepReplies
-from .observer import Observer
+from .observer import Observer, Telemetry
 from .session_types import Action, Phase, Received, Say, Send, SessionConfig, target_of
 
 STREAMS = (Attitude, LocalPositionNed, GlobalPositionInt, VfrHud)
+
+
+def stream_requests(tel: Telemetry, rate_hz: float) -> list[CommandLong]:
+    """MAV_CMD_SET_MESSAGE_INTERVAL for every telemetry stream the core needs, at ``rate_hz``."""
+    target = target_of(tel)
+    return [command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, kind.MSG_ID, 1e6 / rate_hz) for kind in STREAMS]
 HOME_FOR_ORIGIN_AFTER_S = 3.0
 
 
@@ -94,10 +101,8 @@ class SetUp:
 
     def _request_streams(self) -> None:
         tel = self.obs.tel
-        interval_us = 1e6 / self.cfg.rate_hz
         target = target_of(tel)
-        for kind in STREAMS:
-            self._out.append(Send(command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, kind.MSG_ID, interval_us)))
+        self._out.extend(Send(rec) for rec in stream_requests(tel, self.cfg.rate_hz))
         if tel.origin is None:
             self._out.append(Send(command_long(target, MAV_CMD_REQUEST_MESSAGE, GpsGlobalOrigin.MSG_ID)))
         if tel.home is None:
