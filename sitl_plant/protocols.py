@@ -278,7 +278,9 @@ class ParamProtocol:
             self.outbox.send(self._param_value(i))
 
     def _on_param_set(self, msg: Any) -> None:
+        """As ArduPilot answers a parameter it will not set (GCS_Param.cpp, handle_param_set): the warning and the
+        unchanged PARAM_VALUE; nothing for an unknown name or a non-finite value."""
         i = self._param_index(msg.param_id, -1)
-        if i is not None:
-            self.outbox.statustext(f"{msg.param_id} is read-only", M.MAV_SEVERITY_WARNING)
+        if i is not None and math.isfinite(msg.param_value):
+            self.outbox.statustext(f"Param write denied ({msg.param_id})", M.MAV_SEVERITY_WARNING)
             self.outbox.send(self._param_value(i))

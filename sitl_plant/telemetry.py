@@ -76,6 +76,10 @@ SENSORS = (
     | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
     | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 )
+# healthy: every sensor, and the geofence as ArduPilot reports a vehicle without one (GCS.cpp: the health bit is
+# set unless AC_Fence::sys_status_failed(), which is false with no fence present). Without it MAVProxy's fence
+# module announced "fence breach" on connect.
+HEALTH = SENSORS | M.MAV_SYS_STATUS_GEOFENCE
 
 
 class Drops:
@@ -259,7 +263,7 @@ class Telemetry:
     def _build_sys_status(self) -> Any:
         c = self.counters
         rate = min(10000, round(10000 * c.dropped / c.received)) if c.received else 0
-        return self.mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 100, 12600, -1, -1, rate,
+        return self.mav.sys_status_encode(SENSORS, SENSORS, HEALTH, 100, 12600, -1, -1, rate,
                                           min(c.dropped, 65535), min(c.bad_data, 65535), min(c.wrong_target, 65535),
                                           min(c.invalid_setpoint, 65535), min(c.stale_lockstep, 65535))  # fmt: skip
 

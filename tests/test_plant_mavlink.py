@@ -327,6 +327,32 @@ def test_request_data_stream_resets_its_group_as_ardupilot_does() -> None:
         assert r["ATTITUDE"] == pytest.approx(4.0, rel=0.2)
 
 
+def test_a_read_only_param_set_is_answered_as_ardupilot_does() -> None:
+    """Issue 13: a PARAM_SET the plant will not take gets ArduPilot's warning and the unchanged PARAM_VALUE
+    (GCS_Param.cpp, handle_param_set); an unknown name gets nothing, as there."""
+    port = free_udp_port()
+    with plant("--airborne", "50", "--speedup", str(SPEEDUP), port=port):
+        m = mavutil_link(port)
+        m.wait_heartbeat(timeout=10)
+        m.mav.param_set_send(1, 1, b"AIRSPEED_MIN", 3.0, M.MAV_PARAM_TYPE_REAL32)
+        got: dict[str, Any] = {}
+
+        def take(msg: Any) -> bool:
+            if msg.get_type() == "PARAM_VALUE" and msg.param_id == "AIRSPEED_MIN":
+                got["value"] = msg
+            if msg.get_type() == "STATUSTEXT" and "AIRSPEED_MIN" in msg.text:
+                got["text"] = msg
+            return len(got) == 2
+
+        pump(m, 3.0, take)
+        assert got["text"].text == "Param write denied (AIRSPEED_MIN)"
+        assert got["value"].param_value != 3.0 and got["value"].param_value > 5.0
+        m.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32)
+        seen: list[Any] = []
+        pump(m, 0.5, lambda msg: seen.append(msg) if msg.get_type() == "PARAM_VALUE" else None)
+        assert not seen
+
+
 @pytest.mark.parametrize(
     "argv",
     [

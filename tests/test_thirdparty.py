@@ -81,3 +81,25 @@ def test_behind_mavproxy_the_command_rate_survives_its_stream_resets(tmp_path) -
     assert span > 20.0 and len(sent) >= 0.9 * 25.0 * span, (len(sent), span)
     last5 = [t for t in sent if t > sent[-1] - 5.0]
     assert len(last5) >= 0.9 * 25.0 * 5.0, len(last5)
+
+
+def test_mavproxy_sees_no_fence_breach_on_connect(tmp_path) -> None:
+    """Issue 13: SYS_STATUS lacked the geofence health bit that ArduPilot sets for a vehicle without a fence, and
+    MAVProxy's fence module announced "fence breach" on connect."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tool = Path(sys.executable).parent / "mavproxy.py"
+    if not tool.exists():
+        pytest.skip(f"MAVProxy is not installed beside {sys.executable} (pip install MAVProxy: a test extra)")
+    port = free_udp_port()
+    with plant("--airborne", "50", "--speedup", "2", port=port):
+        try:
+            p = subprocess.run([sys.executable, str(tool), f"--master=udpin:127.0.0.1:{port}", "--non-interactive"],
+                               cwd=tmp_path, capture_output=True, text=True, timeout=6)  # fmt: skip
+            out = p.stdout
+        except subprocess.TimeoutExpired as exc:  # MAVProxy runs until stopped: 6 s of its console
+            out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+    assert "online system 1" in out, out[-2000:]
+    assert "fence breach" not in out, out[-2000:]
