@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from apf_mav.drivers.streams import WINDOW_S, StreamWatch
+from apf_mav.drivers.streams import MAX_TRIES, WINDOW_S, StreamWatch
 from apf_mav.mavlink.messages import LocalPositionNed
 
 
@@ -24,8 +24,16 @@ def test_a_fall_to_4_hz_is_asked_back_once_a_window():
         t += 0.25
         asks.append((t, w.update([_pos(t)], LocalPositionNed, 1)))
     times = [t for t, ask in asks if ask]
-    assert times and all(b - a >= WINDOW_S for a, b in zip(times, times[1:]))
-    assert w.requests == len(times) and w.measured_hz == pytest.approx(4.0, rel=0.02)
+    assert len(times) == MAX_TRIES and all(b - a >= WINDOW_S for a, b in zip(times, times[1:]))
+    assert w.requests == MAX_TRIES and w.measured_hz == pytest.approx(4.0, rel=0.02)  # then it stops asking
+    while t < 16.0:  # the rate comes back, and falls again: it asks again
+        t += 0.04
+        w.update([_pos(t)], LocalPositionNed, 1)
+    assert w.tries == 0
+    while t < 20.0:
+        t += 0.25
+        w.update([_pos(t)], LocalPositionNed, 1)
+    assert MAX_TRIES < w.requests <= 2 * MAX_TRIES
 
 
 def test_other_vehicles_and_a_clock_that_jumps_back_do_not_count():

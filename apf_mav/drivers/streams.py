@@ -9,7 +9,8 @@ position rate, while the status line still said ``link 100%``.
 :class:`StreamWatch` counts the position messages of the followed vehicle over the last ``WINDOW_S``
 seconds of the vehicle's own clock (their ``time_boot_ms``: right in lockstep and at any speed-up). When
 a full window holds under ``LOW_SHARE`` of the rate asked for, it asks for every stream again, at most
-once a window, and the session says so the first time. The measured rate is in the status line.
+once a window and ``MAX_TRIES`` times in a row (a link that cannot carry the rate is not asked forever),
+and the session says so the first time. The measured rate is in the status line.
 Pure: records in, a decision out.
 """
 
@@ -21,6 +22,7 @@ from typing import Any
 
 WINDOW_S = 2.0  # vehicle seconds of position messages measured
 LOW_SHARE = 0.7  # under this share of the rate asked for, the streams are asked for again
+MAX_TRIES = 3  # requests in a row without the rate coming back, after which it stops asking (a slow radio)
 
 
 class StreamWatch:
@@ -31,6 +33,7 @@ class StreamWatch:
         self._times: deque[float] = deque()
         self._asked_vt: float | None = None  # vehicle time of the last request made here
         self.requests = 0  # requests made here (the first one of set-up not counted)
+        self.tries = 0  # requests in a row that the rate has not come back from
 
     @property
     def measured_hz(self) -> float | None:
@@ -53,10 +56,14 @@ class StreamWatch:
         while t[-1] - t[0] > WINDOW_S:
             t.popleft()
         hz = self.measured_hz
-        if hz is None or hz >= LOW_SHARE * self.rate_hz:
+        if hz is None:
             return False
-        if self._asked_vt is not None and t[-1] - self._asked_vt < WINDOW_S:
+        if hz >= LOW_SHARE * self.rate_hz:
+            self.tries = 0
             return False
+        if self.tries >= MAX_TRIES or (self._asked_vt is not None and t[-1] - self._asked_vt < WINDOW_S):
+            return False
+        self.tries += 1
         self._asked_vt = t[-1]
         self.requests += 1
         return True
