@@ -9,7 +9,10 @@ autopilot (ArduPlane's ``type_mask`` rules live in :mod:`sitl_plant.autopilot`).
 
 from __future__ import annotations
 
+import math
 from typing import Any
+
+from apf_mav.core.geo import geodetic_to_ned
 
 from .autopilot import Autopilot
 from .modes import ARDUPILOT, PX4, Mode, decode_custom_mode, decode_px4
@@ -60,8 +63,29 @@ class Commands:
         self._command(msg, msg.command, params)
 
     def _on_command_int(self, msg: Any) -> None:
+        if msg.command == M.MAV_CMD_DO_REPOSITION:
+            return self._ack(msg, msg.command, self._reposition(msg))
         params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
         self._command(msg, msg.command, params)
+
+    def _reposition(self, msg: Any) -> int:
+        """MAV_CMD_DO_REPOSITION as ArduPlane takes it (GCS_MAVLink_Plane.cpp,
+        handle_command_int_do_reposition): a bad location is denied; in GUIDED, or with the change-mode flag,
+        the aircraft enters GUIDED and loiters about the point (MAVSDK's goto_location); else it fails."""
+        lat, lon = msg.x * 1e-7, msg.y * 1e-7
+        frames = {M.MAV_FRAME_GLOBAL: 0.0, M.MAV_FRAME_GLOBAL_INT: 0.0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT: 1.0,
+                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: 1.0}  # fmt: skip
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or msg.frame not in frames or not math.isfinite(msg.z):
+            return M.MAV_RESULT_DENIED
+        home = self.telemetry.home
+        north, east, _ = geodetic_to_ned(lat, lon, home.alt_m, home)
+        alt = msg.z if frames[msg.frame] else msg.z - home.alt_m  # the plant's altitudes are above home
+        if not (int(msg.param2) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE or self.ap.mode == Mode.GUIDED):
+            return M.MAV_RESULT_FAILED
+        if self.ap.mode != Mode.GUIDED and self._change_mode(Mode.GUIDED) != M.MAV_RESULT_ACCEPTED:
+            return M.MAV_RESULT_DENIED
+        self.ap.center = (north, east, alt)
+        return M.MAV_RESULT_ACCEPTED
 
     def _ack(self, msg: Any, command: int, result: int) -> None:
         self.outbox.send(self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),

@@ -327,6 +327,37 @@ def test_request_data_stream_resets_its_group_as_ardupilot_does() -> None:
         assert r["ATTITUDE"] == pytest.approx(4.0, rel=0.2)
 
 
+def test_do_reposition_flies_to_the_point_and_loiters_there_as_arduplane() -> None:
+    """Issue 13: MAVSDK's goto_location (DO_REPOSITION) in GUIDED was refused, leaving no target. As ArduPlane:
+    with the change-mode flag (or in GUIDED) the aircraft enters GUIDED and loiters about the point; without
+    either it fails; a bad latitude is denied."""
+    port = free_udp_port()
+    with plant("--airborne", "80", "--speedup", "10", port=port):
+        m = mavutil_link(port)
+        m.wait_heartbeat(timeout=10)
+        home = wait_for(m, "GLOBAL_POSITION_INT")
+        lat = home.lat + round(400.0 / 111_320.0 * 1e7)  # 400 m north of where the plant is
+        m.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                               -1, 0, 0, 0, lat, home.lon, 60.0)  # fmt: skip
+        assert wait_for(m, "COMMAND_ACK", cond=lambda a: a.command == M.MAV_CMD_DO_REPOSITION).result == (
+            M.MAV_RESULT_FAILED)  # in LOITER, without the flag
+        m.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                               -1, 0, 0, 0, 95 * 10**7, home.lon, 60.0)  # fmt: skip
+        assert wait_for(m, "COMMAND_ACK", cond=lambda a: a.command == M.MAV_CMD_DO_REPOSITION).result == (
+            M.MAV_RESULT_DENIED)  # latitude 95 deg
+        m.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                               -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, lat, home.lon, 60.0)  # fmt: skip
+        assert wait_for(m, "COMMAND_ACK", cond=lambda a: a.command == M.MAV_CMD_DO_REPOSITION).result == 0
+        assert mavutil.mode_string_v10(wait_for(m, "HEARTBEAT", cond=lambda h: h.custom_mode == 15)) == "GUIDED"
+        pump(m, 6.0)  # 60 s of flight: there, and round the circle
+        near = []
+        pump(m, 3.0, lambda msg: near.append(msg) if msg.get_type() == "GLOBAL_POSITION_INT" else None)
+        dist = [math.hypot((p.lat - lat) * 1.1132e-2, (p.lon - home.lon) * 1.1132e-2 * math.cos(math.radians(
+            home.lat * 1e-7))) for p in near]  # fmt: skip
+        assert near and max(dist) < 90.0 and min(dist) > 30.0, (min(dist), max(dist))  # on the 60 m circle
+        assert abs(near[-1].relative_alt / 1000.0 - 60.0) < 8.0
+
+
 def test_a_read_only_param_set_is_answered_as_ardupilot_does() -> None:
     """Issue 13: a PARAM_SET the plant will not take gets ArduPilot's warning and the unchanged PARAM_VALUE
     (GCS_Param.cpp, handle_param_set); an unknown name gets nothing, as there."""

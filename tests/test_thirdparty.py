@@ -46,6 +46,37 @@ def test_mavsdk_sees_a_fixed_wing_vehicle_of_the_right_autopilot(flavour: str, a
             sdk.destroy()
 
 
+def test_mavsdk_goto_location_puts_the_plant_in_guided_on_its_way_to_the_point() -> None:
+    """Issue 13: MAVSDK's goto_location (DO_REPOSITION) left the plant in GUIDED with no target; it now flies
+    there and circles it, as ArduPlane does."""
+    from mavsdk.plugins.action import Action, ActionResult
+    from mavsdk.plugins.telemetry import Telemetry
+
+    port = free_udp_port()
+    with plant("--airborne", "80", "--speedup", "10", port=port):
+        sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel = Telemetry(system)
+            deadline = time.monotonic() + 10.0
+            pos = tel.position()
+            while not abs(pos.latitude_deg or math.nan) > 1.0 and time.monotonic() < deadline:
+                time.sleep(0.1)
+                pos = tel.position()
+            lat, lon = pos.latitude_deg + 400.0 / 111_320.0, pos.longitude_deg  # 400 m north
+            result = Action(system).goto_location(lat, lon, pos.absolute_altitude_m - 20.0, math.nan)
+            assert result == ActionResult.SUCCESS, result
+            time.sleep(7.0)  # 70 s of flight at the plant's 10x: there, and round its 60 m circle
+            pos = tel.position()
+            north = (pos.latitude_deg - lat) * 111_320.0
+            east = (pos.longitude_deg - lon) * 111_320.0 * math.cos(math.radians(lat))
+            assert 30.0 < math.hypot(north, east) < 90.0, (north, east)
+        finally:
+            sdk.destroy()
+
+
 def test_behind_mavproxy_the_command_rate_survives_its_stream_resets(tmp_path) -> None:
     """Issue 13: MAVProxy (a real process, default settings) sends REQUEST_DATA_STREAM(all, 4 Hz) every 15 s
     and the vehicle resets every stream to 4 Hz; the bridge behind it notices, asks again, and keeps >= 90 % of
