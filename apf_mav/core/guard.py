@@ -49,17 +49,13 @@ from .airframe import Airframe
 from .field import Params, surface_distance
 from .frames import wrap_pi
 from .gains import Gains
-from .law import speed_protection, thrust_cmd_n
+from .law import clamp, speed_protection, thrust_cmd_n
 from .types import Command, GuardState, VehicleEstimate
 
 ESCAPES = ("command", "right", "left", "climb", "descend", "level")
 """Index 0 is the APF's own command; a :class:`GuardState` names the running escape by its index."""
 STICK = 2  # samples of conflict time by which another escape must beat the running one
 _DEVIATION = (0, 2, 2, 3, 3, 1)  # how far each escape departs from the APF's command: the gentlest clear one wins
-
-
-def _clamp(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else hi if x > hi else x
 
 
 class Prediction(NamedTuple):
@@ -163,10 +159,9 @@ class Guard:
         if state is not None:  # a bank escape holds the flight-path angle it engaged with, within today's limits
             held = self._escapes(est, v, cmd, state.gamma_rad, state.bank_rad)[state.escape]
         if held is not None:
-            esc = self._command(est, v, cmd, held)
-            p = self.predict(est, v, held[0], held[1], f0, esc.speed_mps)
+            p = self.predict(est, v, held[0], held[1], f0, self._speed_cmd(cmd))
             if p.conflict_k > self.n:  # the running escape is still clear: keep it
-                return esc, state
+                return self._command(est, v, cmd, held), state
         if state is None and self.can_wait(est, v, cmd):
             return cmd, None
         cands = self._escapes(est, v, cmd)
@@ -226,7 +221,7 @@ class Guard:
         alt_end = -est.down_m + v * self.n * self.dt * math.sin(af.gamma_min_rad)
         if alt_end < max(g.ground_floor_m, 0.0) + g.guard_margin_m:
             descend = None
-        level = (_clamp(cmd.bank_rad if bank is None else bank, af.bank_min_rad * lim, af.bank_max_rad * lim), 0.0)
+        level = (clamp(cmd.bank_rad if bank is None else bank, af.bank_min_rad * lim, af.bank_max_rad * lim), 0.0)
         return [(cmd.bank_rad, cmd.gamma_rad), (af.bank_max_rad * lim, gam), (af.bank_min_rad * lim, gam),
                 (0.0, climb), descend, level]  # fmt: skip
 

@@ -142,7 +142,7 @@ class Guidance:
                 att, hold = self._hold_attraction(est, att, goal), False
             r = (att[0] + rep[0], att[1] + rep[1], att[2] + rep[2])  # eq. (15)
             if turn_rate != 0.0 and in_range:
-                # the fly-by arc's feed-forward yields to the field: weighted by the attraction's share
+                # an arc's feed-forward (fly-by or pursuit) yields to the field: weighted by the attraction's share
                 a_h, r_h = math.hypot(att[0], att[1]), math.hypot(rep[0], rep[1])
                 turn_rate *= a_h / (a_h + r_h)
         else:
@@ -196,7 +196,7 @@ class Guidance:
         has the turn rate 2 v sin(eta) / d. The heading loop alone gives omega_psi * eta, which is less once the
         goal is near: the aircraft then passes it abeam, and a pass that misses by a little repeats every circuit
         (the orbit of issue 12). The difference is fed forward, as the fly-by arc's; none while the goal is inside
-        the turn circle, where the hold flies straight on, nor within two acceptance radii (``radius_m``), where
+        the turn circle, where the hold flies straight on, nor within the acceptance radius (``radius_m``), where
         the goal is being passed and 1 / d would make the rate a function of float rounding."""
         psi, v = est.heading_rad, est.airspeed_mps
         if not (math.isfinite(psi) and math.isfinite(v)) or v <= 1.0:

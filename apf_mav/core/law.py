@@ -35,7 +35,8 @@ _MIN_LAW_SPEED_MPS = 1.0
 _MAX_LAW_SPEED_MPS = 1000.0
 
 
-def _clamp(x: float, lo: float, hi: float) -> float:
+def clamp(x: float, lo: float, hi: float) -> float:
+    """``x`` within [lo, hi]."""
     return lo if x < lo else hi if x > hi else x
 
 
@@ -93,7 +94,7 @@ def _law(
     gam = est.gamma_rad
     psi = est.heading_rad
     u_h = math.hypot(un, ue)
-    gamma_c = _clamp(math.atan2(-ud, u_h), af.gamma_min_rad, af.gamma_max_rad)  # eq. (17)
+    gamma_c = clamp(math.atan2(-ud, u_h), af.gamma_min_rad, af.gamma_max_rad)  # eq. (17)
     psi_c = math.atan2(ue, un) if u_h > 0.0 else psi  # eq. (18)
     e_psi = wrap_pi(psi_c - psi)
     if goal_ned is not None and e_psi != 0.0 and goal_inside_turn_circle(af, est, v, e_psi, goal_ned):
@@ -105,7 +106,7 @@ def _law(
         v_c = un * cth * math.cos(psi) + ue * cth * math.sin(psi) - ud * math.sin(gam)
     else:
         v_c = speed_cmd_mps
-    v_c = _clamp(v_c, af.speed_min_mps + g.speed_margin_mps, af.speed_max_mps)
+    v_c = clamp(v_c, af.speed_min_mps + g.speed_margin_mps, af.speed_max_mps)
     cg = math.cos(gam)
     a = g.omega_gamma_per_s * v * (gamma_c - gam) / grav + cg  # eq. (23)
     b = g.omega_psi_per_s * v * e_psi / grav * cg
@@ -113,11 +114,11 @@ def _law(
         b += v * turn_rate_rps / grav * cg
     n_c = min(math.hypot(a, b), af.load_factor_max)
     phi_c = math.atan2(b, a if a > 1e-3 else 1e-3)  # eq. (24), upright
-    phi_c = _clamp(phi_c, af.bank_min_rad, af.bank_max_rad)
+    phi_c = clamp(phi_c, af.bank_min_rad, af.bank_max_rad)
     w = speed_protection(af, g, v)
     if w < 1.0:  # speed protection: within speed_protect_mps above V_min, climb and bank give way to airspeed
         gamma_c = min(gamma_c, af.gamma_max_rad * w)  # no climb at V_min: trade height for speed
-        phi_c = _clamp(phi_c, af.bank_min_rad * (0.5 + 0.5 * w), af.bank_max_rad * (0.5 + 0.5 * w))
+        phi_c = clamp(phi_c, af.bank_min_rad * (0.5 + 0.5 * w), af.bank_max_rad * (0.5 + 0.5 * w))
         n_c = min(n_c, 1.0 / math.cos(phi_c) if abs(phi_c) > 1e-9 else n_c)
     return Command(thrust_cmd_n(af, g, v, v_c, n_c, gam), phi_c, gamma_c, wrap_pi(psi_c), v_c, n_c)
 
@@ -136,7 +137,7 @@ def speed_protection(af: Airframe, g: Gains, v: float) -> float:
 def thrust_cmd_n(af: Airframe, g: Gains, v: float, v_c: float, n_c: float, gam: float) -> float:
     """Eq. (22), saturated: T_rc = D(v, n_c) + omega_v m (v_c - v) + m g sin(gamma)."""
     thrust = af.drag_n(v, n_c) + g.omega_v_per_s * af.mass_kg * (v_c - v) + af.weight_n * math.sin(gam)
-    return _clamp(thrust, af.thrust_min_n, af.thrust_max_n)
+    return clamp(thrust, af.thrust_min_n, af.thrust_max_n)
 
 
 def turn_radius_m(af: Airframe, speed_mps: float) -> float:
@@ -166,5 +167,5 @@ def safe_command(af: Airframe, g: Gains, est: VehicleEstimate) -> Command:
     v = af.speed_min_mps + g.speed_margin_mps
     psi = est.heading_rad
     heading = wrap_pi(psi) if math.isfinite(psi) else 0.0
-    thrust = _clamp(af.drag_n(v, 1.0), af.thrust_min_n, af.thrust_max_n)
+    thrust = clamp(af.drag_n(v, 1.0), af.thrust_min_n, af.thrust_max_n)
     return Command(thrust, 0.0, 0.0, heading, v, 1.0)

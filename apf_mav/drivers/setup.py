@@ -38,13 +38,13 @@ from .observer import Observer, Telemetry
 from .session_types import Action, Phase, Received, Say, Send, SessionConfig, target_of
 
 STREAMS = (Attitude, LocalPositionNed, GlobalPositionInt, VfrHud)
+HOME_FOR_ORIGIN_AFTER_S = 3.0
 
 
 def stream_requests(tel: Telemetry, rate_hz: float) -> list[CommandLong]:
     """MAV_CMD_SET_MESSAGE_INTERVAL for every telemetry stream the core needs, at ``rate_hz``."""
     target = target_of(tel)
     return [command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, kind.MSG_ID, 1e6 / rate_hz) for kind in STREAMS]
-HOME_FOR_ORIGIN_AFTER_S = 3.0
 
 
 class SetUp:
