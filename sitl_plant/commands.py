@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from apf_mav.core.geo import geodetic_to_ned
+from apf_mav.core.frames import alt_from_down
+from apf_mav.core.geo import deg_from_e7, geodetic_to_ned
 
 from .autopilot import Autopilot
 from .modes import ARDUPILOT, PX4, Mode, decode_custom_mode, decode_px4
@@ -21,6 +22,11 @@ from .telemetry import Telemetry
 from .transport import Drop, Handler, M, Outbox
 
 FORCE_DISARM_MAGIC = 21196
+
+
+# the frames DO_REPOSITION's altitude may come in: above mean sea level, or above home
+REPOSITION_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                               M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})  # fmt: skip
 
 
 class Commands:
@@ -72,14 +78,14 @@ class Commands:
         """MAV_CMD_DO_REPOSITION as ArduPlane takes it (GCS_MAVLink_Plane.cpp,
         handle_command_int_do_reposition): a bad location is denied; in GUIDED, or with the change-mode flag,
         the aircraft enters GUIDED and loiters about the point (MAVSDK's goto_location); else it fails."""
-        lat, lon = msg.x * 1e-7, msg.y * 1e-7
-        frames = {M.MAV_FRAME_GLOBAL: 0.0, M.MAV_FRAME_GLOBAL_INT: 0.0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT: 1.0,
-                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: 1.0}  # fmt: skip
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or msg.frame not in frames or not math.isfinite(msg.z):
+        lat, lon = deg_from_e7(msg.x), deg_from_e7(msg.y)
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or msg.frame not in REPOSITION_FRAMES or not (
+                math.isfinite(msg.z)):  # fmt: skip
             return M.MAV_RESULT_DENIED
         home = self.telemetry.home
-        north, east, _ = geodetic_to_ned(lat, lon, home.alt_m, home)
-        alt = msg.z if frames[msg.frame] else msg.z - home.alt_m  # the plant's altitudes are above home
+        relative = msg.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+        north, east, down = geodetic_to_ned(lat, lon, msg.z + home.alt_m if relative else msg.z, home)
+        alt = alt_from_down(down)  # the plant's altitudes are above home
         if not (int(msg.param2) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE or self.ap.mode == Mode.GUIDED):
             return M.MAV_RESULT_FAILED
         if self.ap.mode != Mode.GUIDED and self._change_mode(Mode.GUIDED) != M.MAV_RESULT_ACCEPTED:
