@@ -17,6 +17,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from apf_mav.core.frames import euler_to_quaternion as quaternion_from_euler
+from apf_mav.core.geo import GeoOrigin, deg_from_e7, geodetic_to_ned
 from sitl_plant.cli import main
 
 G = 9.80665
@@ -352,8 +353,8 @@ def test_do_reposition_flies_to_the_point_and_loiters_there_as_arduplane() -> No
         pump(m, 6.0)  # 60 s of flight: there, and round the circle
         near = []
         pump(m, 3.0, lambda msg: near.append(msg) if msg.get_type() == "GLOBAL_POSITION_INT" else None)
-        dist = [math.hypot((p.lat - lat) * 1.1132e-2, (p.lon - home.lon) * 1.1132e-2 * math.cos(math.radians(
-            home.lat * 1e-7))) for p in near]  # fmt: skip
+        target = GeoOrigin(deg_from_e7(lat), deg_from_e7(home.lon), 0.0)
+        dist = [math.hypot(*geodetic_to_ned(deg_from_e7(p.lat), deg_from_e7(p.lon), 0.0, target)[:2]) for p in near]
         assert near and max(dist) < 90.0 and min(dist) > 30.0, (min(dist), max(dist))  # on the 60 m circle
         assert abs(near[-1].relative_alt / 1000.0 - 60.0) < 8.0
 

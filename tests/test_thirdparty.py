@@ -8,37 +8,58 @@ tlog is covered in test_plant_mavlink.py.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import time
+from pathlib import Path
+from typing import Any
 
 import pytest
 from conftest_plant import free_udp_port, plant
 
+from apf_mav.core.geo import GeoOrigin, geodetic_to_ned
+
 mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python (pip install mavsdk) is a test extra")
+
+
+def _first_position(sdk: Any, port: int) -> tuple[Any, Any, Any]:
+    """MAVSDK connected to the plant on ``port``: (system, its Telemetry, the first known position)."""
+    from mavsdk.plugins.telemetry import Telemetry
+
+    assert sdk.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
+    system = sdk.first_autopilot(10.0)
+    assert system is not None, "MAVSDK found no autopilot"
+    tel = Telemetry(system)
+    deadline = time.monotonic() + 10.0
+    pos = tel.position()
+    while not abs(pos.latitude_deg or math.nan) > 1.0 and time.monotonic() < deadline:  # NaN until known
+        time.sleep(0.1)
+        pos = tel.position()
+    return system, tel, pos
+
+
+def _mavproxy() -> Path:
+    """MAVProxy's script beside this Python, or the test is skipped saying why."""
+    tool = Path(sys.executable).parent / "mavproxy.py"
+    if not tool.exists():
+        pytest.skip(f"MAVProxy is not installed beside {sys.executable} (pip install MAVProxy: a test extra)")
+    return tool
 
 
 @pytest.mark.parametrize(("flavour", "autopilot"), [("ardupilot", "ARDUPILOT"), ("px4", "PX4")])
 def test_mavsdk_sees_a_fixed_wing_vehicle_of_the_right_autopilot(flavour: str, autopilot: str) -> None:
-    from mavsdk.plugins.telemetry import Telemetry
-
     port = free_udp_port()
     with plant("--autopilot", flavour, "--airborne", "80", "--speedup", "2", port=port):
         sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
         try:
-            assert sdk.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+            system, tel, pos = _first_position(sdk, port)
             assert system.autopilot_type() == getattr(mavsdk.Autopilot, autopilot)
             assert system.vehicle_type() == mavsdk.Vehicle.FIXED_WING
             assert system.get_system_id() == 1
-            tel = Telemetry(system)
-            deadline = time.monotonic() + 10.0
-            pos = tel.position()
-            while not abs(pos.latitude_deg or math.nan) > 1.0 and time.monotonic() < deadline:  # NaN until known
-                time.sleep(0.1)
-                pos = tel.position()
             assert pos.latitude_deg == pytest.approx(-35.363261, abs=0.01)  # the plant's home
             assert pos.relative_altitude_m == pytest.approx(80.0, abs=10.0)
-            while not tel.armed() and time.monotonic() < deadline + 3.0:  # from the next HEARTBEAT
+            deadline = time.monotonic() + 10.0
+            while not tel.armed() and time.monotonic() < deadline:  # from the next HEARTBEAT
                 time.sleep(0.1)
             assert tel.armed()
             assert not math.isnan(pos.absolute_altitude_m)
@@ -50,28 +71,18 @@ def test_mavsdk_goto_location_puts_the_plant_in_guided_on_its_way_to_the_point()
     """Issue 13: MAVSDK's goto_location (DO_REPOSITION) left the plant in GUIDED with no target; it now flies
     there and circles it, as ArduPlane does."""
     from mavsdk.plugins.action import Action, ActionResult
-    from mavsdk.plugins.telemetry import Telemetry
 
     port = free_udp_port()
     with plant("--airborne", "80", "--speedup", "10", port=port):
         sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
         try:
-            assert sdk.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
-            tel = Telemetry(system)
-            deadline = time.monotonic() + 10.0
-            pos = tel.position()
-            while not abs(pos.latitude_deg or math.nan) > 1.0 and time.monotonic() < deadline:
-                time.sleep(0.1)
-                pos = tel.position()
+            system, tel, pos = _first_position(sdk, port)
             lat, lon = pos.latitude_deg + 400.0 / 111_320.0, pos.longitude_deg  # 400 m north
             result = Action(system).goto_location(lat, lon, pos.absolute_altitude_m - 20.0, math.nan)
             assert result == ActionResult.SUCCESS, result
             time.sleep(7.0)  # 70 s of flight at the plant's 10x: there, and round its 60 m circle
             pos = tel.position()
-            north = (pos.latitude_deg - lat) * 111_320.0
-            east = (pos.longitude_deg - lon) * 111_320.0 * math.cos(math.radians(lat))
+            north, east, _ = geodetic_to_ned(pos.latitude_deg, pos.longitude_deg, 0.0, GeoOrigin(lat, lon, 0.0))
             assert 30.0 < math.hypot(north, east) < 90.0, (north, east)
         finally:
             sdk.destroy()
@@ -81,15 +92,9 @@ def test_behind_mavproxy_the_command_rate_survives_its_stream_resets(tmp_path) -
     """Issue 13: MAVProxy (a real process, default settings) sends REQUEST_DATA_STREAM(all, 4 Hz) every 15 s
     and the vehicle resets every stream to 4 Hz; the bridge behind it notices, asks again, and keeps >= 90 % of
     --rate. The plant runs at 1x: MAVProxy's timer is wall time. About 30 s."""
-    import subprocess
-    import sys
-    from pathlib import Path
-
     from pymavlink import mavutil
 
-    tool = Path(sys.executable).parent / "mavproxy.py"
-    if not tool.exists():
-        pytest.skip(f"MAVProxy is not installed beside {sys.executable} (pip install MAVProxy: a test extra)")
+    tool = _mavproxy()
     master, out = free_udp_port(), free_udp_port()
     tlog = tmp_path / "bridge.tlog"
     with plant("--start=0,0,60,0,15", "--start-mode", "GUIDED", "--duration", "120", port=master):
@@ -117,13 +122,7 @@ def test_behind_mavproxy_the_command_rate_survives_its_stream_resets(tmp_path) -
 def test_mavproxy_sees_no_fence_breach_on_connect(tmp_path) -> None:
     """Issue 13: SYS_STATUS lacked the geofence health bit that ArduPilot sets for a vehicle without a fence, and
     MAVProxy's fence module announced "fence breach" on connect."""
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    tool = Path(sys.executable).parent / "mavproxy.py"
-    if not tool.exists():
-        pytest.skip(f"MAVProxy is not installed beside {sys.executable} (pip install MAVProxy: a test extra)")
+    tool = _mavproxy()
     port = free_udp_port()
     with plant("--airborne", "50", "--speedup", "2", port=port):
         try:
