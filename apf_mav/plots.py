@@ -29,14 +29,34 @@ def _pyplot():  # type: ignore[no-untyped-def]
     return plt
 
 
-def _obstacle_surface(ob: Obstacle):  # type: ignore[no-untyped-def]
+def _outline(ob: Obstacle) -> tuple[list[float], list[float]]:
+    """A wall's plan outline, closed: its polygon, or its circle (north, east)."""
+    if ob.vertices:
+        ring = list(ob.vertices) + [ob.vertices[0]]
+        return [v[0] for v in ring], [v[1] for v in ring]
+    u = [2.0 * math.pi * k / 40 for k in range(41)]
+    return [ob.north_m + ob.radius_m * math.cos(a) for a in u], [ob.east_m + ob.radius_m * math.sin(a) for a in u]
+
+
+def _top_alt(ob: Obstacle, ceiling_m: float) -> float:
+    """The altitude an obstacle is drawn up to: its top, or for an unbounded column ``ceiling_m``."""
+    if ob.shape == "keep-in":
+        return ceiling_m
+    if ob.shape in ("cylinder", "prism"):
+        return min(-ob.down_m + ob.height_m, ceiling_m)
+    return -ob.down_m + ob.radius_m
+
+
+def _obstacle_surface(ob: Obstacle, ceiling_m: float):  # type: ignore[no-untyped-def]
     import numpy as np
 
     u = np.linspace(0.0, 2.0 * math.pi, 40)
-    if ob.shape == "cylinder":
-        z = np.linspace(-ob.down_m, -ob.down_m + ob.height_m, 8)
-        uu, zz = np.meshgrid(u, z)
-        return ob.north_m + ob.radius_m * np.cos(uu), ob.east_m + ob.radius_m * np.sin(uu), zz
+    if ob.shape in ("cylinder", "prism"):
+        on, oe = _outline(ob)
+        z = np.linspace(-ob.down_m, max(_top_alt(ob, ceiling_m), -ob.down_m), 8)
+        nn, zz = np.meshgrid(np.array(on), z)
+        ee, _ = np.meshgrid(np.array(oe), z)
+        return nn, ee, zz
     top = math.pi / 2
     v = np.linspace(0.0, top, 12) if ob.shape == "hemisphere" else np.linspace(-top, top, 24)
     uu, vv = np.meshgrid(u, v)
@@ -85,13 +105,19 @@ def plot_trajectory(
         label="waypoints",
     )
     ax.scatter([north[0]], [east[0]], [alt[0]], c="g", marker="^", s=40, label="start")
+    # unbounded columns and keep-in walls are drawn up to 10 m above the highest point flown or planned
+    ceiling = max(alt + [alt_from_down(w[2]) for w in wps]) + 10.0
     for ob in obstacles:
-        x, y, z = _obstacle_surface(ob)
+        if ob.shape == "keep-in":
+            on, oe = _outline(ob)
+            ax.plot(on, oe, [min(alt)] * len(on), "r--", lw=0.8)
+            continue
+        x, y, z = _obstacle_surface(ob, ceiling)
         ax.plot_surface(x, y, z, color="grey", alpha=0.4, linewidth=0)
     # the box spans what is drawn: the track, the waypoints and every obstacle (its extent on each axis)
     ob_n = [ob.north_m + k * ob.radius_m for ob in obstacles for k in (-1.0, 1.0)]
     ob_e = [ob.east_m + k * ob.radius_m for ob in obstacles for k in (-1.0, 1.0)]
-    ob_alt = [-ob.down_m + (ob.height_m if ob.shape == "cylinder" else ob.radius_m) for ob in obstacles]
+    ob_alt = [_top_alt(ob, ceiling) for ob in obstacles]
     box, exaggeration = box_aspect(north + [w[0] for w in wps] + ob_n, east + [w[1] for w in wps] + ob_e,
                                    alt + [alt_from_down(w[2]) for w in wps] + ob_alt)  # fmt: skip
     ax.set_box_aspect(box)
@@ -109,7 +135,13 @@ def plot_trajectory(
         ax.annotate(str(i + 1), (w[1], w[0]), textcoords="offset points", xytext=(5, 5))
         ax.add_patch(plt.Circle((w[1], w[0]), mission.acceptance_radius_m, fill=False, color="r", lw=0.6))
     for ob in obstacles:
-        ax.add_patch(plt.Circle((ob.east_m, ob.north_m), ob.radius_m, color="grey", alpha=0.5))
+        if ob.shape == "keep-in":
+            on, oe = _outline(ob)
+            ax.plot(oe, on, "r--", lw=0.8)
+        elif ob.vertices:
+            ax.add_patch(plt.Polygon([(v[1], v[0]) for v in ob.vertices], color="grey", alpha=0.5))
+        else:
+            ax.add_patch(plt.Circle((ob.east_m, ob.north_m), ob.radius_m, color="grey", alpha=0.5))
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal")

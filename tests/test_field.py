@@ -4,8 +4,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apf_mav.core.field import Obstacle, attraction, obstacle_params, repulsion, resultant, surface_distance
+from apf_mav.core.field import (
+    Obstacle,
+    attraction,
+    obstacle_params,
+    polygon_obstacle,
+    repulsion,
+    resultant,
+    surface_distance,
+)
 from apf_mav.core.gains import Gains
+from apf_mav.errors import InputError
 
 SPHERE = Obstacle("sphere", 10.0, 20.0, -30.0, 5.0, name="ball")
 HEMI = Obstacle("hemisphere", 0.0, 0.0, 0.0, 15.0, name="dome")
@@ -111,3 +120,97 @@ def test_the_guards_surface_distance_is_the_surfaces(n: float, e: float, d: floa
     ob = Obstacle(shape, 3.0, -4.0, 0.0 if shape != "sphere" else -20.0, 10.0, 40.0 if shape == "cylinder" else 0.0)
     (param,) = obstacle_params((ob,))
     assert math.isclose(surface_distance(param, n, e, d), ob.surface(n, e, d)[0], rel_tol=1e-12, abs_tol=1e-9)
+
+
+SQUARE = ((0.0, 0.0), (0.0, 10.0), (10.0, 10.0), (10.0, 0.0))
+BLOCK = polygon_obstacle("prism", SQUARE, down_m=0.0, height_m=30.0, name="block")
+COLUMN = polygon_obstacle("prism", SQUARE, name="fence polygon")  # unbounded above, as a fence's
+YARD = polygon_obstacle("keep-in", ((0.0, 0.0), (0.0, 100.0), (100.0, 100.0), (100.0, 0.0)), name="yard")
+RING = Obstacle("keep-in", 0.0, 0.0, 0.0, 100.0, name="ring")
+
+
+def test_prism_side_corner_roof_and_inside():
+    d, nn, ne, nd = BLOCK.surface(5.0, -3.0, -10.0)  # beside the west wall
+    assert (d, nn, ne, nd) == pytest.approx((3.0, 0.0, -1.0, 0.0))
+    d, nn, ne, nd = BLOCK.surface(-3.0, -4.0, -10.0)  # off the corner: 3-4-5
+    assert (d, nn, ne) == pytest.approx((5.0, -0.6, -0.8))
+    d, nn, ne, nd = BLOCK.surface(4.0, 5.0, -38.0)  # above the roof
+    assert (d, nd) == pytest.approx((8.0, -1.0))
+    d, nn, ne, nd = BLOCK.surface(2.0, 5.0, -10.0)  # inside, 2 m from the south wall
+    assert (d, nn, ne) == pytest.approx((-2.0, -1.0, 0.0))
+    assert BLOCK.north_m == 5.0 and BLOCK.east_m == 5.0 and BLOCK.radius_m == pytest.approx(math.sqrt(50.0))
+
+
+def test_an_unbounded_prism_has_no_roof():
+    assert COLUMN.height_m == math.inf
+    assert COLUMN.surface(5.0, 13.0, -5000.0)[:3] == pytest.approx((3.0, 0.0, 1.0))
+    (param,) = obstacle_params((COLUMN,))
+    assert surface_distance(param, 5.0, 13.0, -5000.0) == pytest.approx(3.0)
+
+
+def test_keep_in_distance_is_positive_inside_and_its_normal_points_inward():
+    assert RING.surface(60.0, 0.0, -50.0) == pytest.approx((40.0, -1.0, 0.0, 0.0))
+    assert RING.surface(0.0, -120.0, -50.0) == pytest.approx((-20.0, 0.0, 1.0, 0.0))  # outside: breached
+    assert YARD.surface(10.0, 50.0, -50.0) == pytest.approx((10.0, 1.0, 0.0, 0.0))
+    assert YARD.surface(50.0, 104.0, -50.0) == pytest.approx((-4.0, 0.0, -1.0, 0.0))
+    # the repulsion near the wall pushes back into the area, both forms
+    for form in ("swirl", "paper"):
+        f = repulsion(Gains(repulsion=form), (YARD,), 95.0, 50.0, -50.0, 50.0, 50.0, 0.0)
+        assert f[0] < 0.0, form
+        assert repulsion(Gains(repulsion=form), (YARD,), 50.0, 50.0, -50.0, 60.0, 50.0, 0.0) == (0.0, 0.0, 0.0)
+
+
+def test_paper_reference_point_of_a_wall_is_its_nearest_point():
+    assert BLOCK.reference_point(5.0, -3.0, -50.0) == pytest.approx((5.0, 0.0, -30.0))
+    assert RING.reference_point(60.0, 0.0, -50.0) == pytest.approx((100.0, 0.0, -50.0))
+    assert YARD.reference_point(10.0, 50.0, -50.0) == pytest.approx((0.0, 50.0, -50.0))
+
+
+@pytest.mark.parametrize("verts, says", [
+    (((0.0, 0.0), (1.0, 1.0)), "at least 3 vertices"),
+    (((0.0, 0.0), (1.0, 1.0), (2.0, 2.0)), "no area"),
+    (((0.0, 0.0), (10.0, 10.0), (10.0, 0.0), (0.0, 10.0)), "edges 0 and 2 cross"),
+    (((0.0, 0.0), (math.nan, 1.0), (2.0, 0.0)), "vertex 1"),
+])  # fmt: skip
+def test_bad_polygons_are_one_line(verts, says):
+    with pytest.raises(InputError, match=says):
+        polygon_obstacle("prism", verts, name="bad")
+
+
+def test_only_walls_take_vertices_and_only_columns_are_unbounded():
+    with pytest.raises(InputError, match="a sphere has no vertices"):
+        Obstacle("sphere", 0.0, 0.0, -10.0, 5.0, vertices=SQUARE)
+    with pytest.raises(InputError, match="radius_m must be finite"):
+        Obstacle("sphere", 0.0, 0.0, -10.0, math.inf)
+    assert Obstacle("cylinder", 0.0, 0.0, 0.0, 5.0, math.inf).surface(0.0, 9.0, -1e6)[0] == pytest.approx(4.0)
+
+
+@given(st.floats(-40, 40), st.floats(-40, 40), st.floats(-60, 10), st.floats(0.0, math.pi),
+       st.sampled_from(("prism", "keep-in")))
+@settings(max_examples=400, deadline=None)
+def test_polygon_distance_is_a_rotated_rectangles_closed_form(n, e, d, turn, shape):
+    """A 20 x 8 m rectangle turned by ``turn`` about (3, -2): its polygon distance equals the box formula
+    (the guard's surface_distance too), and the normal is a unit vector."""
+    c, s = math.cos(turn), math.sin(turn)
+    corners = [(10.0, 4.0), (10.0, -4.0), (-10.0, -4.0), (-10.0, 4.0)]
+    verts = tuple((3.0 + c * x - s * y, -2.0 + s * x + c * y) for x, y in corners)
+    ob = polygon_obstacle(shape, verts, down_m=0.0, height_m=25.0)
+    x = c * (n - 3.0) + s * (e + 2.0)  # the point in the rectangle's own axes
+    y = -s * (n - 3.0) + c * (e + 2.0)
+    qx, qy = abs(x) - 10.0, abs(y) - 4.0
+    plan = math.hypot(max(qx, 0.0), max(qy, 0.0)) + min(max(qx, qy), 0.0)  # signed, negative inside
+    if shape == "keep-in":
+        expected = -plan
+    else:
+        vertical = -25.0 - d if d < -25.0 else d if d > 0.0 else -min(d + 25.0, -d)
+        if plan <= 0.0 and vertical <= 0.0:
+            expected = max(plan, vertical)
+        elif plan <= 0.0 or vertical <= 0.0:
+            expected = max(plan, vertical)
+        else:
+            expected = math.hypot(plan, vertical)
+    dist, nn, ne, nd = ob.surface(n, e, d)
+    assert dist == pytest.approx(expected, abs=1e-9)
+    (param,) = obstacle_params((ob,))
+    assert surface_distance(param, n, e, d) == pytest.approx(expected, abs=1e-9)
+    assert math.isclose(math.hypot(nn, ne, nd), 1.0, rel_tol=1e-9)

@@ -29,7 +29,9 @@ from typing import Literal
 from ..errors import InputError
 from .gains import Gains
 
-Shape = Literal["sphere", "hemisphere", "cylinder"]
+Shape = Literal["sphere", "hemisphere", "cylinder", "prism", "keep-in"]
+SHAPES = ("sphere", "hemisphere", "cylinder", "prism", "keep-in")
+Vertices = tuple[tuple[float, float], ...]  # (north, east) metres, in order around the polygon
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,7 +42,16 @@ class Obstacle:
     * ``hemisphere``: dome of ``radius_m`` standing on the ground at
       ``(north_m, east_m)`` with its flat base at ``down_m``.
     * ``cylinder``: vertical tower of ``radius_m`` on the ground at ``(north_m, east_m)``,
-      base at ``down_m``, ``height_m`` tall.
+      base at ``down_m``, ``height_m`` tall (``math.inf``: unbounded above, as a fence's column).
+    * ``prism``: a vertical prism over the simple polygon ``vertices`` (north, east), base at
+      ``down_m``, ``height_m`` tall (``math.inf``: unbounded): a fence's exclusion polygon, a building.
+    * ``keep-in``: a boundary to stay inside of, unbounded vertically: the polygon ``vertices``,
+      or without vertices the circle of ``radius_m`` about ``(north_m, east_m)`` (an inclusion
+      fence). Its surface distance is positive INSIDE and its normal points inward, so the
+      repulsion pushes the aircraft away from the boundary, back into the area.
+
+    Polygons get ``north_m, east_m`` = their vertices' mean and ``radius_m`` = the farthest vertex from
+    it (for plots and bounds) from :func:`polygon_obstacle`.
     """
 
     shape: Shape
@@ -50,45 +61,138 @@ class Obstacle:
     radius_m: float
     height_m: float = 0.0
     name: str = ""
+    vertices: Vertices = ()
 
     def __post_init__(self) -> None:
         where = f"obstacle {self.name or self.shape!r}"
-        if self.shape not in ("sphere", "hemisphere", "cylinder"):
-            raise InputError(where, f"shape must be sphere, hemisphere or cylinder, got {self.shape!r}")
+        if self.shape not in SHAPES:
+            raise InputError(where, f"shape must be one of {', '.join(SHAPES)}, got {self.shape!r}")
         for key in ("north_m", "east_m", "down_m", "radius_m", "height_m"):
             v = getattr(self, key)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-                raise InputError(where, f"{key} must be a finite number, got {v!r}")
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or math.isnan(v):
+                raise InputError(where, f"{key} must be a number, got {v!r}")
+            if math.isinf(v) and not (key == "height_m" and v > 0 and self.shape in ("cylinder", "prism")):
+                raise InputError(where, f"{key} must be finite, got {v!r}")
         if self.radius_m <= 0:
             raise InputError(where, f"radius_m must be positive, got {self.radius_m!r}")
-        if self.shape == "cylinder" and self.height_m <= 0:
-            raise InputError(where, f"height_m must be positive for a cylinder, got {self.height_m!r}")
+        if self.shape in ("cylinder", "prism") and self.height_m <= 0:
+            raise InputError(where, f"height_m must be positive for a {self.shape}, got {self.height_m!r}")
+        if self.shape == "prism" or self.vertices:
+            if self.shape not in ("prism", "keep-in"):
+                raise InputError(where, f"a {self.shape} has no vertices")
+            check_polygon(self.vertices, where)
 
     def surface(self, n: float, e: float, d: float) -> tuple[float, float, float, float]:
         """(signed distance to the surface, outward unit normal n, e, d) at point (n, e, d)."""
-        return _surface(self.shape, self.north_m, self.east_m, self.down_m, self.radius_m, self.height_m, n, e, d)
+        return _surface(self.shape, self.north_m, self.east_m, self.down_m, self.radius_m, self.height_m, n, e, d,
+                        self.vertices)  # fmt: skip
 
     def reference_point(self, n: float, e: float, d: float) -> tuple[float, float, float]:
-        """The paper's q_obs seen from point (n, e, d): the centre, or the nearest axis point of a cylinder."""
+        """The paper's q_obs seen from point (n, e, d): the centre; for a cylinder the nearest point of its axis;
+        for a prism or keep-in boundary the nearest point of its wall (so that q0 - q_obs points away from it)."""
         if self.shape == "cylinder":
             top = self.down_m - self.height_m
             return (self.north_m, self.east_m, min(max(d, top), self.down_m))
+        if self.vertices:
+            dist, un, ue = _polygon_offset(self.vertices, n, e)
+            top = self.down_m - self.height_m
+            return (n - dist * un, e - dist * ue, min(max(d, top), self.down_m) if self.shape == "prism" else d)
+        if self.shape == "keep-in":
+            rho = max(math.hypot(n - self.north_m, e - self.east_m), 1e-9)
+            k = self.radius_m / rho
+            return (self.north_m + k * (n - self.north_m), self.east_m + k * (e - self.east_m), d)
         return (self.north_m, self.east_m, self.down_m)
 
 
+def check_polygon(vertices: Vertices, where: str) -> None:
+    """A simple polygon of at least 3 finite (north, east) vertices with an area; else one InputError line."""
+    if len(vertices) < 3:
+        raise InputError(where, f"a polygon needs at least 3 vertices, got {len(vertices)}")
+    for k, v in enumerate(vertices):
+        if not (len(v) == 2 and all(isinstance(x, (int, float)) and math.isfinite(x) for x in v)):
+            raise InputError(f"{where} vertex {k}", f"must be a finite (north, east), got {v!r}")
+    m = len(vertices)
+    for a in range(m):
+        for b in range(a + 2, m):
+            if a == 0 and b == m - 1:
+                continue  # neighbours through the closing edge
+            if _segments_cross(vertices[a], vertices[(a + 1) % m], vertices[b], vertices[(b + 1) % m]):
+                raise InputError(where, f"the polygon's edges {a} and {b} cross: give the vertices in order around it")
+    area2 = sum(vertices[k][0] * vertices[(k + 1) % m][1] - vertices[(k + 1) % m][0] * vertices[k][1]
+                for k in range(m))  # fmt: skip
+    if abs(area2) < 1e-6:
+        raise InputError(where, "the polygon has no area (its vertices are in a line)")
+
+
+def _segments_cross(p: tuple[float, float], q: tuple[float, float], r: tuple[float, float],
+                    s: tuple[float, float]) -> bool:  # fmt: skip
+    def orient(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    d1, d2, d3, d4 = orient(r, s, p), orient(r, s, q), orient(p, q, r), orient(p, q, s)
+    return d1 * d2 < 0 and d3 * d4 < 0
+
+
+def polygon_obstacle(shape: Shape, vertices: Vertices, down_m: float = 0.0, height_m: float = math.inf,
+                     name: str = "") -> Obstacle:  # fmt: skip
+    """A ``prism`` or ``keep-in`` over ``vertices`` (north, east), its centre and radius worked out."""
+    verts = tuple((float(v[0]), float(v[1])) for v in vertices)
+    check_polygon(verts, f"obstacle {name or shape!r}")
+    cn = sum(v[0] for v in verts) / len(verts)
+    ce = sum(v[1] for v in verts) / len(verts)
+    r = max(math.hypot(v[0] - cn, v[1] - ce) for v in verts)
+    return Obstacle(shape, cn, ce, down_m, r, height_m if shape == "prism" else 0.0, name, verts)
+
+
+def _polygon_offset(verts: Vertices, n: float, e: float) -> tuple[float, float, float]:
+    """(signed horizontal distance to the polygon's wall, negative inside; outward unit normal n, e)."""
+    best = math.inf
+    bn = be = 0.0
+    inside = False
+    pn, pe = verts[-1]
+    for qn, qe in verts:
+        en, ee = qn - pn, qe - pe
+        ll = en * en + ee * ee
+        t = ((n - pn) * en + (e - pe) * ee) / ll
+        t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+        dn, de = n - (pn + t * en), e - (pe + t * ee)
+        dd = dn * dn + de * de
+        if dd < best:
+            best, bn, be = dd, dn, de
+        if (pe > e) != (qe > e) and n < pn + (e - pe) * en / ee:  # the edge crosses the ray north of the point
+            inside = not inside
+        pn, pe = qn, qe
+    dist = math.sqrt(best)
+    if dist < 1e-9:
+        return 0.0, 1.0, 0.0
+    if inside:
+        return -dist, -bn / dist, -be / dist
+    return dist, bn / dist, be / dist
+
+
 def _surface(
-    shape: str, cn: float, ce: float, cd: float, r: float, h: float, n: float, e: float, d: float
-) -> tuple[float, float, float, float]:
+    shape: str, cn: float, ce: float, cd: float, r: float, h: float, n: float, e: float, d: float,
+    verts: Vertices = (),
+) -> tuple[float, float, float, float]:  # fmt: skip
     dn = n - cn
     de = e - ce
-    if shape == "cylinder":
+    if shape == "keep-in":
+        if verts:
+            dist, un, ue = _polygon_offset(verts, n, e)
+            return -dist, -un, -ue, 0.0
         rho = math.hypot(dn, de)
-        if rho > 1e-9:
-            un, ue = dn / rho, de / rho
+        return (r - rho, -dn / rho, -de / rho, 0.0) if rho > 1e-9 else (r, 1.0, 0.0, 0.0)
+    if shape in ("cylinder", "prism"):
+        if shape == "prism":
+            radial, un, ue = _polygon_offset(verts, n, e)
         else:
-            un, ue = 1.0, 0.0
+            rho = math.hypot(dn, de)
+            if rho > 1e-9:
+                un, ue = dn / rho, de / rho
+            else:
+                un, ue = 1.0, 0.0
+            radial = rho - r  # > 0 outside the side wall
         top = cd - h
-        radial = rho - r  # > 0 outside the side wall
         if d < top:
             vertical = top - d  # above the roof
             vd = -1.0
@@ -275,12 +379,14 @@ def resultant(
     return (att[0] + rn, att[1] + re, att[2] + rd), att
 
 
-Params = tuple[tuple[str, float, float, float, float, float], ...]
+Param = tuple[str, float, float, float, float, float, Vertices]
+Params = tuple[Param, ...]
 
 
 def obstacle_params(obstacles: tuple[Obstacle, ...]) -> Params:
-    """The obstacles as plain tuples (shape, north, east, down, radius, height), for the hot loop."""
-    return tuple((ob.shape, ob.north_m, ob.east_m, ob.down_m, ob.radius_m, ob.height_m) for ob in obstacles)
+    """The obstacles as plain tuples (shape, north, east, down, radius, height, vertices), for the hot loop."""
+    return tuple((ob.shape, ob.north_m, ob.east_m, ob.down_m, ob.radius_m, ob.height_m, ob.vertices)
+                 for ob in obstacles)  # fmt: skip
 
 
 def surfaces_at(params: Params, n: float, e: float, d: float) -> list[tuple[float, float, float, float]]:  # noqa: E501
@@ -291,9 +397,9 @@ def surfaces_at(params: Params, n: float, e: float, d: float) -> list[tuple[floa
     """
     out = []
     sqrt = math.sqrt
-    for shape, cn, ce, cd, r, h in params:
-        if shape == "cylinder":
-            out.append(_surface(shape, cn, ce, cd, r, h, n, e, d))
+    for shape, cn, ce, cd, r, h, verts in params:
+        if shape != "sphere" and shape != "hemisphere":
+            out.append(_surface(shape, cn, ce, cd, r, h, n, e, d, verts))
             continue
         dn, de, dd = n - cn, e - ce, d - cd
         if shape == "hemisphere" and dd > 0.0:
@@ -303,9 +409,11 @@ def surfaces_at(params: Params, n: float, e: float, d: float) -> list[tuple[floa
     return out
 
 
-def surface_distance(param: tuple[str, float, float, float, float, float], n: float, e: float, d: float) -> float:
+def surface_distance(param: Param, n: float, e: float, d: float) -> float:
     """One obstacle's surface distance at point (n, e, d), from its :func:`obstacle_params` tuple."""
-    shape, cn, ce, cd, r, h = param
+    shape, cn, ce, cd, r, h, verts = param
+    if verts or shape == "keep-in":
+        return _surface(shape, cn, ce, cd, r, h, n, e, d, verts)[0]
     if shape == "cylinder":  # _surface's distance without its normal (the guard's hot loop)
         radial = math.sqrt((n - cn) ** 2 + (e - ce) ** 2) - r
         top = cd - h
@@ -323,7 +431,7 @@ def min_clearance_m(obstacles: tuple[Obstacle, ...], n: float, e: float, d: floa
     """Smallest surface distance from point (n, e, d) to any obstacle (inf without obstacles)."""
     best = math.inf
     for ob in obstacles:  # a plain loop over _surface: this runs twice per guidance step
-        dist = _surface(ob.shape, ob.north_m, ob.east_m, ob.down_m, ob.radius_m, ob.height_m, n, e, d)[0]
+        dist = _surface(ob.shape, ob.north_m, ob.east_m, ob.down_m, ob.radius_m, ob.height_m, n, e, d, ob.vertices)[0]
         if dist < best:
             best = dist
     return best
