@@ -47,13 +47,16 @@ def _top_alt(ob: Obstacle, ceiling_m: float) -> float:
     return -ob.down_m + ob.radius_m
 
 
-def _obstacle_surface(ob: Obstacle, ceiling_m: float):  # type: ignore[no-untyped-def]
+def _obstacle_surface(ob: Obstacle, floor_m: float, ceiling_m: float):  # type: ignore[no-untyped-def]
+    """The surface to draw; walls between their base (no lower than ``floor_m``) and their top (no higher than
+    ``ceiling_m``: a fence's column has neither)."""
     import numpy as np
 
     u = np.linspace(0.0, 2.0 * math.pi, 40)
     if ob.shape in ("cylinder", "prism"):
         on, oe = _outline(ob)
-        z = np.linspace(-ob.down_m, max(_top_alt(ob, ceiling_m), -ob.down_m), 8)
+        base = max(-ob.down_m, floor_m)
+        z = np.linspace(base, max(_top_alt(ob, ceiling_m), base), 8)
         nn, zz = np.meshgrid(np.array(on), z)
         ee, _ = np.meshgrid(np.array(oe), z)
         return nn, ee, zz
@@ -105,14 +108,16 @@ def plot_trajectory(
         label="waypoints",
     )
     ax.scatter([north[0]], [east[0]], [alt[0]], c="g", marker="^", s=40, label="start")
-    # unbounded columns and keep-in walls are drawn up to 10 m above the highest point flown or planned
+    # unbounded columns and keep-in walls are drawn from 10 m below the lowest point flown or planned (or the
+    # ground) to 10 m above the highest
     ceiling = max(alt + [alt_from_down(w[2]) for w in wps]) + 10.0
+    floor = min(0.0, min(alt + [alt_from_down(w[2]) for w in wps]) - 10.0)
     for ob in obstacles:
         if ob.shape == "keep-in":
             on, oe = _outline(ob)
             ax.plot(on, oe, [min(alt)] * len(on), "r--", lw=0.8)
             continue
-        x, y, z = _obstacle_surface(ob, ceiling)
+        x, y, z = _obstacle_surface(ob, floor, ceiling)
         ax.plot_surface(x, y, z, color="grey", alpha=0.4, linewidth=0)
     # the box spans what is drawn: the track, the waypoints and every obstacle (its extent on each axis)
     ob_n = [ob.north_m + k * ob.radius_m for ob in obstacles for k in (-1.0, 1.0)]

@@ -359,7 +359,7 @@ def test_bad_obstacle_files(tmp_path: Path) -> None:
         data["features"][0]["geometry"] = {"type": "Polygon", "coordinates": [[[149.1, -35.3]] * 4]}
 
     text = _one_line_error(read_obstacles, _write_geojson(tmp_path, polygon), HOME)
-    assert "features[0].geometry.type: must be 'Point', got 'Polygon'" in text
+    assert "features[0].geometry: the polygon has no area" in text
 
     def bad_radius(data: dict[str, Any]) -> None:
         data["features"][1]["properties"]["radius_m"] = -1.0

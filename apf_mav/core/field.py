@@ -134,10 +134,11 @@ def _segments_cross(p: tuple[float, float], q: tuple[float, float], r: tuple[flo
 
 
 def polygon_obstacle(shape: Shape, vertices: Vertices, down_m: float = 0.0, height_m: float = math.inf,
-                     name: str = "") -> Obstacle:  # fmt: skip
-    """A ``prism`` or ``keep-in`` over ``vertices`` (north, east), its centre and radius worked out."""
+                     name: str = "", where: str = "") -> Obstacle:  # fmt: skip
+    """A ``prism`` or ``keep-in`` over ``vertices`` (north, east), its centre and radius worked out; a bad polygon
+    is an InputError naming ``where`` (default: the obstacle)."""
     verts = tuple((float(v[0]), float(v[1])) for v in vertices)
-    check_polygon(verts, f"obstacle {name or shape!r}")
+    check_polygon(verts, where or f"obstacle {name or shape!r}")
     cn = sum(v[0] for v in verts) / len(verts)
     ce = sum(v[1] for v in verts) / len(verts)
     r = max(math.hypot(v[0] - cn, v[1] - ce) for v in verts)

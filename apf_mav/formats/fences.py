@@ -211,43 +211,40 @@ def fence_items(fence: Fence) -> list[MissionItem]:
 # --- zones <-> obstacles --------------------------------------------------------------------------------------
 
 
-def zone_obstacles(zones: Sequence[Zone], origin: GeoOrigin, home: GeoOrigin | None = None,
-                   source: str = "fence") -> tuple[Obstacle, ...]:  # fmt: skip
+def zone_obstacles(
+    zones: Sequence[Zone], origin: GeoOrigin, home: GeoOrigin | None = None, source: str = "fence"
+) -> tuple[Obstacle, ...]:
     """The zones as obstacles in local NED about ``origin`` (see the module docs); relative altitudes
     above ``home`` (default: the origin)."""
+    return tuple(zone_obstacle(z, origin, home, f"{source} zone {k}") for k, z in enumerate(zones))
+
+
+def zone_obstacle(z: Zone, origin: GeoOrigin, home: GeoOrigin | None, where: str) -> Obstacle:
+    """One zone as an obstacle (see :func:`zone_obstacles`); a mistake is one line naming ``where``."""
     home = home or origin
-    out = []
-    for k, z in enumerate(zones):
-        where = f"{source} zone {k}"
-        pts = []
-        for lat, lon in z.points:
-            ned = geodetic_to_ned(lat, lon, origin.alt_m, origin)
-            _check_range(ned, where, origin)
-            pts.append((ned[0], ned[1]))
-        name = z.name or f"fence-{k}"
-        try:
-            out.append(_zone_obstacle(z, pts, origin, home, name))
-        except InputError as exc:
-            raise InputError(where, str(exc)) from None
-    return tuple(out)
-
-
-def _zone_obstacle(z: Zone, pts: list[tuple[float, float]], origin: GeoOrigin, home: GeoOrigin,
-                   name: str) -> Obstacle:  # fmt: skip
+    pts = []
+    for lat, lon in z.points:
+        ned = geodetic_to_ned(lat, lon, origin.alt_m, origin)
+        _check_range(ned, where, origin)
+        pts.append((ned[0], ned[1]))
+    name = z.name or where
+    verts = tuple(pts)
     if z.inclusion:
         if z.circle:
             return Obstacle("keep-in", pts[0][0], pts[0][1], 0.0, z.radius_m, name=name)
-        return polygon_obstacle("keep-in", tuple(pts), name=name)
+        return polygon_obstacle("keep-in", verts, name=name, where=where)
     s = z.solid
     if s is None:
         if z.circle:
             return Obstacle("cylinder", pts[0][0], pts[0][1], COLUMN_BASE_DOWN_M, z.radius_m, math.inf, name)
-        return polygon_obstacle("prism", tuple(pts), COLUMN_BASE_DOWN_M, math.inf, name)
+        return polygon_obstacle("prism", verts, COLUMN_BASE_DOWN_M, math.inf, name, where)
     down = down_from_alt(home.alt_m + s.alt_rel_m - origin.alt_m)
     if s.shape == "prism":
-        return polygon_obstacle("prism", tuple(pts), down, s.height_m, name)
+        if z.circle:
+            raise InputError(where, "a circle cannot be a prism")
+        return polygon_obstacle("prism", verts, down, s.height_m, name, where)
     if not z.circle:
-        raise InputError("param3", f"a polygon cannot be a {s.shape}")
+        raise InputError(where, f"a polygon cannot be a {s.shape}")
     return Obstacle(s.shape, pts[0][0], pts[0][1], down, z.radius_m, s.height_m, name)
 
 
@@ -322,11 +319,29 @@ def fence_from_plan(data: Any, src: str) -> Fence:
     return Fence(src, tuple(zones))
 
 
-def geojson_zone(geom: dict[str, Any], props: dict[str, Any], where: str, name: str) -> Zone:
-    """A fence zone from a GeoJSON Polygon, or a Point with ``fence`` and ``radius_m`` properties."""
+def geojson_zone(geom: dict[str, Any], props: dict[str, Any], where: str, name: str, home: GeoOrigin) -> Zone:
+    """A fence zone from a GeoJSON Polygon (an exclusion one with ``height_m`` and one of ``base_alt_rel_m`` /
+    ``base_alt_amsl_m`` is a finite prism: a building), or a Point with ``fence`` and ``radius_m`` properties."""
     kind = props.get("fence", "exclusion")
     if kind not in ("exclusion", "inclusion"):
         raise InputError(f"{where}.properties.fence", f"must be 'exclusion' or 'inclusion', got {kind!r}")
+    solid = None
+    if "height_m" in props:
+        if kind == "inclusion" or geom.get("type") != "Polygon":
+            raise InputError(f"{where}.properties.height_m", "only an exclusion polygon has a height (a prism)")
+        height = props["height_m"]
+        if isinstance(height, bool) or not isinstance(height, (int, float)) or not (math.isfinite(height) and
+                                                                                     height > 0):  # fmt: skip
+            raise InputError(f"{where}.properties.height_m", f"must be a positive number of metres, got {height!r}")
+        given = [k for k in ("base_alt_rel_m", "base_alt_amsl_m") if k in props]
+        if len(given) != 1:
+            raise InputError(f"{where}.properties", "a prism needs exactly one of base_alt_rel_m (above home) or "
+                             "base_alt_amsl_m")  # fmt: skip
+        base = props[given[0]]
+        if isinstance(base, bool) or not isinstance(base, (int, float)) or not math.isfinite(base):
+            raise InputError(f"{where}.properties.{given[0]}", f"must be a number of metres, got {base!r}")
+        rel = float(base) - (home.alt_m if given[0] == "base_alt_amsl_m" else 0.0)
+        solid = Solid("prism", rel, float(height))
     coords = geom.get("coordinates")
     if geom.get("type") == "Point":
         if not (isinstance(coords, list) and len(coords) == 2):
@@ -350,4 +365,4 @@ def geojson_zone(geom: dict[str, Any], props: dict[str, Any], where: str, name: 
         pts.pop()  # GeoJSON closes its rings; a fence does not repeat the first vertex
     if not 3 <= len(pts) <= MAX_VERTICES:
         raise InputError(f"{where}.geometry.coordinates", f"needs 3..{MAX_VERTICES} vertices, got {len(pts)}")
-    return Zone(kind == "inclusion", tuple(pts), 0.0, name)
+    return Zone(kind == "inclusion", tuple(pts), 0.0, name, solid)

@@ -21,38 +21,89 @@ Every mistake is one :class:`InputError` line naming the file, the item or line,
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..core.field import Obstacle
+from ..core.field import SHAPES, Obstacle, polygon_obstacle
 from ..core.frames import down_from_alt
 from ..core.geo import GeoOrigin, geodetic_to_ned
 from ..errors import InputError
+from .fences import fence_from_plan, geojson_zone, zone_obstacle
 from .files import load_json, load_toml
 from .missions import _check_range
 from .tables import check_keys, finite, number
+
+
+def _vertices(item: dict[str, Any], where: str) -> tuple[tuple[float, float], ...]:
+    raw = item.get("vertices")
+    if not isinstance(raw, list):
+        raise InputError(f"{where}.vertices", f"must be a list of [north_m, east_m], got {raw!r}")
+    out = []
+    for k, v in enumerate(raw):
+        if not (isinstance(v, list) and len(v) == 2 and all(finite(x) for x in v)):
+            raise InputError(f"{where}.vertices[{k}]", f"must be [north_m, east_m], got {v!r}")
+        out.append((float(v[0]), float(v[1])))
+    return tuple(out)
+
+
+def _height(item: dict[str, Any], where: str) -> float:
+    """``height_m``: positive metres, or ``inf`` (TOML's, for a column unbounded above, as a fence's)."""
+    v = item.get("height_m")
+    h = math.inf if v == math.inf and not isinstance(v, bool) else number(item, "height_m", where)
+    if h <= 0:
+        raise InputError(f"{where}.height_m", f"must be positive, got {h!r}")
+    return h
+
+
+def _wall_from_table(item: dict[str, Any], shape: str, where: str, name: str) -> Obstacle:
+    """A local ``prism`` (vertices, base_alt_m, height_m; no height: unbounded) or ``keep-in`` (vertices, or
+    north_m, east_m and radius_m)."""
+    if shape == "keep-in" and "vertices" not in item:
+        for key in ("base_alt_m", "height_m"):
+            if key in item:
+                raise InputError(f"{where}.{key}", "a keep-in boundary is unbounded vertically")
+        radius = number(item, "radius_m", where)
+        if radius <= 0:
+            raise InputError(f"{where}.radius_m", f"must be positive, got {radius!r}")
+        return Obstacle(
+            "keep-in", number(item, "north_m", where), number(item, "east_m", where), 0.0, radius, name=name
+        )
+    for key in ("north_m", "east_m", "radius_m", "alt_m") + (("base_alt_m", "height_m") if shape == "keep-in" else ()):
+        if key in item:
+            raise InputError(f"{where}.{key}", f"does not apply to a {shape} of vertices")
+    verts = _vertices(item, where)
+    height = _height(item, where) if "height_m" in item else math.inf
+    down = down_from_alt(number(item, "base_alt_m", where, 0.0))
+    try:
+        return polygon_obstacle(shape, verts, down, height, name)  # type: ignore[arg-type]
+    except InputError as exc:
+        raise InputError(f"{where}.vertices", str(exc).split(": ", 1)[1]) from None
 
 
 def obstacle_from_table(item: Any, i: int) -> Obstacle:
     where = f"obstacles[{i}]"
     if not isinstance(item, dict):
         raise InputError(where, f"must be a table, got {item!r}")
-    check_keys(item, {"shape", "name", "north_m", "east_m", "alt_m", "base_alt_m", "radius_m", "height_m"}, where)
+    check_keys(item, {"shape", "name", "north_m", "east_m", "alt_m", "base_alt_m", "radius_m", "height_m",
+                      "vertices"}, where)  # fmt: skip
     shape = item.get("shape")
-    if shape not in ("sphere", "hemisphere", "cylinder"):
-        raise InputError(f"{where}.shape", f"must be sphere, hemisphere or cylinder, got {shape!r}")
+    if shape not in SHAPES:
+        raise InputError(f"{where}.shape", f"must be one of {', '.join(SHAPES)}, got {shape!r}")
     alt_key = "alt_m" if shape == "sphere" else "base_alt_m"
     name = item.get("name", f"{shape}-{i}")
     if not isinstance(name, str):
         raise InputError(f"{where}.name", f"must be a string, got {name!r}")
+    if shape in ("prism", "keep-in"):
+        return _wall_from_table(item, shape, where, name)
+    if "vertices" in item:
+        raise InputError(f"{where}.vertices", f"a {shape} has no vertices")
     radius = number(item, "radius_m", where)
     if radius <= 0:
         raise InputError(f"{where}.radius_m", f"must be positive, got {radius!r}")
-    height = number(item, "height_m", where) if shape == "cylinder" else 0.0
-    if shape == "cylinder" and height <= 0:
-        raise InputError(f"{where}.height_m", f"must be positive, got {height!r}")
+    height = _height(item, where) if shape == "cylinder" else 0.0
     return Obstacle(
         shape=shape,
         north_m=number(item, "north_m", where),
@@ -64,8 +115,18 @@ def obstacle_from_table(item: Any, i: int) -> Obstacle:
     )
 
 
-_GEO_KEYS = {"shape", "name", "lat_deg", "lon_deg", "alt_amsl_m", "alt_rel_m", "base_alt_amsl_m", "base_alt_rel_m",
-             "radius_m", "height_m"}
+_GEO_KEYS = {
+    "shape",
+    "name",
+    "lat_deg",
+    "lon_deg",
+    "alt_amsl_m",
+    "alt_rel_m",
+    "base_alt_amsl_m",
+    "base_alt_rel_m",
+    "radius_m",
+    "height_m",
+}
 
 
 def _geo_obstacle(
@@ -148,9 +209,17 @@ def _obstacles_geojson(data: Any, src: str, origin: GeoOrigin | None, home: GeoO
         if not isinstance(feat, dict) or feat.get("type") != "Feature":
             raise InputError(where, "must be a GeoJSON Feature")
         geom = feat.get("geometry")
-        if not isinstance(geom, dict) or geom.get("type") != "Point":
+        props = feat.get("properties")
+        if not isinstance(geom, dict) or geom.get("type") not in ("Point", "Polygon"):
             got = geom.get("type") if isinstance(geom, dict) else geom
-            raise InputError(f"{where}.geometry.type", f"must be 'Point', got {got!r}")
+            raise InputError(f"{where}.geometry.type", f"must be 'Point' or 'Polygon', got {got!r}")
+        if not isinstance(props, dict):
+            raise InputError(f"{where}.properties", f"must be an object, got {props!r}")
+        if geom["type"] == "Polygon" or "fence" in props:  # a fence zone
+            if origin is None:
+                raise InputError(where, "a geodetic fence zone needs an origin for the local frame")
+            zone = geojson_zone(geom, props, where, str(props.get("name", f"zone-{i}")), home or origin)
+            return zone_obstacle(zone, origin, home, f"{where}.geometry")
         coords = geom.get("coordinates")
         if not isinstance(coords, list) or len(coords) != 2:
             if isinstance(coords, list) and len(coords) == 3:
@@ -160,9 +229,6 @@ def _obstacles_geojson(data: Any, src: str, origin: GeoOrigin | None, home: GeoO
                     "give [lon, lat] and the altitude in properties (alt_amsl_m, base_alt_amsl_m, ...)",
                 )
             raise InputError(f"{where}.geometry.coordinates", f"must be [lon, lat], got {coords!r}")
-        props = feat.get("properties")
-        if not isinstance(props, dict):
-            raise InputError(f"{where}.properties", f"must be an object, got {props!r}")
         for key in ("lat_deg", "lon_deg", "north_m", "east_m"):
             if key in props:
                 raise InputError(f"{where}.properties.{key}", "the position is the geometry's coordinates")
@@ -174,36 +240,45 @@ def _obstacles_geojson(data: Any, src: str, origin: GeoOrigin | None, home: GeoO
 
 @dataclass(frozen=True)
 class ObstacleFile:
-    """An obstacle file read and parsed as TOML or JSON, its obstacles placed in the local frame on demand."""
+    """An obstacle file read and parsed (``kind``: toml, geojson or plan), its obstacles placed on demand."""
 
     source: str
-    geojson: bool
+    kind: str
     data: Any
 
     @property
     def needs_origin(self) -> bool:
         """True when any obstacle is geodetic (placing it needs the local origin)."""
-        if self.geojson:
+        if self.kind != "toml":
             return True
         raw = self.data.get("obstacles") if isinstance(self.data, dict) else None
         return isinstance(raw, list) and any(isinstance(i, dict) and ("lat_deg" in i or "lon_deg" in i) for i in raw)
 
     def place(self, origin: GeoOrigin | None = None, home: GeoOrigin | None = None) -> tuple[Obstacle, ...]:
         """The obstacles in local NED about ``origin``; relative altitudes above ``home`` (default: the origin)."""
-        if self.geojson:
+        if self.kind == "geojson":
             return _obstacles_geojson(self.data, self.source, origin, home)
+        if self.kind == "plan":
+            if origin is None:
+                raise InputError(self.source, "a .plan geoFence needs an origin for the local frame")
+            return fence_from_plan(self.data, self.source).obstacles(origin, home)
         return _obstacles_toml(self.data, self.source, origin, home)
 
 
 def load_obstacle_file(path: str | Path) -> ObstacleFile:
-    """Read an obstacle file (TOML, or GeoJSON as ``.geojson`` / ``.json``); see the module docstring."""
+    """Read an obstacle file (TOML, GeoJSON as ``.geojson`` / ``.json``, or a ``.plan``'s geoFence); see the
+    module docstring."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".toml":
-        return ObstacleFile(str(path), False, load_toml(path))
+        return ObstacleFile(str(path), "toml", load_toml(path))
     if suffix in (".geojson", ".json"):
-        return ObstacleFile(str(path), True, load_json(path))
-    raise InputError(str(path), "unknown obstacle file type: expected .toml, .geojson or .json")
+        return ObstacleFile(str(path), "geojson", load_json(path))
+    if suffix == ".plan":
+        data = load_json(path)
+        fence_from_plan(data, str(path))  # checked now: a wrong fence is one line before anything connects
+        return ObstacleFile(str(path), "plan", data)
+    raise InputError(str(path), "unknown obstacle file type: expected .toml, .geojson, .json or .plan")
 
 
 def read_obstacles(
