@@ -3,7 +3,8 @@
 Owns the stored :class:`Mission` (of the edge's MISSION_ITEM_INT records) (item 0 is home, as in ArduPilot; items come
 back as uploaded), :class:`MissionProtocol` (MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT
 (or MISSION_ITEM) / MISSION_ACK upload with retries, MISSION_REQUEST_LIST download,
-MISSION_CLEAR_ALL, MISSION_SET_CURRENT; fence and rally refused) and :class:`ParamProtocol`
+MISSION_CLEAR_ALL, MISSION_SET_CURRENT; the same for the fence, stored and checked as ArduPlane does
+(:mod:`sitl_plant.fence`); rally points refused) and :class:`ParamProtocol`
 (the airframe and autopilot values under ArduPlane's names, read-only).
 """
 
@@ -21,6 +22,7 @@ from apf_mav.mavlink.messages import GLOBAL_FRAMES
 from apf_mav.mavlink.messages import MissionItemInt as MissionItem  # the item stored as uploaded
 
 from .autopilot import Autopilot, NavTarget
+from .fence import check_item, stored, validate_fence
 from .transport import Handler, M, Outbox
 
 MAX_MISSION_ITEMS = 1000
@@ -56,6 +58,7 @@ class Mission:
         self.ap = ap
         self.home = home
         self.items: list[MissionItem] = [self.home_item()]
+        self.fence: list[MissionItem] = []  # as stored (sitl_plant.fence.stored)
 
     def home_item(self) -> MissionItem:
         lat, lon, alt_mm = home_e7(self.home)
@@ -82,6 +85,10 @@ class _Upload:
     items: list[MissionItem]
     last_request_wall: float
     retries: int = 0
+    mission_type: int = 0
+
+
+TYPES = (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE)
 
 
 def _peer(msg: Any) -> tuple[int, int]:
@@ -115,42 +122,64 @@ class MissionProtocol:
 
     def _on_mission_count(self, msg: Any) -> None:
         peer = _peer(msg)
-        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
-            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_UNSUPPORTED, msg.mission_type))
+        mt = getattr(msg, "mission_type", 0)
+        if mt not in TYPES:
+            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_UNSUPPORTED, mt))
             return
         if msg.count > MAX_MISSION_ITEMS:
-            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_NO_SPACE))
+            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_NO_SPACE, mt))
             self.outbox.statustext(
                 f"Mission of {msg.count} items refused: {MAX_MISSION_ITEMS} at most", M.MAV_SEVERITY_WARNING
             )
             return
         if msg.count == 0:
-            self._set_mission([self.mission.home_item()])
-            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_ACCEPTED))
+            if mt == M.MAV_MISSION_TYPE_FENCE:
+                self._set_fence([])
+            else:
+                self._set_mission([self.mission.home_item()])
+            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_ACCEPTED, mt))
             return
-        self._upload = _Upload(msg.count, peer, [], time.monotonic())
-        self._send(self.mav.mission_request_int_encode(*peer, 0))
+        self._upload = _Upload(msg.count, peer, [], time.monotonic(), mission_type=mt)
+        self._send(self.mav.mission_request_int_encode(*peer, 0, mt))
 
     def _on_mission_item(self, msg: Any) -> None:
         up = self._upload
-        if up is None or getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION:
+        mt = getattr(msg, "mission_type", 0)
+        if up is None or mt != up.mission_type:
             return
         if msg.seq != len(up.items):  # out of order: ask again for the one we need
-            self._send(self.mav.mission_request_int_encode(*up.peer, len(up.items)))
+            self._send(self.mav.mission_request_int_encode(*up.peer, len(up.items), mt))
             return
         x, y = msg.x, msg.y
         if msg.get_type() == "MISSION_ITEM" and msg.frame in GLOBAL_FRAMES:
             x, y = round(x * 1e7), round(y * 1e7)
-        up.items.append(MissionItem(0, 0, msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
-                                    msg.param2, msg.param3, msg.param4, int(x), int(y), msg.z))  # fmt: skip
+        item = MissionItem(0, 0, msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
+                           msg.param2, msg.param3, msg.param4, int(x), int(y), msg.z, mt)  # fmt: skip
+        if mt == M.MAV_MISSION_TYPE_FENCE and (bad := check_item(item)):
+            self._upload = None
+            self._send(self.mav.mission_ack_encode(*up.peer, bad, mt))
+            return
+        up.items.append(item)
         up.last_request_wall = time.monotonic()
         up.retries = 0
         if len(up.items) < up.count:
-            self._send(self.mav.mission_request_int_encode(*up.peer, len(up.items)))
+            self._send(self.mav.mission_request_int_encode(*up.peer, len(up.items), mt))
             return
         self._upload = None
-        self._set_mission(up.items)
-        self._send(self.mav.mission_ack_encode(*up.peer, M.MAV_MISSION_ACCEPTED))
+        if mt == M.MAV_MISSION_TYPE_FENCE:
+            problem = validate_fence(up.items)
+            if problem is not None:
+                self.outbox.statustext(problem, M.MAV_SEVERITY_WARNING)
+                self._send(self.mav.mission_ack_encode(*up.peer, M.MAV_MISSION_ERROR, mt))
+                return
+            self._set_fence(up.items)
+        else:
+            self._set_mission(up.items)
+        self._send(self.mav.mission_ack_encode(*up.peer, M.MAV_MISSION_ACCEPTED, mt))
+
+    def _set_fence(self, items: list[MissionItem]) -> None:
+        self.mission.fence = [stored(it) for it in items]
+        self.outbox.statustext(f"Fence: {len(items)} items" if items else "Fence cleared")
 
     def retry(self) -> None:
         """Ask again for the item an upload waits for (after MISSION_RETRY_S of wall time), or give up."""
@@ -159,48 +188,59 @@ class MissionProtocol:
             return
         if up.retries >= MISSION_RETRIES:
             self._upload = None
-            self._send(self.mav.mission_ack_encode(*up.peer, M.MAV_MISSION_OPERATION_CANCELLED))
-            self.outbox.statustext("Mission upload timed out", M.MAV_SEVERITY_WARNING)
+            self._send(self.mav.mission_ack_encode(*up.peer, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type))
+            what = "Fence" if up.mission_type == M.MAV_MISSION_TYPE_FENCE else "Mission"
+            self.outbox.statustext(f"{what} upload timed out", M.MAV_SEVERITY_WARNING)
             return
         up.retries += 1
         up.last_request_wall = time.monotonic()
-        self._send(self.mav.mission_request_int_encode(*up.peer, len(up.items)))
+        self._send(self.mav.mission_request_int_encode(*up.peer, len(up.items), up.mission_type))
 
     def _set_mission(self, items: list[MissionItem]) -> None:
         self.mission.replace(items)
         self.outbox.statustext(f"Mission: {len(items) - 1} items" if len(items) > 1 else "Mission cleared")
         self.report_current()
 
+    def _stored(self, mission_type: int) -> list[MissionItem] | None:
+        if mission_type == M.MAV_MISSION_TYPE_MISSION:
+            return self.mission.items
+        return self.mission.fence if mission_type == M.MAV_MISSION_TYPE_FENCE else None
+
     def _on_mission_request_list(self, msg: Any) -> None:
         peer = _peer(msg)
         mission_type = getattr(msg, "mission_type", 0)
-        count = len(self.mission.items) if mission_type == M.MAV_MISSION_TYPE_MISSION else 0
-        self._send(self.mav.mission_count_encode(*peer, count, mission_type))
+        items = self._stored(mission_type)
+        self._send(self.mav.mission_count_encode(*peer, len(items) if items is not None else 0, mission_type))
 
     def _on_mission_request(self, msg: Any) -> None:
         peer = _peer(msg)
-        items = self.mission.items
-        if getattr(msg, "mission_type", 0) != M.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
-            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_INVALID_SEQUENCE))
+        mt = getattr(msg, "mission_type", 0)
+        items = self._stored(mt)
+        if items is None or not 0 <= msg.seq < len(items):
+            self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_INVALID_SEQUENCE, mt))
             return
         it = items[msg.seq]
-        current = 1 if it.seq == self.mission.wp_index() else 0
+        current = 1 if mt == M.MAV_MISSION_TYPE_MISSION and it.seq == self.mission.wp_index() else 0
         if msg.get_type() == "MISSION_REQUEST":
             x: float = it.x / 1e7 if it.frame in GLOBAL_FRAMES else it.x
             y: float = it.y / 1e7 if it.frame in GLOBAL_FRAMES else it.y
             out = self.mav.mission_item_encode(*peer, it.seq, it.frame, it.command, current, it.autocontinue,
-                                               it.param1, it.param2, it.param3, it.param4, x, y, it.z)  # fmt: skip
+                                               it.param1, it.param2, it.param3, it.param4, x, y, it.z,
+                                               mt)  # fmt: skip
         else:
             out = self.mav.mission_item_int_encode(*peer, it.seq, it.frame, it.command, current, it.autocontinue,
                                                    it.param1, it.param2, it.param3, it.param4, it.x, it.y,
-                                                   it.z)  # fmt: skip
+                                                   it.z, mt)  # fmt: skip
         self._send(out)
 
     def _on_mission_clear_all(self, msg: Any) -> None:
         peer = _peer(msg)
-        if getattr(msg, "mission_type", 0) == M.MAV_MISSION_TYPE_MISSION:
+        mt = getattr(msg, "mission_type", 0)
+        if mt == M.MAV_MISSION_TYPE_MISSION:
             self._set_mission([self.mission.home_item()])
-        self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)))
+        elif mt == M.MAV_MISSION_TYPE_FENCE:
+            self._set_fence([])
+        self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_ACCEPTED, mt))
 
     def _on_mission_set_current(self, msg: Any) -> None:
         self.mission.ap.set_current(msg.seq)

@@ -81,7 +81,7 @@ BAD = [
     ("bad waypoint", GOOD.replace("[[100.0, 0.0, 10.0]]", "[[100.0, 0.0]]"), "mission.waypoints[0]"),
     ("unknown gain", GOOD + "[gains]\nk_att = 3.0\n", "unknown gain 'k_att'"),
     ("bad shape", GOOD + '[[obstacles]]\nshape = "cube"\nnorth_m = 1.0\neast_m = 0.0\nradius_m = 2.0\n',
-     "obstacles[0].shape: must be sphere, hemisphere or cylinder, got 'cube'"),
+     "obstacles[0].shape: must be one of sphere, hemisphere, cylinder, prism, keep-in, got 'cube'"),
     ("negative duration", GOOD.replace("duration_s = 60.0", "duration_s = -5.0"), "duration_s: must be positive"),
     ("string number", GOOD.replace("speed_mps = 13.0", 'speed_mps = "fast"'),
      "start.speed_mps: must be a finite number"),

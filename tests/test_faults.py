@@ -45,9 +45,9 @@ def test_20_percent_loss_each_way_and_50_ms_latency(tmp_path: Path, name: str) -
     lost = [int(x.split()[0].rstrip(",")) for x in log.split("(lost ")[1:3]]
     assert all(n > 100 for n in lost)  # the plant really dropped datagrams both ways
     # replay rebuilds every command flown, the filter's predictions across lost steps included
-    r = subprocess.run([sys.executable, "-m", "apf_mav.cli", "replay", str(tmp_path / "flight.tlog"), "--mission", name,
-                        "--out", str(tmp_path / "replay"), "--quiet"], capture_output=True, text=True, timeout=120,
-                       cwd=ROOT)  # fmt: skip
+    r = subprocess.run([sys.executable, "-m", "apf_mav.cli", "replay", str(tmp_path / "flight.tlog"), "--mission",
+                        "log", "--out", str(tmp_path / "replay"), "--quiet"], capture_output=True, text=True,
+                       timeout=120, cwd=ROOT)  # fmt: skip
     assert r.returncode == 0, r.stderr
     exact = json.loads((tmp_path / "replay" / "summary.json").read_text())["commands"]["exact_float32"]
     assert exact["matches"] == exact["of"] == summary["commands_sent"]

@@ -78,7 +78,9 @@ def own_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_replay_of_sitl_log_reproduces_its_commands_exactly(sitl_log: Path, tmp_path: Path) -> None:
-    p = run_replay(str(sitl_log), "--mission", "paper-figure8", "--out", str(tmp_path))
+    """Issue 13: `apf-mav sitl` puts the scenario's mission on the plant and flies what comes back, so its log
+    holds the mission flown: `--mission log` (the default) replays it, every command bit for bit."""
+    p = run_replay(str(sitl_log), "--mission", "log", "--out", str(tmp_path))
     assert p.returncode == 0, p.stdout + p.stderr
     s = json.loads((tmp_path / "summary.json").read_text())
     c = s["commands"]

@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from apf_mav.drivers.sim import fly
+from apf_mav.drivers.sitl import held_scenario
+from apf_mav.formats.scenario import load_scenario
 from apf_mav.formats.trajectory import read_csv
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -54,17 +57,18 @@ def test_lockstep_meets_the_paper_bars(lockstep_and_sim):
 
 
 def test_lockstep_matches_sim_to_float32_rounding(lockstep_and_sim):
-    """The same core on both sides: the SITL flight is the offline one but for float32 telemetry (<= 1.8e-5 m)."""
-    _, out = lockstep_and_sim
-    sim = read_csv(out / "sim" / "trajectory.csv")
+    """The same core on both sides: the SITL flight is the offline one of the mission and obstacles as the
+    vehicle holds them (uploaded as degE7 and float32, issue 13) but for float32 telemetry (<= 1.8e-5 m).
+    Against the scenario as written the difference is the upload's centimetre."""
+    name, out = lockstep_and_sim
     sitl = {round(r[0], 3): r for r in read_csv(out / "sitl" / "trajectory.csv")}
-    assert abs(len(sitl) - len(sim)) <= 2
-    worst = 0.0
-    for r in sim:
-        q = sitl.get(round(r[0], 3))
-        if q is not None:
-            worst = max(worst, math.dist(r[1:4], q[1:4]))
-    assert worst < 5e-5
+
+    def worst(rows) -> float:
+        assert abs(len(sitl) - len(rows)) <= 2
+        return max(math.dist(r[1:4], sitl[round(r[0], 3)][1:4]) for r in rows if round(r[0], 3) in sitl)
+
+    assert worst(fly(held_scenario(load_scenario(name)))) < 5e-5
+    assert worst(read_csv(out / "sim" / "trajectory.csv")) < 0.05
 
 
 def _log_tool(name: str, tlog: Path) -> str:

@@ -9,7 +9,9 @@ During set-up the plant's clock is held still (the first command then acts at t 
 set-up cannot finish at a frozen clock: telemetry delayed by the plant's ``--latency-ms`` is
 released only as simulated time passes. So when markers come but no heartbeat (for 0.3 s), or
 set-up has waited 3 s for something (a delayed answer to a request), each marker is answered idle
-and time moves on step by step until the set-up is done.
+and time moves on step by step until the set-up is done -- at most at real time (one new step per
+``SETUP_STEP_S`` of wall time): a mission upload over a lossy link waits on the plant's re-requests,
+which are timed in wall seconds, and simulated time must not run out meanwhile.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from ..mavlink.messages import Record, Timesync
 
 SETUP_FROZEN_NO_HEARTBEAT_S = 0.3
 SETUP_FROZEN_MAX_S = 3.0
+SETUP_STEP_S = 0.04  # 25 steps a second: real time at the plant's 25 Hz
 Received = tuple[float, Record]
 
 
@@ -30,6 +33,8 @@ class LockstepReplies:
         self.ts1: int | None = None  # the newest marker answered (or being answered)
         self.answer: Record | None = None
         self._setup_started: float | None = None
+        self._last_idle = -float("inf")
+        self._pending: int | None = None  # a marker held back by the set-up pace, answered when it allows
 
     def answered(self, rec: Record) -> Record:
         """``rec`` is the answer to the current marker (sent again if the marker is repeated)."""
@@ -58,9 +63,14 @@ class LockstepReplies:
         for _, rec in received:
             if type(rec) is not Timesync or rec.tc1 != 0:
                 continue
-            if rec.ts1 != self.ts1:
-                self.ts1 = rec.ts1
-                self.answer = Timesync(1, rec.ts1)
-            assert self.answer is not None
-            out.append(self.answer)  # a repeated marker: our answer was lost
+            if rec.ts1 == self.ts1:
+                assert self.answer is not None
+                out.append(self.answer)  # a repeated marker: our answer was lost
+            else:
+                self._pending = rec.ts1
+        if self._pending is not None and now - self._last_idle >= SETUP_STEP_S:  # the set-up runs at real time at most
+            self._last_idle = now
+            self.ts1, self._pending = self._pending, None
+            self.answer = Timesync(1, self.ts1)
+            out.append(self.answer)
         return out

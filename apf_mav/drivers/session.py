@@ -72,7 +72,7 @@ from .session_types import (
     autopilot_of,
     target_of,
 )
-from .setup import SetUp, stream_requests
+from .setup import SetUp, flight_note, stream_requests
 from .streams import StreamWatch
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_LINK", "EXIT_OK", "EXIT_TAKEOVER", "Action", "FlightSession",
@@ -242,6 +242,7 @@ class FlightSession:
         self.guidance = Guidance(self.cfg.airframe, self.cfg.gains, mission, obstacles)
         self.gstate = self.guidance.initial_state()
         self._say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
+        self._send(flight_note(mission, obstacles, self.cfg.mission.local_frame))
         for finding in check(self.cfg.airframe, self.cfg.gains, mission, obstacles):
             self._say(f"warning: {finding}")
         self.phase = Phase.FLYING

@@ -69,6 +69,7 @@ class SessionConfig:
     target_system: int | None = None  # follow only this vehicle (default: the first vehicle heartbeat)
     max_flight_s: float | None = None  # vehicle time limit for the guided flight
     lockstep: bool = False  # answer the plant's lockstep markers (sitl-plant --lockstep)
+    upload: bool = False  # put the mission and obstacles on the vehicle (mission, fence) and fly what it holds
     link_name: str = "the link"  # for messages ("no vehicle heartbeat on udpin:...")
 
     def __post_init__(self) -> None:
@@ -77,6 +78,9 @@ class SessionConfig:
         self.on_exit = self.on_exit.upper()
         if self.on_exit not in ("LOITER", "RTL"):
             raise InputError("--on-exit", f"must be LOITER or RTL, got {self.on_exit!r}")
+        if self.upload and (self.mission.kind == "vehicle" or self.obstacles.from_vehicle):
+            raise InputError("--upload", "puts --mission FILE and --obstacles FILE on the vehicle; 'vehicle' is there "
+                             "already")
 
 
 @dataclass

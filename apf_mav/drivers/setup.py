@@ -6,7 +6,9 @@
    and home with MAV_CMD_REQUEST_MESSAGE, once a second until they come; HOME_POSITION stands in
    for a missing origin after 3 s; a mission in local metres needs neither;
 3. **loading**: place the mission and obstacles about the origin, or download the vehicle's
-   mission (:class:`apf_mav.mavlink.mission_protocol.MissionDownload`).
+   mission and fence (:mod:`apf_mav.mavlink.mission_protocol`); with ``upload`` (``apf-mav sitl``,
+   ``fly --upload``) put them on the vehicle first (mission, then fence) and fly what it sends back, so the
+   log holds the mission and obstacles flown.
 
 No I/O: :meth:`SetUp.step` takes what arrived and the time and returns actions, like the session.
 """
@@ -18,20 +20,26 @@ from collections.abc import Sequence
 from ..core.field import Obstacle
 from ..core.geo import GeoOrigin
 from ..core.mission import Mission
-from ..formats.missions import geo_mission_from_items
+from ..formats.fences import Fence, fence_from_items, fence_items, obstacle_zones
+from ..formats.missions import MissionItem, geo_mission_from_items, mission_items
 from ..mavlink.messages import (
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_MISSION_TYPE_FENCE,
+    MAV_MISSION_TYPE_MISSION,
+    MAV_SEVERITY_INFO,
     Attitude,
     CommandLong,
     GlobalPositionInt,
     GpsGlobalOrigin,
     HomePosition,
     LocalPositionNed,
+    MissionItemInt,
+    Statustext,
     VfrHud,
     command_long,
 )
-from ..mavlink.mission_protocol import MissionDownload
+from ..mavlink.mission_protocol import MissionDownload, MissionUpload
 from ..mavlink.modes import Autopilot
 from .lockstep import LockstepReplies
 from .observer import Observer, Telemetry
@@ -39,6 +47,23 @@ from .session_types import Action, Phase, Received, Say, Send, SessionConfig, ta
 
 STREAMS = (Attitude, LocalPositionNed, GlobalPositionInt, VfrHud)
 HOME_FOR_ORIGIN_AFTER_S = 3.0
+
+
+def item_record(it: MissionItem, target: tuple[int, int], mission_type: int) -> MissionItemInt:
+    """A mission or fence item as the MISSION_ITEM_INT record sent to ``target``."""
+    p = it.params
+    return MissionItemInt(target[0], target[1], it.seq, it.frame, it.command, 0, 1, p[0], p[1], p[2], p[3], it.x,
+                          it.y, float(it.z), mission_type)  # fmt: skip
+
+
+FLIGHT_NOTE = "apf-mav: {wp} wp, {ob} obstacles, positions {frame}"  # <= 50 characters
+
+
+def flight_note(mission: Mission, obstacles: tuple[Obstacle, ...], local_frame: bool) -> Statustext:
+    """The STATUSTEXT the bridge sends as it starts flying (ground stations show it; replay reads from it which
+    positions the guidance flew on: LOCAL_POSITION_NED for a mission in local metres, else GLOBAL_POSITION_INT)."""
+    text = FLIGHT_NOTE.format(wp=len(mission), ob=len(obstacles), frame="LOCAL" if local_frame else "GLOBAL")
+    return Statustext(MAV_SEVERITY_INFO, text)
 
 
 def stream_requests(tel: Telemetry, rate_hz: float) -> list[CommandLong]:
@@ -62,7 +87,9 @@ class SetUp:
         self._deadline: float | None = None
         self._last_request = -float("inf")
         self._ready_since: float | None = None
-        self._download: MissionDownload | None = None
+        self._transfers: list[MissionUpload | MissionDownload] = []
+        self._mission_dl: MissionDownload | None = None
+        self._fence_dl: MissionDownload | None = None
 
     @property
     def done(self) -> bool:
@@ -70,7 +97,7 @@ class SetUp:
 
     def step(self, received: Sequence[Received], now: float, autopilot: Autopilot) -> list[Action]:
         out = self._out = []
-        if self.cfg.lockstep and self.phase in (Phase.CONNECTING, Phase.SETTING_UP):
+        if self.cfg.lockstep and self.phase in (Phase.CONNECTING, Phase.SETTING_UP, Phase.LOADING):
             out += [Send(r) for r in self.lockstep.during_setup(received, now, self.obs.tel.heartbeat_rx_s is not None)]
         if self.phase is Phase.CONNECTING:
             self._connecting(now)
@@ -113,7 +140,7 @@ class SetUp:
         if now - self._last_request >= 1.0:  # first of all: the streams at the command rate
             self._last_request = now
             self._request_streams()
-        need_origin = not cfg.mission.local_frame or cfg.obstacles.needs_origin
+        need_origin = not cfg.mission.local_frame or cfg.obstacles.needs_origin or cfg.upload
         if tel.estimate() is not None:
             if tel.origin is not None:
                 return self._load(now, autopilot)
@@ -140,31 +167,70 @@ class SetUp:
 
     def _load(self, now: float, autopilot: Autopilot) -> None:
         self.phase = Phase.LOADING
-        if self.cfg.mission.kind == "vehicle":
-            self._download = MissionDownload(target_of(self.obs.tel), self.cfg.wait_s)
-            return
-        origin, _ = self._origin_home()
-        for note in self.cfg.mission.notes:
-            self._out.append(Say(f"mission note: {note}"))
-        self._loaded(self.cfg.mission.place(origin))
+        cfg = self.cfg
+        target = target_of(self.obs.tel)
+        origin, home = self._origin_home()
+        if cfg.upload:
+            assert origin is not None
+            mission = cfg.mission.place(origin)
+            fence = Fence("upload", obstacle_zones(cfg.obstacles.place(origin, home), origin, home))
+            ups = [(mission_items(mission, origin, home), MAV_MISSION_TYPE_MISSION),
+                   (fence_items(fence), MAV_MISSION_TYPE_FENCE)]  # fmt: skip
+            for items, mt in ups:
+                records = [item_record(it, target, mt) for it in items]
+                self._transfers.append(MissionUpload(target, records, cfg.wait_s, mt))
+            self._out.append(Say(f"uploading the mission ({len(mission)} waypoints) and the fence "
+                                 f"({_zones(len(fence.zones))})"))  # fmt: skip
+        if cfg.upload or cfg.mission.kind == "vehicle":
+            self._mission_dl = MissionDownload(target, cfg.wait_s)
+            self._transfers.append(self._mission_dl)
+        if cfg.upload or cfg.obstacles.from_vehicle:
+            self._fence_dl = MissionDownload(target, cfg.wait_s, MAV_MISSION_TYPE_FENCE)
+            self._transfers.append(self._fence_dl)
+        if not self._transfers:
+            for note in cfg.mission.notes:
+                self._out.append(Say(f"mission note: {note}"))
+            self._loaded(cfg.mission.place(origin), cfg.obstacles.place(origin, home))
+        else:
+            self._loading([], now, autopilot)
 
     def _loading(self, received: Sequence[Received], now: float, autopilot: Autopilot) -> None:
-        dl = self._download
-        if dl is None:
-            return
-        self._out += [Send(rec) for rec in dl.step([rec for _, rec in received], now)]
-        if dl.failure is not None:
-            self._fail(dl.failure)
-        elif dl.items is not None:
-            origin, home = self._origin_home()
-            radius = self.cfg.mission.acceptance_radius_m
-            geo = geo_mission_from_items(dl.items, home=home, first_is_home=autopilot == "ardupilot",
+        records = [rec for _, rec in received]
+        for tr in self._transfers:  # one at a time, in order
+            if tr.done:
+                continue
+            self._out += [Send(rec) for rec in tr.step(records, now)]
+            if tr.failure is not None:
+                return self._fail(tr.failure)
+            if not tr.done:
+                return
+            records = []  # what arrived was for the transfer just finished
+        origin, home = self._origin_home()
+        if self._mission_dl is not None:
+            assert self._mission_dl.items is not None
+            geo = geo_mission_from_items(self._mission_dl.items, home=home, first_is_home=autopilot == "ardupilot",
                                          source="vehicle mission")  # fmt: skip
             for note in geo.notes:
                 self._out.append(Say(f"mission note: {note}"))
-            self._loaded(geo.to_mission(origin, radius))
+            mission = geo.to_mission(origin, self.cfg.mission.acceptance_radius_m)
+        else:
+            for note in self.cfg.mission.notes:
+                self._out.append(Say(f"mission note: {note}"))
+            mission = self.cfg.mission.place(origin)
+        if self._fence_dl is not None:
+            assert self._fence_dl.items is not None and origin is not None
+            fence = fence_from_items(self._fence_dl.items, "vehicle fence")
+            obstacles = fence.obstacles(origin, home)
+            self._out.append(Say(f"vehicle fence: {_zones(len(fence.zones))}" + (" and a return point (not flown)"
+                                 if fence.return_point is not None else "")))  # fmt: skip
+        else:
+            obstacles = self.cfg.obstacles.place(origin, home)
+        self._loaded(mission, obstacles)
 
-    def _loaded(self, mission: Mission) -> None:
-        origin, home = self._origin_home()
-        self.obstacles = self.cfg.obstacles.place(origin, home)
+    def _loaded(self, mission: Mission, obstacles: tuple[Obstacle, ...]) -> None:
+        self.obstacles = obstacles
         self.mission = mission
+
+
+def _zones(n: int) -> str:
+    return f"{n} zone" if n == 1 else f"{n} zones"

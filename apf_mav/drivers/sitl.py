@@ -19,18 +19,24 @@ import socket
 import subprocess
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from ..core.geo import GeoOrigin
 from ..errors import InputError
 from ..formats.airframes import airframe_to_toml
+from ..formats.fences import Fence, fence_from_items, fence_items, obstacle_zones
+from ..formats.missions import MissionItem, geo_mission_from_items, mission_items
 from ..formats.resolve import MissionSpec, ObstacleSpec
 from ..formats.scenario import Scenario
 from ..formats.trajectory import Row, read_csv
+from ..mavlink.messages import f32
 from .bridge import Bridge
 from .session import FlightSession, SessionConfig, SessionResult
 from .sim import SimResult, scenario_summary, write_outputs
+
+SITL_HOME = GeoOrigin(-35.363261, 149.165230, 584.0)  # the plant's home and origin: ArduPilot's test field (CMAC)
 
 
 @dataclass
@@ -67,6 +73,7 @@ def plant_command(
     cmd = [
         sys.executable, "-m", "sitl_plant.cli",
         "--master", f"udpout:127.0.0.1:{port}",
+        f"--home={SITL_HOME.lat_deg!r},{SITL_HOME.lon_deg!r},{SITL_HOME.alt_m!r}",
         f"--start={start}", "--start-mode", "LOITER" if autopilot == "px4" else "GUIDED",
         "--airframe", str(airframe_file),
         "--rate", repr(sc.control_rate_hz),
@@ -112,6 +119,7 @@ def run_sitl(
         wait_s=20.0,
         max_flight_s=sc.duration_s,
         lockstep=lockstep,
+        upload=autopilot != "px4",  # the plant keeps ArduPilot's mission layout (home at seq 0) in either flavour
         engage=True,  # PX4 cannot start in OFFBOARD (setpoints first); and after a failsafe with --resume
         resume=resume,
         telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
@@ -169,6 +177,22 @@ def run_sitl(
         summary["failures"].append(f"bridge: {result.reason}")
     write_outputs(SimResult(sc, rows, summary), out_dir)
     return SitlResult(result, rows, summary)
+
+
+def held_scenario(sc: Scenario, origin: GeoOrigin = SITL_HOME) -> Scenario:
+    """``sc`` with its mission and obstacles as the plant holds them after ``apf-mav sitl`` uploaded them:
+    through the same items (positions to degE7, about 1 cm; altitudes, radii and heights to float32) and
+    back, which is what the bridge flies. ``apf-mav sim`` of this scenario is the SITL flight to float32
+    rounding of the telemetry."""
+
+    def sent(it: MissionItem) -> MissionItem:
+        return it._replace(z=f32(it.z), params=tuple(f32(p) for p in it.params))  # type: ignore[arg-type]
+
+    items = [sent(it) for it in mission_items(sc.mission, origin)]
+    mission = geo_mission_from_items(items, first_is_home=True).to_mission(origin, sc.mission.acceptance_radius_m)
+    fence = fence_items(Fence("upload", obstacle_zones(sc.obstacles, origin)))
+    obstacles = fence_from_items([sent(it) for it in fence]).obstacles(origin)
+    return replace(sc, mission=mission, obstacles=obstacles)
 
 
 def stop_process(proc: subprocess.Popen[Any], timeout_s: float = 5.0) -> None:

@@ -120,7 +120,7 @@ def read_plan(path: str | Path) -> GeoMission:
     if isinstance(fence, dict) and (fence.get("polygons") or fence.get("circles")):
         notes.append(
             f"{src}: geoFence ({len(fence.get('polygons') or [])} polygon(s), {len(fence.get('circles') or [])} "
-            "circle(s)) is not used by the guidance"
+            "circle(s)): flown as obstacles unless --obstacles names others"
         )
     rally = data.get("rallyPoints")
     if isinstance(rally, dict) and rally.get("points"):

@@ -37,7 +37,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from ..core.geo import GeoOrigin, deg_from_e7, geodetic_to_ned
+from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned, ned_to_geodetic
 from ..core.mission import Mission
 from ..errors import InputError
 
@@ -56,6 +56,7 @@ DO_CHANGE_SPEED = 178
 SPEED_TYPE_AIRSPEED = 0
 LAST_NAV_COMMAND = 99  # MAV_CMD_NAV_* are 16..99; CONDITION_* and DO_* come after
 WAYPOINT_COMMANDS = frozenset({NAV_WAYPOINT, NAV_SPLINE_WAYPOINT})
+NAV_LOITER_UNLIM = 17
 LOITER_COMMANDS = frozenset({17, 18, 19, 31})
 COMMAND_NAMES = {
     16: "NAV_WAYPOINT", 17: "NAV_LOITER_UNLIM", 18: "NAV_LOITER_TURNS", 19: "NAV_LOITER_TIME",
@@ -359,3 +360,37 @@ def mission_from_items(
     """
     geo = geo_mission_from_items(items, home=home, first_is_home=first_is_home, source=source)
     return geo.to_mission(origin, acceptance_radius_m)
+
+
+def mission_items(mission: Mission, origin: GeoOrigin, home: GeoOrigin | None = None) -> list[MissionItem]:
+    """``mission`` (local NED about ``origin``) as the items a ground station uploads to ArduPilot, which
+    :func:`geo_mission_from_items` (``first_is_home=True``) reads back as the same mission: home at seq 0
+    (AMSL), NAV_TAKEOFF for its take-off altitude, DO_CHANGE_SPEED where the leg's airspeed changes,
+    NAV_WAYPOINT (above home, param 2 the acceptance radius) for each waypoint (NAV_LOITER_UNLIM for the
+    last one of a mission ending in LOITER), NAV_RETURN_TO_LAUNCH for one ending in RTL. Positions to degE7
+    (about 1 cm), altitudes as float32 will carry them."""
+    home = home or origin
+    out = [MissionItem(0, 0, NAV_WAYPOINT, e7_from_deg(home.lat_deg), e7_from_deg(home.lon_deg), home.alt_m)]
+
+    def add(frame: int, command: int, x: int, y: int, z: float, params: tuple[float, float, float, float]) -> None:
+        out.append(MissionItem(len(out), frame, command, x, y, z, params=params))
+
+    def rel(down_m: float) -> float:
+        return origin.alt_m - down_m - home.alt_m
+
+    if mission.takeoff_down_m is not None:
+        add(6, NAV_TAKEOFF, 0, 0, rel(mission.takeoff_down_m), (0.0, 0.0, 0.0, 0.0))
+    speed: float | None = None
+    last = len(mission) - 1
+    for i, (n, e, d) in enumerate(mission.waypoints_ned):
+        leg = mission.speed_mps(i)
+        if leg != speed:
+            add(2, DO_CHANGE_SPEED, 0, 0, 0.0, (float(SPEED_TYPE_AIRSPEED), -2.0 if leg is None else leg, -1.0, 0.0))
+            speed = leg
+        lat, lon, _ = ned_to_geodetic(n, e, d, origin)
+        command = NAV_LOITER_UNLIM if i == last and mission.end_mode == "LOITER" else NAV_WAYPOINT
+        radius = mission.radius_m(i) if command == NAV_WAYPOINT else 0.0
+        add(6, command, e7_from_deg(lat), e7_from_deg(lon), rel(d), (0.0, radius, 0.0, 0.0))
+    if mission.end_mode == "RTL":
+        add(2, NAV_RETURN_TO_LAUNCH, 0, 0, 0.0, (0.0, 0.0, 0.0, 0.0))
+    return out

@@ -26,6 +26,7 @@ from ..core.field import Obstacle
 from ..core.geo import GeoOrigin
 from ..core.mission import Mission
 from ..errors import InputError
+from .fences import fence_from_plan
 from .files import load_toml
 from .mission_files import read_mission, read_mission_toml
 from .missions import GeoMission
@@ -119,22 +120,40 @@ def _resolve_mission(spec: str, airframe: str | Path | None, allow: tuple[Missio
 
 @dataclass(frozen=True)
 class ObstacleSpec:
-    """Obstacles: given in local metres (a scenario's), or from a file placed about the origin."""
+    """Obstacles: given in local metres (a scenario's), from a file placed about the origin, or (source
+    ``vehicle``) the vehicle's fence, downloaded."""
 
     source: str
     local: tuple[Obstacle, ...] = ()
     file: ObstacleFile | None = None
 
     @property
+    def from_vehicle(self) -> bool:
+        return self.source == "vehicle"
+
+    @property
     def needs_origin(self) -> bool:
-        return self.file is not None and self.file.needs_origin
+        return self.from_vehicle or (self.file is not None and self.file.needs_origin)
 
     def place(self, origin: GeoOrigin | None, home: GeoOrigin | None) -> tuple[Obstacle, ...]:
+        if self.from_vehicle:
+            raise InputError("--obstacles", "the vehicle's fence has to be downloaded first")
         return self.file.place(origin, home) if self.file is not None else self.local
 
 
-def resolve_obstacles(path: str | Path | None, default: tuple[Obstacle, ...] = ()) -> ObstacleSpec:
-    """``--obstacles FILE`` (TOML or GeoJSON), read now; without one, ``default`` (a scenario's obstacles)."""
+def resolve_obstacles(path: str | Path | None, default: tuple[Obstacle, ...] = (), *, allow_vehicle: bool = False,
+                      mission: str | None = None) -> ObstacleSpec:  # fmt: skip
+    """``--obstacles FILE`` (TOML, GeoJSON or a ``.plan``'s geoFence), read now, or ``vehicle`` (``allow_vehicle``:
+    the vehicle's fence); without one, the geoFence of a ``.plan`` ``mission`` if it has one, else ``default``
+    (a scenario's obstacles)."""
     if path is None:
+        if mission is not None and mission.lower().endswith(".plan"):
+            plan = load_obstacle_file(mission)
+            if fence_from_plan(plan.data, plan.source).zones:
+                return ObstacleSpec(f"{mission} geoFence", file=plan)
         return ObstacleSpec("scenario" if default else "none", default)
+    if str(path) == "vehicle":
+        if not allow_vehicle:
+            raise InputError("--obstacles", "'vehicle' is not an obstacle source here")
+        return ObstacleSpec("vehicle")
     return ObstacleSpec(str(path), file=load_obstacle_file(path))

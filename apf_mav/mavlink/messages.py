@@ -42,12 +42,14 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_PARAM_TYPE_REAL32 = 9
 MAV_RESULT_ACCEPTED = 0
 MAV_SEVERITY_CRITICAL = 2
+MAV_SEVERITY_INFO = 6
 GPS_FIX_TYPE_3D_FIX = 3
 # EKF_STATUS_FLAGS an ArduPilot EKF has once it can navigate: attitude, velocities, absolute position, height
 EKF_NAVIGATING = 1 | 2 | 4 | 16 | 32
 EKF_UNINITIALIZED = 1024
 # MAV_MISSION_TYPE, MAV_MISSION_RESULT
 MAV_MISSION_TYPE_MISSION = 0
+MAV_MISSION_TYPE_FENCE = 1
 MAV_MISSION_ACCEPTED = 0
 # MAV_FRAME of mission items whose x, y are latitude and longitude
 GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
@@ -373,6 +375,7 @@ PLAIN = {"HEARTBEAT": Heartbeat, "TIMESYNC": Timesync, "SET_MODE": SetMode, "MIS
          "MISSION_COUNT": MissionCount, "MISSION_REQUEST_INT": MissionRequestInt, "MISSION_ITEM_INT": MissionItemInt,
          "MISSION_ACK": MissionAck}  # fmt: skip
 MSG_ID_MISSION_ITEM = 39
+MSG_ID_MISSION_REQUEST = 40
 # records decoded by name that we never send
 BY_NAME = {"GPS_RAW_INT": GpsRawInt, "EKF_STATUS_REPORT": EkfStatusReport, "STATUSTEXT": Statustext,
            "COMMAND_ACK": CommandAck, "PARAM_VALUE": ParamValue}  # fmt: skip
@@ -389,6 +392,7 @@ DECODERS: dict[str, tuple[int, Callable[[Any, int, int], Record]]] = {  # messag
     "NAV_CONTROLLER_OUTPUT": (NavControllerOutput.MSG_ID, _nav_controller_output),
     "COMMAND_LONG": (CommandLong.MSG_ID, _command_long),
     "MISSION_ITEM": (MSG_ID_MISSION_ITEM, _mission_item),
+    "MISSION_REQUEST": (MSG_ID_MISSION_REQUEST, _by_name(MissionRequestInt)),  # the float form asks the same
 }
 DECODED_IDS = frozenset(mid for mid, _ in DECODERS.values())
 _ENCODE_NAMES = {kind: f"{name.lower()}_encode" for name, kind in PLAIN.items()}
@@ -412,6 +416,8 @@ def encode(mav: Any, rec: Record) -> Any:
                                               rec.type_mask, rec.q, 0.0, 0.0, 0.0, rec.thrust)  # fmt: skip
     if kind is CommandLong:
         return mav.command_long_encode(rec.target_system, rec.target_component, rec.command, 0, *rec.params)
+    if kind is Statustext:
+        return mav.statustext_encode(rec.severity, rec.text.encode("ascii", "replace")[:50])
     if kind is ParamSet:
         return mav.param_set_encode(rec.target_system, rec.target_component, rec.param_id.encode("ascii"),
                                     rec.param_value, rec.param_type)  # fmt: skip

@@ -50,6 +50,8 @@ class LogSetup:
     home: tuple[float, float, float] | None = None
     mission_items: list[MissionItem] | None = None  # complete, in seq order
     mission_items_t_s: float | None = None
+    fence_items: list[MissionItem] | None = None  # the last complete fence (mission type FENCE)
+    positions: str | None = None  # "LOCAL" or "GLOBAL": what the bridge said it flew on (its flight note)
     own_commands: int = 0
 
 
@@ -82,6 +84,7 @@ class ReplayResult:
 def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
     """The guidance replay runs: mission, obstacles, gains and airframe from the options and the log."""
     from ...formats.airframes import builtin_airframe, load_airframe
+    from ...formats.fences import fence_from_items
     from ...formats.missions import geo_mission_from_items
     from ...formats.resolve import resolve_mission, resolve_obstacles
     from ...formats.scenario import load_gains
@@ -108,6 +111,7 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
         notes.extend(geo.notes)
         mission = geo.to_mission(origin if origin is not None else geo.home, opts.acceptance_radius_m)
         source = f"log ({len(setup.mission_items)} items)"
+        local = setup.positions == "LOCAL"  # the bridge flew it on LOCAL_POSITION_NED (its flight note says so)
     elif text is not None:
         spec = resolve_mission(text, airframe=opts.airframe, acceptance_radius_m=opts.acceptance_radius_m)
         notes.extend(spec.notes)
@@ -117,7 +121,15 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
         if spec.geo is not None and origin is None and spec.geo.home is None:
             raise InputError(text, "the log has no GPS_GLOBAL_ORIGIN or HOME_POSITION to place the mission")
         mission = spec.place(origin)
-    if opts.obstacles is not None:
+    if opts.obstacles == "log" or (opts.obstacles is None and text == "log" and setup.fence_items):
+        if setup.fence_items is None:
+            raise InputError("--obstacles log", f"{opts.log} holds no complete fence (MISSION_ITEM_INT, type FENCE)")
+        if origin is None:
+            raise InputError("--obstacles log", "the log has no GPS_GLOBAL_ORIGIN or HOME_POSITION to place the fence")
+        fence = fence_from_items(setup.fence_items, f"{opts.log.name} fence")
+        obstacles = fence.obstacles(origin, home)
+        notes.append(f"obstacles: the log's fence ({len(fence.zones)} zone{'' if len(fence.zones) == 1 else 's'})")
+    elif opts.obstacles is not None:
         obstacles = resolve_obstacles(opts.obstacles).place(origin, home)
     if opts.gains is not None:
         gains = load_gains(opts.gains, gains)

@@ -21,6 +21,7 @@ NAV_CONTROLLER_OUTPUT (nav_roll, nav_pitch; thrust from VFR_HUD throttle), the n
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -44,6 +45,7 @@ from ...mavlink.messages import (
     MissionItemInt,
     NavControllerOutput,
     SetAttitudeTarget,
+    Statustext,
     VfrHud,
     f32,
 )
@@ -65,7 +67,8 @@ from .setup import (
 TELEMETRY = (Heartbeat, Attitude, LocalPositionNed, GlobalPositionInt, VfrHud, GpsGlobalOrigin, HomePosition)
 REPLAY_IDS = frozenset({r.MSG_ID for r in (*TELEMETRY, SetAttitudeTarget, AttitudeTarget, NavControllerOutput)})
 SETUP_IDS = frozenset({r.MSG_ID for r in (Heartbeat, GpsGlobalOrigin, HomePosition, SetAttitudeTarget, MissionCount,
-                                         MissionItemInt)} | {MISSION_ITEM_ID})  # fmt: skip
+                                         MissionItemInt, Statustext)} | {MISSION_ITEM_ID})  # fmt: skip
+FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obstacles, positions (LOCAL|GLOBAL)")
 POSITION_IDS = (LocalPositionNed.MSG_ID, GlobalPositionInt.MSG_ID)
 
 
@@ -78,9 +81,9 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
     setup = LogSetup()
     if index is None:
         index = index_tlog(opts.log, SETUP_IDS)
-    items: dict[int, MissionItem] = {}
-    count: int | None = None
-    complete: list[tuple[float, list[MissionItem]]] = []
+    items: dict[int, dict[int, MissionItem]] = {0: {}, 1: {}}  # by mission type: mission, fence
+    count: dict[int, int | None] = {0: None, 1: None}
+    complete: dict[int, list[tuple[float, list[MissionItem]]]] = {0: [], 1: []}
     first_cmd_origin: tuple[Any, Any] | None = None
     for t, rec in iter_index(index, SETUP_IDS):
         kind = type(rec)
@@ -93,16 +96,28 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
         if kind in (Heartbeat, GpsGlobalOrigin, HomePosition):
             tel.update(rec, t)
             continue
-        if rec.mission_type != 0:
-            continue  # fence and rally points
+        if kind is Statustext:
+            note = FLIGHT_NOTE.match(rec.text) if rec.compid == opts.compid else None
+            if note is not None and setup.positions is None:
+                setup.positions = note.group(1)
+            continue
+        mt = rec.mission_type
+        if mt not in items:
+            continue  # rally points
         if kind is MissionCount:
-            count, items = rec.count, {}
-        elif count is not None and rec.seq < count:
-            items[rec.seq] = MissionItem(rec.seq, rec.frame, rec.command, rec.x, rec.y, float(rec.z),
-                                         params=(rec.param1, rec.param2, rec.param3, rec.param4))
-            if len(items) == count:
-                complete.append((t, [items[i] for i in range(count)]))
-                count, items = None, {}
+            count[mt], items[mt] = rec.count, {}
+            if rec.count == 0:
+                complete[mt].append((t, []))
+                count[mt] = None
+        elif count[mt] is not None and rec.seq < count[mt]:  # type: ignore[operator]
+            items[mt][rec.seq] = MissionItem(rec.seq, rec.frame, rec.command, rec.x, rec.y, float(rec.z),
+                                             params=(rec.param1, rec.param2, rec.param3, rec.param4))
+            if len(items[mt]) == count[mt]:
+                complete[mt].append((t, [items[mt][i] for i in range(len(items[mt]))]))
+                count[mt], items[mt] = None, {}
+    if complete[1]:
+        setup.fence_items = complete[1][-1][1]
+    missions = [c for c in complete[0] if c[1]]
     setup.autopilot = tel.autopilot
     origin, home = first_cmd_origin if first_cmd_origin is not None else (tel.origin, tel.home)
     origin_source = "GPS_GLOBAL_ORIGIN"
@@ -113,10 +128,10 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
     setup.origin = origin
     setup.origin_source = origin_source if origin is not None else "none (LOCAL_POSITION_NED as it is)"
     setup.home = home or tel.home
-    if complete:
-        setup.mission_items_t_s, setup.mission_items = complete[0]
-        if len(complete) > 1 and any(c[1] != complete[0][1] for c in complete[1:]):
-            setup.mission_items_t_s, setup.mission_items = complete[-1] if setup.own_commands else complete[0]
+    if missions:
+        setup.mission_items_t_s, setup.mission_items = missions[0]
+        if len(missions) > 1 and any(c[1] != missions[0][1] for c in missions[1:]):
+            setup.mission_items_t_s, setup.mission_items = missions[-1] if setup.own_commands else missions[0]
     return setup
 
 
