@@ -58,7 +58,11 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="QGC .plan, QGC WPL 110 .waypoints, a scenario TOML or built-in scenario name, or 'vehicle'",
     )
-    fly.add_argument("--obstacles", default=None, metavar="FILE", help="obstacles TOML or GeoJSON")
+    fly.add_argument("--obstacles", default=None, metavar="FILE",
+                     help="obstacles TOML, GeoJSON, a .plan's geoFence, or 'vehicle' (its fence); default: a .plan "
+                     "mission's own geoFence, a scenario's obstacles")  # fmt: skip
+    fly.add_argument("--upload", action="store_true",
+                     help="put --mission and --obstacles on the vehicle (mission and fence) and fly what it holds")
     fly.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (default aerosonde)")
     fly.add_argument(
         "--autopilot",
@@ -253,7 +257,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.gains is not None:
         gains = load_gains(args.gains, gains)
     cfg = SessionConfig(airframe=airframe, mission=mission, gains=gains,
-                        obstacles=resolve_obstacles(args.obstacles, sc.obstacles if sc is not None else ()),
+                        obstacles=resolve_obstacles(args.obstacles, sc.obstacles if sc is not None else (),
+                                                    allow_vehicle=True, mission=args.mission), upload=args.upload,
                         autopilot=args.autopilot, engage=args.engage, resume=args.resume, rate_hz=args.rate,
                         on_exit=args.on_exit, sysid=args.sysid, compid=args.compid, wait_s=args.wait_s,
                         max_flight_s=args.max_flight_s, estimator=args.estimator, target_system=args.target_system,

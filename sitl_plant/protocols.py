@@ -66,8 +66,9 @@ class Mission:
                            alt_mm / 1000)  # fmt: skip
 
     def replace(self, items: list[MissionItem]) -> None:
-        """Store ``items`` and give them to the autopilot."""
-        self.items = list(items)
+        """Store ``items`` and give them to the autopilot. Item 0 is home whatever was uploaded as it: ArduPilot
+        serves its current home there (AP_Mission::read_cmd_from_storage)."""
+        self.items = [self.home_item()] + list(items[1:])
         self.ap.set_mission([nav_target(item, self.home) for item in items])
 
     def wp_index(self) -> int:

@@ -76,6 +76,7 @@ class Zone:
     radius_m: float = 0.0
     name: str = ""
     solid: Solid | None = None
+    where: str = ""  # where it was read, for messages ("f.plan: geoFence.polygons[0]", "vehicle fence item 4")
 
     @property
     def circle(self) -> bool:
@@ -169,12 +170,14 @@ def fence_from_items(items: Iterable[Any], source: str = "vehicle fence") -> Fen
                 pending_cmd, pending_count, pending_solid = cmd, count, solid
             pending.append((lat, lon))
             if len(pending) == pending_count:
-                zones.append(Zone(cmd == POLYGON_INCLUSION, tuple(pending), 0.0, f"fence-{len(zones)}", pending_solid))
+                first = seq - pending_count + 1
+                zones.append(Zone(cmd == POLYGON_INCLUSION, tuple(pending), 0.0, f"fence-{len(zones)}", pending_solid,
+                                  f"{source} items {first}..{seq}"))  # fmt: skip
                 pending = []
         elif cmd in (CIRCLE_INCLUSION, CIRCLE_EXCLUSION):
             radius = _check_radius(p1, f"{where} param1")
             solid = _solid(it, where) if cmd == CIRCLE_EXCLUSION else None
-            zones.append(Zone(cmd == CIRCLE_INCLUSION, ((lat, lon),), radius, f"fence-{len(zones)}", solid))
+            zones.append(Zone(cmd == CIRCLE_INCLUSION, ((lat, lon),), radius, f"fence-{len(zones)}", solid, where))
         else:
             if ret is not None:
                 raise InputError(f"{where} command", "a second FENCE_RETURN_POINT: at most one is allowed")
@@ -216,7 +219,7 @@ def zone_obstacles(
 ) -> tuple[Obstacle, ...]:
     """The zones as obstacles in local NED about ``origin`` (see the module docs); relative altitudes
     above ``home`` (default: the origin)."""
-    return tuple(zone_obstacle(z, origin, home, f"{source} zone {k}") for k, z in enumerate(zones))
+    return tuple(zone_obstacle(z, origin, home, z.where or f"{source} zone {k}") for k, z in enumerate(zones))
 
 
 def zone_obstacle(z: Zone, origin: GeoOrigin, home: GeoOrigin | None, where: str) -> Obstacle:
@@ -304,7 +307,7 @@ def fence_from_plan(data: Any, src: str) -> Fence:
             pts.append(_check_latlon(p[0], p[1], f"{where}.polygon[{k}]"))
         if not 3 <= len(pts) <= MAX_VERTICES:
             raise InputError(f"{where}.polygon", f"needs 3..{MAX_VERTICES} vertices, got {len(pts)}")
-        zones.append(Zone(_inclusion(raw, where), tuple(pts), 0.0, f"plan-polygon-{i}"))
+        zones.append(Zone(_inclusion(raw, where), tuple(pts), 0.0, f"plan-polygon-{i}", where=where))
     for i, raw in enumerate(circles):
         where = f"{src}: geoFence.circles[{i}]"
         c = raw.get("circle") if isinstance(raw, dict) else None
@@ -315,7 +318,7 @@ def fence_from_plan(data: Any, src: str) -> Fence:
             raise InputError(f"{where}.circle.center", f"must be [lat, lon], got {center!r}")
         pt = _check_latlon(center[0], center[1], f"{where}.circle.center")
         radius = _check_radius(c.get("radius"), f"{where}.circle.radius")
-        zones.append(Zone(_inclusion(raw, where), (pt,), radius, f"plan-circle-{i}"))
+        zones.append(Zone(_inclusion(raw, where), (pt,), radius, f"plan-circle-{i}", where=where))
     return Fence(src, tuple(zones))
 
 

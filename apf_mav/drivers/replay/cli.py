@@ -28,7 +28,9 @@ def add_replay_parser(subparsers: Any) -> None:
     p.add_argument("--mission", default=None, metavar="FILE|log",
                    help="'log' (the mission in the log), a .plan / .waypoints file, a scenario TOML or built-in "
                    "scenario name (default: the log's mission if it has one)")  # fmt: skip
-    p.add_argument("--obstacles", default=None, metavar="FILE", help="obstacles TOML or GeoJSON")
+    p.add_argument("--obstacles", default=None, metavar="FILE",
+                   help="obstacles TOML, GeoJSON, a .plan's geoFence, or 'log' (the log's fence; the default with the "
+                   "log's mission)")  # fmt: skip
     p.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (default aerosonde)")
     add_guidance_options(p)  # --gains FILE (a 'what if'), --acceptance-radius M
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default runs/replay-LOG)")
