@@ -199,3 +199,49 @@ def processes_in(folder: Path) -> list[int]:
             except OSError:
                 continue
     return pids
+
+
+@needs_arduplane
+def test_arduplane_takes_the_fence_and_serves_it_as_our_plant_does(tmp_path: Path) -> None:
+    """Issue 13: the bridge (`fly --upload` path) puts a .plan's mission and geoFence on the real firmware and
+    downloads them; ArduPlane keeps the zones as the plant does (frame 0, z and params 2-4 zero), and the
+    obstacles the bridge flies are the .plan's, unbounded columns and a prism."""
+    from apf_mav.drivers.ardupilot import free_instance
+    from apf_mav.drivers.bridge import Bridge
+    from apf_mav.drivers.replay.setup import ReplayOptions
+    from apf_mav.drivers.replay.tlog import scan_tlog_setup
+    from apf_mav.drivers.session import FlightSession, SessionConfig
+    from apf_mav.drivers.sitl import free_udp_port, stop_process
+    from apf_mav.formats.airframes import builtin_airframe
+    from apf_mav.formats.obstacles import read_obstacles
+    from apf_mav.formats.resolve import resolve_mission, resolve_obstacles
+
+    plan = Path(__file__).parent / "fixtures" / "fences" / "figure8-fence.plan"
+    cfg = SessionConfig(airframe=builtin_airframe("arduplane-sitl-plane"), mission=resolve_mission(str(plan)),
+                        obstacles=resolve_obstacles(None, mission=str(plan)), upload=True, wait_s=60.0,
+                        autopilot="ardupilot")  # fmt: skip
+    session = FlightSession(cfg)
+    port = free_udp_port()
+    bridge = Bridge(f"udpin:127.0.0.1:{port}", [session], tlog_path=tmp_path / "fence.tlog", status=False)
+    deadline = time.monotonic() + 90.0
+    bridge.abort_if = lambda: "loaded" if session.setup.mission is not None else (
+        "timeout" if time.monotonic() > deadline else None)  # fmt: skip
+    bridge.open()
+    work = tmp_path / "ardupilot"
+    work.mkdir()
+    proc = subprocess.Popen(ardupilot_command(Path(ARDUPLANE), free_instance(), port, 5.0), cwd=work,  # type: ignore[arg-type]
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    try:
+        bridge.run()
+    finally:
+        bridge.close()
+        stop_process(proc)
+    assert session.setup.failure is None and session.setup.mission is not None, session.setup.failure
+    home = session.setup._origin_home()[1]
+    assert [o.shape for o in session.setup.obstacles] == ["prism", "cylinder", "cylinder"]
+    expected = read_obstacles(plan, session.obs.origin, home)
+    for got, want in zip(session.setup.obstacles, expected, strict=True):
+        assert abs(got.north_m - want.north_m) < 1e-6 and abs(got.radius_m - want.radius_m) < 1e-6
+    fence = scan_tlog_setup(ReplayOptions(tmp_path / "fence.tlog")).fence_items
+    assert fence is not None and len(fence) == 6
+    assert all(it.frame == 0 and it.z == 0.0 and it.params[1:] == (0.0, 0.0, 0.0) for it in fence[-6:])

@@ -162,6 +162,7 @@ def run_ardupilot(
         wait_s=wait_s,
         max_flight_s=sc.duration_s,
         engage=True,
+        upload=True,  # the mission and fence on ArduPlane, flown as it sends them back: the log holds them
         telemetry_timeout_s=2.0,
         link_name=f"udpin:127.0.0.1:{port} (ArduPlane SITL)",
     )
