@@ -82,6 +82,18 @@ BAD = [
     ("unknown gain", GOOD + "[gains]\nk_att = 3.0\n", "unknown gain 'k_att'"),
     ("bad shape", GOOD + '[[obstacles]]\nshape = "cube"\nnorth_m = 1.0\neast_m = 0.0\nradius_m = 2.0\n',
      "obstacles[0].shape: must be one of sphere, hemisphere, cylinder, prism, keep-in, got 'cube'"),
+    ("prism of two", GOOD + '[[obstacles]]\nshape = "prism"\nvertices = [[0.0, 0.0], [5.0, 5.0]]\n',
+     "obstacles[0].vertices: a polygon needs at least 3 vertices, got 2"),
+    ("prism vertex", GOOD + '[[obstacles]]\nshape = "prism"\nvertices = [[0.0, 0.0], [5.0], [5.0, 0.0]]\n',
+     "obstacles[0].vertices[1]: must be [north_m, east_m], got [5.0]"),
+    ("prism radius", GOOD + '[[obstacles]]\nshape = "prism"\nvertices = [[0, 0], [0, 9], [9, 0]]\nradius_m = 3.0\n',
+     "obstacles[0].radius_m: does not apply to a prism of vertices"),
+    ("keep-in height", GOOD + '[[obstacles]]\nshape = "keep-in"\nnorth_m = 0.0\neast_m = 0.0\nradius_m = 300.0\n'
+     'height_m = 50.0\n', "obstacles[0].height_m: a keep-in boundary is unbounded vertically"),
+    ("sphere vertices", GOOD + '[[obstacles]]\nshape = "sphere"\nnorth_m = 1.0\neast_m = 0.0\nalt_m = 5.0\n'
+     'radius_m = 2.0\nvertices = [[0, 0], [0, 9], [9, 0]]\n', "obstacles[0].vertices: a sphere has no vertices"),
+    ("sphere inf", GOOD + '[[obstacles]]\nshape = "sphere"\nnorth_m = 1.0\neast_m = 0.0\nalt_m = 5.0\n'
+     'radius_m = inf\n', "obstacles[0].radius_m: must be a finite number, got inf"),
     ("negative duration", GOOD.replace("duration_s = 60.0", "duration_s = -5.0"), "duration_s: must be positive"),
     ("string number", GOOD.replace("speed_mps = 13.0", 'speed_mps = "fast"'),
      "start.speed_mps: must be a finite number"),
@@ -133,6 +145,8 @@ def test_unflyable_mission_is_warned_before_flight(tmp_path: Path):
         (["--signing-key", "/nonexistent/key"], "--signing-key: no such file"),
         (["--target-system", "300"], "--target-system: must be 1..255"),
         (["--rate", "0"], "--rate: must be within"),
+        (["--obstacles", "/nonexistent/fence.plan"], "/nonexistent/fence.plan: no such file"),
+        (["--obstacles", "fence.kml"], "unknown obstacle file type: expected .toml, .geojson, .json or .plan"),
     ],
 )
 def test_fly_bad_flags_one_line_exit_2(tmp_path: Path, args: list[str], needle: str):
@@ -178,6 +192,18 @@ def test_new_keys_bad_input_one_line_exit_2(tmp_path: Path, label: str, text: st
     f.write_text(text)
     p = run("sim", str(f), "--out", str(tmp_path / "o"))
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and needle in p.stderr, p.stderr
+
+
+def test_upload_of_what_is_on_the_vehicle_and_obstacles_vehicle_off_a_vehicle_are_refused(tmp_path: Path):
+    p = run("fly", "--connect", "udpin:127.0.0.1:9", "--mission", "vehicle", "--upload", "--tlog", str(tmp_path / "t"))
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "--upload: puts --mission FILE and --obstacles FILE on the vehicle; 'vehicle' is there already" in p.stderr
+    p = run("replay", str(Path(__file__).parent / "fixtures" / "logs" / "ardupilot-auto.tlog"), "--obstacles",
+            "vehicle", "--out", str(tmp_path / "o"))  # fmt: skip
+    assert p.returncode == 2 and "--obstacles: 'vehicle' is not an obstacle source here" in p.stderr, p.stderr
+    p = run("replay", str(Path(__file__).parent / "fixtures" / "logs" / "ardupilot-auto.tlog"), "--obstacles",
+            "log", "--out", str(tmp_path / "o"))  # fmt: skip
+    assert p.returncode == 2 and "--obstacles log: " in p.stderr and "holds no complete fence" in p.stderr, p.stderr
 
 
 COMMANDS = {
