@@ -348,11 +348,12 @@ class FlightSession:
         return self._clock_rate
 
     def _vehicle_now(self, now: float) -> float:
-        """The vehicle's time now, extrapolated from its newest fix."""
+        """The vehicle's time now, extrapolated from its newest fix, to the millisecond a command carries (replay
+        predicts to that time_boot_ms: the same instant)."""
         pos_rx = self.tel.position_rx_s(self.obs.origin)
         est = self.obs.estimate()
         assert est is not None and pos_rx is not None
-        return est.t_s + (now - pos_rx) * self._rate()
+        return round((est.t_s + (now - pos_rx) * self._rate()) * 1000.0) / 1000.0
 
     def _vehicle_time(self) -> float | None:
         """The vehicle time of the newest position fix."""
