@@ -184,7 +184,9 @@ def test_mission_upload_then_download_returns_the_same_items_and_auto_flies_it()
             back.append((it.seq, it.frame, it.command, 0, it.autocontinue, it.param1, it.param2, it.param3,
                          it.param4, it.x, it.y, it.z))  # fmt: skip
         m.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, 0)
-        assert back == [tuple(float(v) if isinstance(v, float) else v for v in item) for item in items]
+        # item 0 is the plant's own home, as ArduPilot serves it (AP_Mission: frame 0, whatever was uploaded as seq 0)
+        expected = [(0, M.MAV_FRAME_GLOBAL, *items[0][2:])] + items[1:]
+        assert back == [tuple(float(v) if isinstance(v, float) else v for v in item) for item in expected]
 
         assert command(m, M.MAV_CMD_DO_SET_MODE, 1, 10) == M.MAV_RESULT_ACCEPTED
         reached = wait_for(m, "MISSION_ITEM_REACHED", wall_s=6.0)

@@ -109,19 +109,41 @@ class Estimator:
 
     def state_at(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(position, velocity) predicted to ``t_s`` (not stored: predicting twice is harmless)."""
+        return self.snapshot().state_at(t_s)
+
+    def snapshot(self) -> Snapshot:
+        """What :meth:`apply` needs, frozen: the filter as of its newest fix."""
         assert self.t_s is not None, "no fix yet"
-        (pn, pe, pd), (vn, ve, vd) = self.kf.state()
+        pos, vel = self.kf.state()
+        return Snapshot(self.t_s, self.last_fix_accepted, pos, vel)
+
+    def apply(self, measured: VehicleEstimate, t_s: float | None = None) -> VehicleEstimate:
+        """The estimate at ``t_s`` (default: the newest fix's time); see :meth:`Snapshot.apply`."""
+        return self.snapshot().apply(measured, t_s)
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """The filter as of one fix: its time, whether the fix was accepted, position and velocity (NED)."""
+
+    t_s: float
+    accepted: bool
+    pos: tuple[float, float, float]
+    vel: tuple[float, float, float]
+
+    def state_at(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        (pn, pe, pd), (vn, ve, vd) = self.pos, self.vel
         dt = max(0.0, t_s - self.t_s)
         return (pn + vn * dt, pe + ve * dt, pd + vd * dt), (vn, ve, vd)
 
     def apply(self, measured: VehicleEstimate, t_s: float | None = None) -> VehicleEstimate:
-        """The estimate at ``t_s`` (default: the newest fix's time).
+        """The estimate at ``t_s`` (default: ``measured``'s time).
 
         At the time of an accepted fix, the fix itself; otherwise (a refused fix, a later moment)
         ``measured`` with position and flight-path angle from the filter's prediction.
         """
         t = measured.t_s if t_s is None else t_s
-        if self.last_fix_accepted and t == measured.t_s:
+        if self.accepted and t == measured.t_s:
             return measured
         (n, e, d), (vn, ve, vd) = self.state_at(t)
         gamma = flight_path_angle(vn, ve, vd)

@@ -233,6 +233,9 @@ class Bridge:
         if self.transport is None:
             self.open()
         try:
+            now = time.monotonic()
+            for i, s in enumerate(self.sessions):  # our first heartbeat before the first read: a router's log then
+                self._do(i, s.step([], now))  # shows where this session began (replay starts it afresh there)
             while not all(s.done for s in self.sessions) and not (until is not None and until()):
                 try:
                     self._cycle()

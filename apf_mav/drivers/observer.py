@@ -104,18 +104,15 @@ class Telemetry:
         With an ``origin`` (a geodetic mission), GLOBAL_POSITION_INT converted by
         :func:`apf_mav.core.geo.geodetic_to_ned`, the very conversion the mission files go through, so
         waypoints and aircraft share one frame (ArduPilot's own LOCAL_POSITION_NED uses a spherical
-        earth and differs by ~0.3 % of the distance from the origin), with LOCAL_POSITION_NED's float
-        velocity when it is from the same moment; without one (a mission in local metres),
-        LOCAL_POSITION_NED.
+        earth and differs by ~0.3 % of the distance from the origin), and its own velocity (cm/s: a
+        flight-path angle to 0.04 deg at 15 m/s). Not LOCAL_POSITION_NED's float velocity: ArduPilot and the
+        plant send it just after, so the fix would depend on which of the two a read happened to catch.
+        Without an origin (a mission in local metres), LOCAL_POSITION_NED.
         """
         if self.position_type(origin) is GlobalPositionInt:
             g = self.global_pos
             assert g is not None and origin is not None
-            vel = (g.vn_mps, g.ve_mps, g.vd_mps)
-            loc = self.local
-            if loc is not None and abs(loc.t_s - g.t_s) < 0.1:
-                vel = (loc.vn_mps, loc.ve_mps, loc.vd_mps)  # float velocities beat GLOBAL_POSITION_INT's cm/s
-            return g.t_s, geodetic_to_ned(g.lat_deg, g.lon_deg, g.alt_m, origin), vel
+            return g.t_s, geodetic_to_ned(g.lat_deg, g.lon_deg, g.alt_m, origin), (g.vn_mps, g.ve_mps, g.vd_mps)
         loc = self.local
         if loc is None:
             return None
@@ -135,6 +132,9 @@ class Telemetry:
         t, (x, y, z), (vx, vy, vz) = fix
         gamma = flight_path_angle(vx, vy, vz)
         return VehicleEstimate(t, x, y, z, self.attitude.yaw_rad, self.airspeed_mps, gamma, self.attitude.roll_rad)
+
+
+VIEWS = 8  # fixes remembered for predicted_as_of_fixes
 
 
 class CommandClock:
@@ -179,11 +179,26 @@ class Observer:
         self.filter_config = filter_config
         self.origin: GeoOrigin | None = None
         self.kf: Any = None
+        self.at_fix: VehicleEstimate | None = None  # the estimate as the newest fix arrived (what a command is made on)
+        self._restarts: list[float] = []  # restart_filter's vehicle times still ahead
+        self._views: list[tuple[float, VehicleEstimate, Any]] = []  # the last VIEWS fixes: time, measured, filter
 
     def set_origin(self, origin: GeoOrigin | None) -> None:
         if self.geodetic and origin is not None and origin != self.origin:
             self.origin = origin
             self.kf = None  # a new frame: start the filter again
+
+    def restart_filter(self, *at_t_s: float) -> None:
+        """Start the filter again on the fix of each vehicle time in ``at_t_s`` (the first fix at or after it).
+
+        The bridge does so as a flight begins, on its newest fix, at once (its flight note says which fix);
+        replay is given every session's time up front, so the restart falls on the same fix however a router's
+        log ordered the note and the telemetry around it."""
+        self._restarts = sorted(at_t_s)
+        fix = self.tel.fix(self.origin)
+        if fix is not None and self._restarts and fix[0] >= self._restarts[0]:
+            self._restarts.pop(0)
+            self._feed(fix, restart=True)
 
     @property
     def position_type(self) -> type:
@@ -196,14 +211,40 @@ class Observer:
         kind = type(rec)
         if kind is GpsGlobalOrigin and self.origin is None and tel.origin is not None:
             self.set_origin(GeoOrigin(*tel.origin))
-        if self.use_filter and kind is self.position_type and (tel.local, tel.global_pos) != before:
+        if kind is self.position_type and (tel.local, tel.global_pos) != before:
             fix = tel.fix(self.origin)
-            if fix is not None:
-                if self.kf is None:
-                    from ..core.estimator import Estimator
+            if fix is None:
+                return
+            restart = False
+            while self._restarts and fix[0] >= self._restarts[0]:
+                self._restarts.pop(0)
+                restart = True
+            self._feed(fix, restart)
 
-                    self.kf = Estimator(self.filter_config)
-                self.kf.update(*fix)
+    def _feed(self, fix: Fix, restart: bool = False) -> None:
+        if restart:
+            self.kf = None
+        if self.use_filter:
+            if self.kf is None:
+                from ..core.estimator import Estimator
+
+                self.kf = Estimator(self.filter_config)
+            self.kf.update(*fix)
+        # what a command on this fix is made from: the messages up to it, not those read after it in the same
+        # batch (a router's log may show them either side of the command; replay takes this same estimate)
+        self.at_fix = self.estimate()
+        measured = self.tel.estimate(self.origin)
+        if measured is not None:
+            snap = self.kf.snapshot() if self.kf is not None and self.kf.t_s is not None else None
+            self._views = [*self._views[-(VIEWS - 1):], (fix[0], measured, snap)]
+
+    def predicted_as_of_fixes(self, t_s: float) -> VehicleEstimate | None:
+        """The estimate predicted to ``t_s`` from the newest fix at or before it, as things stood when that fix was
+        the newest: a bridge's prediction across a gap, rebuilt from a log that already shows the next fix."""
+        for fix_t, measured, snap in reversed(self._views):
+            if fix_t <= t_s:
+                return snap.apply(measured, t_s) if snap is not None else measured
+        return self.estimate(t_s)
 
     def estimate(self, t_s: float | None = None) -> VehicleEstimate | None:
         """The estimate at the newest fix (or predicted to vehicle time ``t_s``)."""

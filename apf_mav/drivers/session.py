@@ -242,7 +242,7 @@ class FlightSession:
         self.guidance = Guidance(self.cfg.airframe, self.cfg.gains, mission, obstacles)
         self.gstate = self.guidance.initial_state()
         self._say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
-        self._send(flight_note(mission, obstacles, self.cfg.mission.local_frame))
+        self._send(flight_note(mission, obstacles, self.cfg.mission.local_frame, self.setup.filter_from_ms))
         for finding in check(self.cfg.airframe, self.cfg.gains, mission, obstacles):
             self._say(f"warning: {finding}")
         self.phase = Phase.FLYING
@@ -332,8 +332,8 @@ class FlightSession:
             self._lockstep_reply(received, self._commanding, now)
         elif self._commanding and any(type(rec) is position_type for _, rec in received):
             self._maybe_command(now, pos_rx)
-        elif self._commanding and pos_rx is not None and now - self._last_cmd_wall > 2.5 * self.clock.period_s / (
-                self._rate()):  # fmt: skip
+        elif self._commanding and self.obs.at_fix is not None and (  # (at_fix: a fix since the filter restart)
+                now - self._last_cmd_wall > 2.5 * self.clock.period_s / self._rate()):  # fmt: skip
             self._maybe_command(now, None, predict_to=self._vehicle_now(now))  # bridge a telemetry gap
         if self.phase is Phase.FLYING:
             self._status(now)
@@ -372,7 +372,7 @@ class FlightSession:
         """Command from the newest estimate (or the one predicted to ``predict_to``) when the clock says so;
         then end the flight at the mission's end or the time limit."""
         assert self.guidance is not None and self.gstate is not None
-        est = self.obs.estimate(predict_to)
+        est = self.obs.estimate(predict_to) if predict_to is not None else self.obs.at_fix
         if predict_to is None and not self.clock.due(est):
             return
         assert est is not None

@@ -41,6 +41,7 @@ from ..mavlink.messages import (
 )
 from ..mavlink.mission_protocol import MissionDownload, MissionUpload
 from ..mavlink.modes import Autopilot
+from ..mavlink.setpoints import time_boot_ms
 from .lockstep import LockstepReplies
 from .observer import Observer, Telemetry
 from .session_types import Action, Phase, Received, Say, Send, SessionConfig, target_of
@@ -56,13 +57,16 @@ def item_record(it: MissionItem, target: tuple[int, int], mission_type: int) -> 
                           it.y, float(it.z), mission_type)  # fmt: skip
 
 
-FLIGHT_NOTE = "apf-mav: {wp} wp, {ob} obstacles, positions {frame}"  # <= 50 characters
+FLIGHT_NOTE = "apf-mav: {wp} wp, {ob} obst, {frame}, t={ms}"  # <= 50 characters for any count and time
 
 
-def flight_note(mission: Mission, obstacles: tuple[Obstacle, ...], local_frame: bool) -> Statustext:
-    """The STATUSTEXT the bridge sends as it starts flying (ground stations show it; replay reads from it which
-    positions the guidance flew on: LOCAL_POSITION_NED for a mission in local metres, else GLOBAL_POSITION_INT)."""
-    text = FLIGHT_NOTE.format(wp=len(mission), ob=len(obstacles), frame="LOCAL" if local_frame else "GLOBAL")
+def flight_note(mission: Mission, obstacles: tuple[Obstacle, ...], local_frame: bool,
+                filter_from_ms: int) -> Statustext:  # fmt: skip
+    """The STATUSTEXT the bridge sends as it starts flying. Ground stations show it; replay reads from it which
+    positions the guidance flew on (LOCAL_POSITION_NED for a mission in local metres, else GLOBAL_POSITION_INT)
+    and the fix the filter started afresh on (``t=`` its time_boot_ms)."""
+    text = FLIGHT_NOTE.format(wp=len(mission), ob=len(obstacles), frame="LOCAL" if local_frame else "GLOBAL",
+                              ms=filter_from_ms)  # fmt: skip
     return Statustext(MAV_SEVERITY_INFO, text)
 
 
@@ -90,6 +94,7 @@ class SetUp:
         self._transfers: list[MissionUpload | MissionDownload] = []
         self._mission_dl: MissionDownload | None = None
         self._fence_dl: MissionDownload | None = None
+        self.filter_from_ms = 0  # the vehicle time (ms) after which the filter started afresh for the flight
 
     @property
     def done(self) -> bool:
@@ -230,6 +235,11 @@ class SetUp:
     def _loaded(self, mission: Mission, obstacles: tuple[Obstacle, ...]) -> None:
         self.obstacles = obstacles
         self.mission = mission
+        # the filter starts afresh with the flight, on the newest fix; the flight note says which, so replay restarts
+        # it on the same fix and rebuilds each session a router's log holds, however late it joined
+        fix = self.obs.tel.fix(self.obs.origin)
+        self.filter_from_ms = time_boot_ms(fix[0]) if fix is not None else 0
+        self.obs.restart_filter(self.filter_from_ms / 1000.0)
 
 
 def _zones(n: int) -> str:

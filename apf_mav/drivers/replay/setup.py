@@ -50,9 +50,36 @@ class LogSetup:
     home: tuple[float, float, float] | None = None
     mission_items: list[MissionItem] | None = None  # complete, in seq order
     mission_items_t_s: float | None = None
-    fence_items: list[MissionItem] | None = None  # the last complete fence (mission type FENCE)
+    fence_items: list[MissionItem] | None = None  # the fence in force with mission_items (mission type FENCE)
+    fence_items_t_s: float | None = None
     positions: str | None = None  # "LOCAL" or "GLOBAL": what the bridge said it flew on (its flight note)
     own_commands: int = 0
+    missions: list[tuple[float, list[MissionItem]]] = field(default_factory=list)  # every complete one, by time
+    fences: list[tuple[float, list[MissionItem]]] = field(default_factory=list)  # (an empty one: cleared)
+    own_sessions: list[float] = field(default_factory=list)  # when each of our bridge sessions began flying
+    sessions_from_notes: bool = False  # own_sessions are the flight notes (else: own packets after a silence)
+    filter_restarts_s: list[float] = field(default_factory=list)  # the vehicle times the flight notes name
+
+    def choose_first(self, first_command_t: float | None) -> None:
+        """``mission_items`` and ``fence_items``: those in force at our first command (else the first mission)."""
+        if not self.missions:
+            return
+        t = first_command_t if first_command_t is not None else self.missions[0][0]
+        self.mission_items_t_s, self.mission_items = in_force(self.missions, t) or self.missions[0]
+        fence = in_force(self.fences, max(t, self.mission_items_t_s))
+        if fence is None and self.fences:
+            fence = self.fences[0]
+        self.fence_items_t_s, self.fence_items = fence if fence is not None else (None, None)
+
+
+def in_force(uploads: list[tuple[float, list[MissionItem]]], t: float) -> tuple[float, list[MissionItem]] | None:
+    """The last complete upload at or before ``t`` (None before the first)."""
+    best = None
+    for u in uploads:
+        if u[0] > t:
+            break
+        best = u
+    return best
 
 
 @dataclass
@@ -63,6 +90,10 @@ class GuidanceSetup:
     mission_source: str
     notes: list[str] = field(default_factory=list)
     local_mission: bool = False  # waypoints in local metres: positions from LOCAL_POSITION_NED, as the bridge flies
+    mission_from_log: bool = False  # --mission log: the mission in force changes with the log's uploads
+    obstacles_from_log: bool = False
+    mission_t_s: float | None = None  # the log time of the upload ``guidance`` flies, and of its fence
+    fence_t_s: float | None = None
 
     @property
     def mission(self) -> Mission | None:
@@ -81,11 +112,29 @@ class ReplayResult:
     start: VehicleEstimate | None  # the first replayed state
 
 
+def log_mission(opts: ReplayOptions, setup: LogSetup, items: list[MissionItem], origin: GeoOrigin | None,
+                home: GeoOrigin | None) -> tuple[Mission, tuple[str, ...]]:  # fmt: skip
+    """(the local mission of one upload's ``items``, its notes); InputError for one without waypoints."""
+    from ...formats.missions import geo_mission_from_items
+
+    geo = geo_mission_from_items(items, home=home, first_is_home=setup.autopilot != "px4",
+                                 source=f"{opts.log.name} mission")  # fmt: skip
+    return geo.to_mission(origin if origin is not None else geo.home, opts.acceptance_radius_m), geo.notes
+
+
+def log_fence(opts: ReplayOptions, items: list[MissionItem], origin: GeoOrigin | None,
+              home: GeoOrigin | None) -> tuple[Obstacle, ...]:  # fmt: skip
+    """The obstacles of one fence upload's ``items``."""
+    from ...formats.fences import fence_from_items
+
+    if origin is None:
+        raise InputError("--obstacles log", "the log has no GPS_GLOBAL_ORIGIN or HOME_POSITION to place the fence")
+    return fence_from_items(items, f"{opts.log.name} fence").obstacles(origin, home)
+
+
 def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
     """The guidance replay runs: mission, obstacles, gains and airframe from the options and the log."""
     from ...formats.airframes import builtin_airframe, load_airframe
-    from ...formats.fences import fence_from_items
-    from ...formats.missions import geo_mission_from_items
     from ...formats.resolve import resolve_mission, resolve_obstacles
     from ...formats.scenario import load_gains
 
@@ -103,14 +152,24 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
             notes.append("no mission in the log and no --mission: apf-mav's commands are not computed")
     source = text or "none"
     local = False
+    mission_t = fence_t = None
     if text == "log":
         if not setup.mission_items:
             raise InputError("--mission log", f"{opts.log} holds no complete mission (MISSION_ITEM_INT / CMD)")
-        geo = geo_mission_from_items(setup.mission_items, home=home, first_is_home=setup.autopilot != "px4",
-                                     source=f"{opts.log.name} mission")  # fmt: skip
-        notes.extend(geo.notes)
-        mission = geo.to_mission(origin if origin is not None else geo.home, opts.acceptance_radius_m)
-        source = f"log ({len(setup.mission_items)} items)"
+        first = setup.mission_items_t_s
+        later = [m for m in setup.missions if first is None or m[0] >= first] or [(first, setup.mission_items)]
+        for k, (t_m, items) in enumerate(later):  # the first upload with waypoints, from the one in force on
+            try:
+                mission, more = log_mission(opts, setup, items, origin, home)
+            except InputError as exc:
+                if k == len(later) - 1:
+                    raise
+                notes.append(f"the log's mission upload of {len(items)} item(s) is not flown ({exc}); the next is")
+                continue
+            notes.extend(more)
+            mission_t = t_m
+            source = f"log ({len(items)} items)"
+            break
         local = setup.positions == "LOCAL"  # the bridge flew it on LOCAL_POSITION_NED (its flight note says so)
     elif text is not None:
         spec = resolve_mission(text, airframe=opts.airframe, acceptance_radius_m=opts.acceptance_radius_m)
@@ -121,20 +180,23 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
         if spec.geo is not None and origin is None and spec.geo.home is None:
             raise InputError(text, "the log has no GPS_GLOBAL_ORIGIN or HOME_POSITION to place the mission")
         mission = spec.place(origin)
-    if opts.obstacles == "log" or (opts.obstacles is None and text == "log" and setup.fence_items):
-        if setup.fence_items is None:
+    from_log = opts.obstacles == "log" or (opts.obstacles is None and text == "log" and bool(setup.fences))
+    if from_log:
+        if not setup.fences:
             raise InputError("--obstacles log", f"{opts.log} holds no complete fence (MISSION_ITEM_INT, type FENCE)")
-        if origin is None:
-            raise InputError("--obstacles log", "the log has no GPS_GLOBAL_ORIGIN or HOME_POSITION to place the fence")
-        fence = fence_from_items(setup.fence_items, f"{opts.log.name} fence")
-        obstacles = fence.obstacles(origin, home)
-        notes.append(f"obstacles: the log's fence ({len(fence.zones)} zone{'' if len(fence.zones) == 1 else 's'})")
+        t_f, items = (setup.fence_items_t_s, setup.fence_items) if setup.fence_items is not None else setup.fences[0]
+        obstacles, fence_t = log_fence(opts, items, origin, home), t_f
+        notes.append(f"obstacles: the log's fence ({_zones(len(obstacles))})")
     elif opts.obstacles is not None:
         obstacles = resolve_obstacles(opts.obstacles).place(origin, home)
     if opts.gains is not None:
         gains = load_gains(opts.gains, gains)
     guidance = Guidance(airframe, gains, mission, obstacles) if mission is not None else None
-    return GuidanceSetup(airframe, gains, guidance, source, notes, local)
+    return GuidanceSetup(airframe, gains, guidance, source, notes, local, text == "log", from_log, mission_t, fence_t)
+
+
+def _zones(n: int) -> str:
+    return f"{n} zone" if n == 1 else f"{n} zones"
 
 
 def progress_bar(opts: ReplayOptions, total: int) -> tuple[Callable[[int], None] | None, Any]:

@@ -36,6 +36,7 @@ from ...mavlink.messages import (
     IGNORE_ATTITUDE,
     Attitude,
     AttitudeTarget,
+    CommandLong,
     GlobalPositionInt,
     GpsGlobalOrigin,
     Heartbeat,
@@ -63,12 +64,16 @@ from .setup import (
     build_guidance,
     progress_bar,
 )
+from .timeline import Timeline
 
 TELEMETRY = (Heartbeat, Attitude, LocalPositionNed, GlobalPositionInt, VfrHud, GpsGlobalOrigin, HomePosition)
 REPLAY_IDS = frozenset({r.MSG_ID for r in (*TELEMETRY, SetAttitudeTarget, AttitudeTarget, NavControllerOutput)})
 SETUP_IDS = frozenset({r.MSG_ID for r in (Heartbeat, GpsGlobalOrigin, HomePosition, SetAttitudeTarget, MissionCount,
-                                         MissionItemInt, Statustext)} | {MISSION_ITEM_ID})  # fmt: skip
-FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obstacles, positions (LOCAL|GLOBAL)")
+                                         MissionItemInt, Statustext, CommandLong)} | {MISSION_ITEM_ID})  # fmt: skip
+# (COMMAND_LONG: a bridge's first packet a router sees is its stream request -- the heartbeat before it went to no
+# one, a udpin port knowing no peer yet -- so it marks where the session began, before the origin it asks for)
+SESSION_GAP_S = 3.0  # own packets resuming after this long of silence: another bridge session (its heartbeat is 1 Hz)
+FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obst, (LOCAL|GLOBAL), t=(\d+)")  # drivers.setup.flight_note
 POSITION_IDS = (LocalPositionNed.MSG_ID, GlobalPositionInt.MSG_ID)
 
 
@@ -85,22 +90,34 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
     count: dict[int, int | None] = {0: None, 1: None}
     complete: dict[int, list[tuple[float, list[MissionItem]]]] = {0: [], 1: []}
     first_cmd_origin: tuple[Any, Any] | None = None
+    first_cmd_t: float | None = None
+    last_own_t = -math.inf
+    gaps: list[float] = []  # (logs from before the flight note: a bridge starting is its first packet after a silence)
+    notes: list[float] = []
     for t, rec in iter_index(index, SETUP_IDS):
         kind = type(rec)
+        if rec.compid == opts.compid:
+            if t - last_own_t >= SESSION_GAP_S:
+                gaps.append(t)
+            last_own_t = t
         if kind is SetAttitudeTarget:
             if rec.compid == opts.compid:
                 setup.own_commands += 1
                 if first_cmd_origin is None:
-                    first_cmd_origin = (tel.origin, tel.home)
+                    first_cmd_origin, first_cmd_t = (tel.origin, tel.home), t
             continue
         if kind in (Heartbeat, GpsGlobalOrigin, HomePosition):
             tel.update(rec, t)
             continue
         if kind is Statustext:
             note = FLIGHT_NOTE.match(rec.text) if rec.compid == opts.compid else None
-            if note is not None and setup.positions is None:
-                setup.positions = note.group(1)
+            if note is not None:
+                notes.append(t)
+                setup.filter_restarts_s.append(int(note.group(2)) / 1000.0)
+                setup.positions = setup.positions or note.group(1)
             continue
+        if kind is CommandLong:
+            continue  # (counted above, for the sessions)
         mt = rec.mission_type
         if mt not in items:
             continue  # rally points
@@ -115,9 +132,9 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
             if len(items[mt]) == count[mt]:
                 complete[mt].append((t, [items[mt][i] for i in range(len(items[mt]))]))
                 count[mt], items[mt] = None, {}
-    if complete[1]:
-        setup.fence_items = complete[1][-1][1]
-    missions = [c for c in complete[0] if c[1]]
+    setup.own_sessions, setup.sessions_from_notes = (notes, True) if notes else (gaps, False)
+    setup.missions = [c for c in complete[0] if c[1]]
+    setup.fences = complete[1]
     setup.autopilot = tel.autopilot
     origin, home = first_cmd_origin if first_cmd_origin is not None else (tel.origin, tel.home)
     origin_source = "GPS_GLOBAL_ORIGIN"
@@ -128,10 +145,7 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
     setup.origin = origin
     setup.origin_source = origin_source if origin is not None else "none (LOCAL_POSITION_NED as it is)"
     setup.home = home or tel.home
-    if missions:
-        setup.mission_items_t_s, setup.mission_items = missions[0]
-        if len(missions) > 1 and any(c[1] != missions[0][1] for c in missions[1:]):
-            setup.mission_items_t_s, setup.mission_items = missions[-1] if setup.own_commands else missions[0]
+    setup.choose_first(first_cmd_t)
     return setup
 
 
@@ -185,11 +199,20 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     guided = guided_mode(autopilot)  # type: ignore[arg-type]
     g = gsetup.guidance
     gs = g.initial_state() if g is not None else None
+    timeline = Timeline(opts, setup, gsetup)
+
     # the bridge's own path from messages to estimates (Telemetry + Kalman filter), fed in log order
     obs = Observer(geodetic=not gsetup.local_mission, use_filter=opts.estimator)
     if origin is not None and setup.origin_source != "GPS_GLOBAL_ORIGIN":
         obs.set_origin(origin)  # the bridge fell back to HOME_POSITION; it set it before flying
     tel = obs.tel
+    # each of our bridge sessions starts afresh: the filter on the fix its flight note names, the guidance from the
+    # start at its first command
+    if own and setup.filter_restarts_s:
+        obs.restart_filter(*setup.filter_restarts_s)
+    sessions = list(setup.own_sessions) if own else []
+    fresh = False
+    was_guided = False
     clock = CommandClock(opts.rate_hz)
     logcmd = _LogCommand()
     diffs = Diffs()
@@ -202,6 +225,10 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     last_att_t = -math.inf
     step_progress = (lambda pos: progress(size + pos)) if progress is not None else None  # noqa: E731
     for t, rec in iter_index(index, REPLAY_IDS, stats, step_progress):
+        if sessions and t > sessions[0]:
+            while sessions and t > sessions[0]:
+                sessions.pop(0)
+            fresh, last_own_ms = True, None
         kind = type(rec)
         if rec.compid == compid:
             if kind is not SetAttitudeTarget:
@@ -220,9 +247,14 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
             last_own_ms = rec.time_boot_ms
             # the estimate at the command's own time: the fix it was made on, or the filter's prediction
             # across a telemetry gap (to the millisecond the command carries)
-            est = obs.estimate(rec.time_boot_ms / 1000.0)
+            est = obs.at_fix  # the estimate the command was made on: as its fix arrived
+            if est is None or time_boot_ms(est.t_s) != rec.time_boot_ms:  # a prediction across a telemetry gap
+                est = obs.predicted_as_of_fixes(rec.time_boot_ms / 1000.0)
             if est is None:
                 continue
+            if fresh:  # a new bridge session's first command: its guidance from the start, the mission in force now
+                g, fresh = timeline.guidance_at(t), False
+                gs = g.initial_state() if g is not None else None
             cmd = None
             if g is not None and gs is not None:
                 cmd, gs = g.step(gs, est)
@@ -249,10 +281,9 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
         if kind is NavControllerOutput:
             logcmd.nav = (t, rec.nav_roll_rad, rec.nav_pitch_rad)
             continue
-        prev_mode = tel.mode
         obs.update(rec, t)
         if kind is Heartbeat:
-            if (tel.mode != prev_mode or not modes) and tel.heartbeat_rx_s == t:
+            if tel.heartbeat_rx_s == t and (not modes or modes[-1]["mode"] != tel.mode):
                 modes.append({"mode": tel.mode, "unix_time_s": t})
             continue
         if kind is VfrHud:
@@ -272,6 +303,11 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
             est = obs.estimate(last_att_t)  # the filter's prediction to the newest attitude
         else:
             est = _carried_forward(est, tel, origin, last_att_t)
+        g_now, guided_now = timeline.guidance_at(t), tel.mode == guided
+        if g_now is not g or (guided_now and not was_guided):  # a new upload in force, or engaged here: afresh
+            g = g_now
+            gs = g.initial_state() if g is not None else None
+        was_guided = guided_now
         cmd = None
         if g is not None and gs is not None:
             cmd, gs = g.step(gs, est)
@@ -298,6 +334,9 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
         summary["commands"]["setpoints_outside_guided"] = holds
         summary["commands"]["resent"] = resent  # repeats of a command already stepped (same time_boot_ms)
     summary["commands"]["own_set_attitude_target"] = own_seen
+    summary["bridge_sessions"] = len(setup.own_sessions)
+    if timeline.in_force:
+        summary["mission"]["uploads_flown"] = timeline.in_force
     return ReplayResult(rows, summary, gsetup, start)
 
 
