@@ -322,3 +322,32 @@ def test_fixture_script_rewrites_the_committed_fixture(tmp_path: Path) -> None:
     assert copy.read_bytes() == ARDUPILOT_TLOG.read_bytes()
     assert sum(f.stat().st_size for f in FIXTURES.iterdir() if f.is_file()) < 200_000
     shutil.rmtree(tmp_path)
+
+
+def test_a_real_arduplane_log_with_a_reuploaded_mission_is_rebuilt(tmp_path: Path) -> None:
+    """Issue 13: ArduPlane logs its mission as logging starts and at every upload (CMD). This real SITL log
+    (record_arduplane_bin.py) has home alone twice, then 13 items, flown in AUTO; `--mission log` took the first
+    and refused it ("no waypoints"). Now each upload is in force from when it came: nothing is computed under
+    home alone, the 12 waypoints from the re-upload on, and the track is ArduPlane's own."""
+    log = FIXTURES / "arduplane-reupload.BIN"
+    p = run_replay(str(log), "--mission", "log", "--out", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    m = s["mission"]
+    assert m["source"] == "log (13 items)" and m["waypoints"] == 12
+    square = [(250.0, 0.0), (250.0, 250.0), (0.0, 250.0), (0.0, 0.0)] * 3
+    for (n, e, d), (qn, qe) in zip(m["waypoints_ned"], square, strict=True):
+        assert abs(n - qn) < 2.0 and abs(e - qe) < 2.0 and abs(-d - 80.0) < 0.5  # (uploaded at 111.32 km/deg)
+    flown = m["uploads_flown"]
+    assert [u["mission_items"] for u in flown[:2]] == [1, 1] and all("no waypoints" in u["note"] for u in flown[:2])
+    assert flown[2]["waypoints"] == 12 and 35.0 < flown[2]["log_time_s"] < 36.0
+    assert sum("is not flown" in n for n in s["notes"]) == 2
+    rows = read_csv(tmp_path / "replay.csv")
+    before = [r for r in rows if float(r["t_s"]) < flown[2]["log_time_s"]]
+    after = [r for r in rows if float(r["t_s"]) >= flown[2]["log_time_s"]]
+    assert before and all(r["bank_cmd_rad"] == "" for r in before)  # under home alone: no guidance
+    assert len(after) > 400 and all(r["bank_cmd_rad"] != "" for r in after)
+    auto = [r for r in after if r["mode"] == "AUTO"]  # (uploaded in TAKEOFF, then AUTO selected)
+    assert len(auto) > 0.9 * len(after)
+    closest = [min(math.dist((float(r["north_m"]), float(r["east_m"])), w) for r in auto) for w in square[:2]]
+    assert max(closest) < 40.0, closest  # ArduPlane's AUTO track rounds the corners it was given

@@ -23,6 +23,7 @@ from ...mavlink.modes import mode_name
 from ..observer import CommandClock
 from .outputs import NO_LOG_COMMAND, Diffs, LogCommand, ReplayRow, make_row, origin_report, summarize
 from .setup import LOG_COMMAND_MAX_AGE_S, LogSetup, ReplayOptions, ReplayResult, build_guidance, progress_bar
+from .timeline import Timeline
 
 DF_TYPES = ("ATT", "POS", "GPS", "CTUN", "NKF1", "XKF1", "ARSP", "ASPD", "MODE", "ORGN", "CMD")
 
@@ -40,8 +41,8 @@ def scan_dataflash_setup(opts: ReplayOptions) -> LogSetup:
                 setup.origin = where
             elif m.Type == 1 and setup.home is None:
                 setup.home = where
-        elif kind == "CMD":
-            if total != m.CTot:
+        elif kind == "CMD":  # ArduPilot logs the entire mission as logging starts and at each upload
+            if total != m.CTot or m.CNum == 0:
                 total, cmds = m.CTot, {}
             frame = getattr(m, "Frame", None)
             if frame is None:
@@ -49,10 +50,12 @@ def scan_dataflash_setup(opts: ReplayOptions) -> LogSetup:
             params = tuple(float(getattr(m, f"Prm{k}", 0.0)) for k in (1, 2, 3, 4))
             cmds[m.CNum] = MissionItem(m.CNum, int(frame), m.CId, int(round(m.Lat * 1e7)), int(round(m.Lng * 1e7)),
                                        float(m.Alt), "", params)  # type: ignore[arg-type]  # fmt: skip
-            if total and len(cmds) == total and setup.mission_items is None:
-                setup.mission_items = [cmds[i] for i in range(total)]
+            if total and len(cmds) == total:
+                setup.missions.append((m.TimeUS * 1e-6, [cmds[i] for i in range(total)]))
+                cmds = {}
         elif kind == "POS" and first_pos is None:
             first_pos = (m.Lat, m.Lng, m.Alt)
+    setup.choose_first(None)
     setup.origin_source = "ORGN (EKF origin)"
     if setup.origin is None and setup.home is not None:
         setup.origin, setup.origin_source = setup.home, "ORGN (home)"
@@ -71,6 +74,8 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
     af = gsetup.airframe
     g = gsetup.guidance
     gs = g.initial_state() if g is not None else None
+    timeline = Timeline(opts, setup, gsetup)
+    was_guided = False
     origin = GeoOrigin(*setup.origin) if setup.origin is not None else None
     stats = ReadStats(str(opts.log))
     clock = CommandClock(opts.rate_hz)
@@ -127,6 +132,11 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
                 if not clock.due(est):
                     continue
                 clock.fired(est)
+                g_now, guided_now = timeline.guidance_at(t), mode == "GUIDED"
+                if g_now is not g or (guided_now and not was_guided):  # a new upload in force, or engaged: afresh
+                    g = g_now
+                    gs = g.initial_state() if g is not None else None
+                was_guided = guided_now
                 cmd = None
                 if g is not None and gs is not None:
                     cmd, gs = g.step(gs, est)
@@ -156,6 +166,8 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
     summary["steps_from"] = f"POS messages, at most {opts.rate_hz:g} Hz"
     summary["notes"].extend(notes)
     summary["log_time_span_s"] = summary["duration_s"]
+    if timeline.in_force:
+        summary["mission"]["uploads_flown"] = timeline.in_force
     return ReplayResult(rows, summary, gsetup, start)
 
 

@@ -164,7 +164,8 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
             except InputError as exc:
                 if k == len(later) - 1:
                     raise
-                notes.append(f"the log's mission upload of {len(items)} item(s) is not flown ({exc}); the next is")
+                when = f" at {t_m:.1f} s" if t_m is not None and t_m < 1e6 else ""  # DataFlash: seconds of boot
+                notes.append(f"the log's mission upload{when} ({len(items)} item(s)) is not flown: {exc}")
                 continue
             notes.extend(more)
             mission_t = t_m
