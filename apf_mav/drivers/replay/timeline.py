@@ -2,8 +2,9 @@
 
 A log may hold several uploads (a ground station's, the bridge's own ``--upload``, a DataFlash log's CMD
 sets). With ``--mission log`` the guidance at time t flies the last complete mission uploaded at or before
-t, and (``--obstacles log``, the default then) the fence in force then; a mission without waypoints (home
-alone, as ArduPlane logs before the real upload) is in force too: nothing is computed until the next one.
+t (the first one also before it), and (``--obstacles log``, the default then) the fence in force then; a
+mission without waypoints (home alone, as ArduPlane logs before the real upload) is in force too: nothing is
+computed until the next one.
 Other missions (a file, a scenario) are in force all along.
 
 The replay loops ask :meth:`Timeline.guidance_at`; a change of the guidance (a new upload in force) starts
@@ -40,10 +41,13 @@ class Timeline:
         g = self.gsetup
         if not g.mission_from_log:
             return g.guidance
-        mission = in_force(self.setup.missions, t)
-        if mission is None:
-            return None
-        fence = in_force(self.setup.fences, t) if g.obstacles_from_log else None
+        missions, fences = self.setup.missions, self.setup.fences
+        if not missions:
+            return g.guidance
+        # (the first upload in a log is in force from its start: a DataFlash log dumps the mission it holds as
+        # logging begins, a ground station downloads what the vehicle held already)
+        mission = in_force(missions, t) or missions[0]
+        fence = (in_force(fences, t) or fences[0]) if g.obstacles_from_log and fences else None
         key = (mission[0], fence[0] if fence is not None else None)
         if key not in self._built:
             self._built[key] = self._build(mission, fence, t)
