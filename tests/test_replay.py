@@ -352,3 +352,27 @@ def test_a_real_arduplane_log_with_a_reuploaded_mission_is_rebuilt(tmp_path: Pat
     assert len(auto) > 0.9 * len(after)
     closest = min(math.dist((float(r["north_m"]), float(r["east_m"])), square[0]) for r in auto)
     assert closest < 40.0, closest  # ArduPlane's AUTO track: to the first corner (rounded) in its 16 s
+
+
+def test_replay_of_a_fly_log_rebuilds_every_command_the_first_after_engaging_included(tmp_path: Path) -> None:
+    """Issue 13: on `fly` logs the first command after engaging differed (1280 of 1281): it was a prediction
+    across the wait for GUIDED to a sub-millisecond instant the command could not carry. `fly --upload` of a
+    .plan with a fence, from LOITER: every command rebuilt from the log alone (mission, fence, positions)."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from conftest_plant import free_udp_port, plant
+
+    port = free_udp_port()
+    tlog = tmp_path / "fly.tlog"
+    plan = REPO / "tests" / "fixtures" / "fences" / "figure8-fence.plan"
+    with plant("--airborne", "60", "--speedup", "5", "--duration", "200", port=port):
+        p = subprocess.run([sys.executable, "-m", "apf_mav.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}",
+                            "--mission", str(plan), "--upload", "--engage", "--max-flight-s", "12", "--tlog",
+                            str(tlog)], capture_output=True, text=True, timeout=90, cwd=REPO)  # fmt: skip
+    assert "GUIDED: flying the mission" in p.stderr, p.stderr[-2000:]
+    sent = int(p.stderr.split(" commands sent")[0].rsplit(" ", 1)[1])
+    r = replay(ReplayOptions(tlog, progress=False))
+    c = r.summary["commands"]
+    assert c["exact_float32"] == {"matches": sent, "of": sent} and c["time_aligned"]["matches"] == sent
+    assert r.summary["mission"]["source"] == "log (7 items)" and len(r.setup.obstacles) == 3  # home + the .plan's 6
+    first = r.rows[0]
+    assert first[COLUMNS.index("mode")] == "GUIDED"
