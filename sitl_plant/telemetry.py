@@ -1,6 +1,6 @@
 """What the vehicle tells: the telemetry builders, their rates and scheduler, and the drop reports.
 
-Owns the 14 message builders (HEARTBEAT ... AUTOPILOT_VERSION), :data:`DEFAULT_RATES_HZ`, the
+Owns the 16 message builders (HEARTBEAT ... AUTOPILOT_VERSION, BATTERY_STATUS, WIND), :data:`DEFAULT_RATES_HZ`, the
 interval table and MAV_CMD_SET_MESSAGE_INTERVAL (:meth:`Telemetry.set_interval`), the scheduler
 (:meth:`Telemetry.send_due`), what the autopilot reports after a step (STATUSTEXT, MISSION_ITEM_REACHED,
 a HEARTBEAT on a mode change, MISSION_CURRENT), and :class:`Drops` (the drop counters' STATUSTEXT).
@@ -133,16 +133,21 @@ class Telemetry:
             self.outbox.send(self.builders[mid]())
 
     def set_interval(self, mid: int, interval_us: float) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 off, 0 the default rate, else at most one per physics step."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL as ArduPilot's ``GCS_MAVLINK::set_message_interval``: -1 off, 0 the default
+        rate, another negative interval denied, at most 60 s, at most one per physics step; a message it cannot
+        send denied, saying so as ArduPilot SITL does ("No ap_message for mavlink id (N)")."""
         if mid not in self.builders:
+            self.outbox.statustext(f"No ap_message for mavlink id ({mid})")
             return M.MAV_RESULT_DENIED
         if interval_us == 0:
             hz = DEFAULT_RATES_HZ.get(mid)
             self.interval_us[mid] = round(1e6 / hz) if hz else -1
-        elif interval_us < 0:
+        elif interval_us == -1:
             self.interval_us[mid] = -1
+        elif interval_us < 0:
+            return M.MAV_RESULT_DENIED
         else:
-            self.interval_us[mid] = max(round(interval_us), self.sim.dt_us)
+            self.interval_us[mid] = max(min(round(interval_us), 60_000_000), self.sim.dt_us)
         self._next_due_us[mid] = self.sim.t_us
         return M.MAV_RESULT_ACCEPTED
 
@@ -195,6 +200,8 @@ class Telemetry:
             M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._build_gps_global_origin,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._build_extended_sys_state,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._build_autopilot_version,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._build_battery_status,
+            M.MAVLINK_MSG_ID_WIND: self._build_wind,
         }
 
     def _velocity_ned(self) -> tuple[float, float, float]:
@@ -333,6 +340,19 @@ class Telemetry:
         version = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reports itself as a 4.5.0 official release
         return self.mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
                                                  self.system_id)  # fmt: skip
+
+
+    def _build_battery_status(self) -> Any:
+        """No battery is modelled: SYS_STATUS's 12.6 V, current, consumption and charge unknown (-1)."""
+        volts = [12600] + [65535] * 9
+        return self.mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_UNKNOWN, 32767, volts,
+                                              -1, -1, -1, -1)  # fmt: skip
+
+    def _build_wind(self) -> Any:
+        """ArduPilot's WIND: the direction it blows FROM (deg), its horizontal speed, and speed_z = -down."""
+        wn, we, wd = self.ap.dynamics.wind_ned_mps
+        direction = math.degrees(math.atan2(-we, -wn)) if (wn or we) else 0.0
+        return self.mav.wind_encode(direction, math.hypot(wn, we), -wd)
 
 
 def _i16(x: float) -> int:

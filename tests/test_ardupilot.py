@@ -245,3 +245,33 @@ def test_arduplane_takes_the_fence_and_serves_it_as_our_plant_does(tmp_path: Pat
     fence = scan_tlog_setup(ReplayOptions(tmp_path / "fence.tlog")).fence_items
     assert fence is not None and len(fence) == 6
     assert all(it.frame == 0 and it.z == 0.0 and it.params[1:] == (0.0, 0.0, 0.0) for it in fence[-6:])
+
+
+@needs_arduplane
+def test_mavsdk_set_of_a_read_only_parameter_on_arduplane_fails_fast(tmp_path: Path) -> None:
+    """The firmware half of test_thirdparty's read-only PARAM_SET: ArduPlane denies BARO1_GND_PRESS (internal use
+    only), answers PARAM_VALUE with the old value, and MAVSDK gives up at once, as it does with the plant."""
+    mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python is a test extra")
+    from mavsdk.plugins.param import Param, ParamError
+
+    from apf_mav.drivers.ardupilot import free_instance
+    from apf_mav.drivers.sitl import free_udp_port, stop_process
+
+    port = free_udp_port()
+    proc = subprocess.Popen(ardupilot_command(Path(ARDUPLANE), free_instance(), port, 1.0), cwd=tmp_path,  # type: ignore[arg-type]
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
+    try:
+        assert sdk.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
+        system = sdk.first_autopilot(30.0)
+        assert system is not None
+        param = Param(system)
+        time.sleep(2.0)  # its parameters loaded
+        before = param.get_param_float("BARO1_GND_PRESS")
+        t0 = time.monotonic()
+        with pytest.raises(ParamError) as exc:
+            param.set_param_float("BARO1_GND_PRESS", before + 1000.0)
+        assert "TIMEOUT" in str(exc.value) and time.monotonic() - t0 < 3.0
+    finally:
+        sdk.destroy()
+        stop_process(proc)

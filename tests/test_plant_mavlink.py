@@ -406,3 +406,29 @@ def test_bad_input_is_one_line_and_exit_2(argv: list[str], capsys: pytest.Captur
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("sitl-plant: ") and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_set_message_interval_as_arduplane_answers_it() -> None:
+    """Issue 13: the intervals ArduPilot's GCS_MAVLINK::set_message_interval takes (-1 off, 0 default, other
+    negatives denied), the messages the plant can send turned on (BATTERY_STATUS, WIND in the wind it flies),
+    and one it cannot denied with ArduPilot SITL's words."""
+    port = free_udp_port()
+    with plant("--airborne", "80", "--speedup", "4", "--wind=3,-4,0", port=port):
+        m = mavutil_link(port)
+        m.wait_heartbeat(timeout=10)
+        for mid in (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_WIND):
+            assert command(m, M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 200_000) == M.MAV_RESULT_ACCEPTED
+        wind = wait_for(m, "WIND")
+        assert wind.speed == pytest.approx(5.0, abs=1e-3) and wind.direction == pytest.approx(
+            math.degrees(math.atan2(4.0, -3.0)), abs=0.01)  # from the north-west: it blows 3 north, 4 west
+        battery = wait_for(m, "BATTERY_STATUS")
+        assert battery.voltages[0] == 12600 and battery.battery_remaining == -1
+        assert command(m, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_WIND, -5) == M.MAV_RESULT_DENIED
+        assert command(m, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_WIND, -1) == M.MAV_RESULT_ACCEPTED
+        m.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_RC_CHANNELS, 100_000, 0, 0,
+                                0, 0, 0)  # fmt: skip
+        seen: list[Any] = []
+        pump(m, 5.0, lambda x: seen.append(x) or (x.get_type() == "COMMAND_ACK" and x.command == 511))
+        assert seen[-1].result == M.MAV_RESULT_DENIED
+        texts = [x.text for x in seen if x.get_type() == "STATUSTEXT"]
+        assert f"No ap_message for mavlink id ({M.MAVLINK_MSG_ID_RC_CHANNELS})" in texts, texts

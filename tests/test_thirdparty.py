@@ -182,3 +182,26 @@ def test_a_router_tlog_of_three_bridge_sessions_replays_every_command(tmp_path) 
     assert c["exact_float32"] == {"matches": sum(sent), "of": sum(sent)}, (sent, c)
     flown = s["mission"]["uploads_flown"]
     assert [u["obstacles"] for u in flown] == [3, 0, 3], flown
+
+
+def test_mavsdk_set_of_a_read_only_parameter_fails_fast_as_on_arduplane() -> None:
+    """Issue 13: a PARAM_SET of a read-only parameter got no answer and MAVSDK retried until its slow timeout.
+    ArduPlane (GCS_Param.cpp) answers "Param write denied (NAME)" and PARAM_VALUE with the old value, and MAVSDK
+    gives up at once (measured on ArduPlane SITL: ParamError TIMEOUT after 0.17 s; test_ardupilot.py repeats it
+    on the real firmware). The plant now does the same."""
+    from mavsdk.plugins.param import Param, ParamError
+
+    port = free_udp_port()
+    with plant("--airborne", "80", "--speedup", "2", port=port):
+        sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
+        try:
+            system, _, _ = _first_position(sdk, port)
+            param = Param(system)
+            before = param.get_param_float("AF_MASS_KG")
+            t0 = time.monotonic()
+            with pytest.raises(ParamError) as exc:
+                param.set_param_float("AF_MASS_KG", before + 5.0)
+            assert "TIMEOUT" in str(exc.value) and time.monotonic() - t0 < 3.0
+            assert param.get_param_float("AF_MASS_KG") == before
+        finally:
+            sdk.destroy()
