@@ -242,8 +242,10 @@ def test_arduplane_takes_the_fence_and_serves_it_as_our_plant_does(tmp_path: Pat
     expected = read_obstacles(plan, session.obs.origin, home)
     for got, want in zip(session.setup.obstacles, expected, strict=True):
         assert abs(got.north_m - want.north_m) < 1e-6 and abs(got.radius_m - want.radius_m) < 1e-6
-    fence = scan_tlog_setup(ReplayOptions(tmp_path / "fence.tlog")).fence_items
-    assert fence is not None and len(fence) == 6
+    fences = scan_tlog_setup(ReplayOptions(tmp_path / "fence.tlog")).fences  # our upload, then ArduPlane's download
+    assert len(fences) == 2
+    fence = fences[-1][1]
+    assert len(fence) == 6
     assert all(it.frame == 0 and it.z == 0.0 and it.params[1:] == (0.0, 0.0, 0.0) for it in fence[-6:])
 
 
