@@ -109,7 +109,9 @@ class Estimator:
 
     def state_at(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(position, velocity) predicted to ``t_s`` (not stored: predicting twice is harmless)."""
-        return self.snapshot().state_at(t_s)
+        assert self.t_s is not None, "no fix yet"
+        pos, vel = self.kf.state()
+        return _predict(self.t_s, pos, vel, t_s)
 
     def snapshot(self) -> Snapshot:
         """What :meth:`apply` needs, frozen: the filter as of its newest fix."""
@@ -119,7 +121,10 @@ class Estimator:
 
     def apply(self, measured: VehicleEstimate, t_s: float | None = None) -> VehicleEstimate:
         """The estimate at ``t_s`` (default: the newest fix's time); see :meth:`Snapshot.apply`."""
-        return self.snapshot().apply(measured, t_s)
+        t = measured.t_s if t_s is None else t_s
+        if self.last_fix_accepted and t == measured.t_s:
+            return measured
+        return _applied(measured, t, *self.state_at(t))
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,13 +136,8 @@ class Snapshot:
     pos: tuple[float, float, float]
     vel: tuple[float, float, float]
 
-    def state_at(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        (pn, pe, pd), (vn, ve, vd) = self.pos, self.vel
-        dt = max(0.0, t_s - self.t_s)
-        return (pn + vn * dt, pe + ve * dt, pd + vd * dt), (vn, ve, vd)
-
     def apply(self, measured: VehicleEstimate, t_s: float | None = None) -> VehicleEstimate:
-        """The estimate at ``t_s`` (default: ``measured``'s time).
+        """The estimate at ``t_s`` (default: ``measured``'s time), as :meth:`Estimator.apply` gave it then.
 
         At the time of an accepted fix, the fix itself; otherwise (a refused fix, a later moment)
         ``measured`` with position and flight-path angle from the filter's prediction.
@@ -145,9 +145,20 @@ class Snapshot:
         t = measured.t_s if t_s is None else t_s
         if self.accepted and t == measured.t_s:
             return measured
-        (n, e, d), (vn, ve, vd) = self.state_at(t)
-        gamma = flight_path_angle(vn, ve, vd)
-        return measured._replace(t_s=t, north_m=n, east_m=e, down_m=d, gamma_rad=gamma)
+        return _applied(measured, t, *_predict(self.t_s, self.pos, self.vel, t))
+
+
+def _predict(fix_t: float, pos: tuple[float, float, float], vel: tuple[float, float, float],
+             t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:  # fmt: skip
+    (pn, pe, pd), (vn, ve, vd) = pos, vel
+    dt = max(0.0, t_s - fix_t)
+    return (pn + vn * dt, pe + ve * dt, pd + vd * dt), (vn, ve, vd)
+
+
+def _applied(measured: VehicleEstimate, t: float, pos: tuple[float, float, float],
+             vel: tuple[float, float, float]) -> VehicleEstimate:  # fmt: skip
+    (n, e, d), (vn, ve, vd) = pos, vel
+    return measured._replace(t_s=t, north_m=n, east_m=e, down_m=d, gamma_rad=flight_path_angle(vn, ve, vd))
 
 
 class _AxesFilter:

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -118,15 +119,15 @@ class Telemetry:
             return None
         return loc.t_s, (loc.north_m, loc.east_m, loc.down_m), (loc.vn_mps, loc.ve_mps, loc.vd_mps)
 
-    def estimate(self, origin: GeoOrigin | None = None) -> VehicleEstimate | None:
+    def estimate(self, origin: GeoOrigin | None = None, fix: Fix | None = None) -> VehicleEstimate | None:
         """The measured state the guidance consumes, once position, attitude and airspeed have arrived.
 
-        Position and velocity from :meth:`fix`, heading and bank from ATTITUDE, airspeed from
-        VFR_HUD, the flight-path angle from the NED velocity; time is the position's.
+        Position and velocity from :meth:`fix` (or ``fix``, when the caller has it), heading and bank from
+        ATTITUDE, airspeed from VFR_HUD, the flight-path angle from the NED velocity; time is the position's.
         """
         if self.attitude is None or self.airspeed_mps is None:
             return None
-        fix = self.fix(origin)
+        fix = fix if fix is not None else self.fix(origin)
         if fix is None:
             return None
         t, (x, y, z), (vx, vy, vz) = fix
@@ -172,7 +173,8 @@ class Observer:
     (innovation gating against glitches, prediction across gaps).
     """
 
-    def __init__(self, *, geodetic: bool, use_filter: bool = True, filter_config: Any = None) -> None:
+    def __init__(self, *, geodetic: bool, use_filter: bool = True, filter_config: Any = None,
+                 keep_views: bool = False) -> None:  # fmt: skip
         self.tel = Telemetry()
         self.geodetic = geodetic
         self.use_filter = use_filter
@@ -181,7 +183,8 @@ class Observer:
         self.kf: Any = None
         self.at_fix: VehicleEstimate | None = None  # the estimate as the newest fix arrived (what a command is made on)
         self._restarts: list[float] = []  # restart_filter's vehicle times still ahead
-        self._views: list[tuple[float, VehicleEstimate, Any]] = []  # the last VIEWS fixes: time, measured, filter
+        self.keep_views = keep_views
+        self._views: deque[tuple[float, VehicleEstimate, Any]] = deque(maxlen=VIEWS)  # fixes: time, measured, filter
 
     def set_origin(self, origin: GeoOrigin | None) -> None:
         if self.geodetic and origin is not None and origin != self.origin:
@@ -232,15 +235,20 @@ class Observer:
             self.kf.update(*fix)
         # what a command on this fix is made from: the messages up to it, not those read after it in the same
         # batch (a router's log may show them either side of the command; replay takes this same estimate)
-        self.at_fix = self.estimate()
-        measured = self.tel.estimate(self.origin)
-        if measured is not None:
-            snap = self.kf.snapshot() if self.kf is not None and self.kf.t_s is not None else None
-            self._views = [*self._views[-(VIEWS - 1):], (fix[0], measured, snap)]
+        measured = self.tel.estimate(self.origin, fix)
+        if measured is None or self.kf is None or self.kf.t_s is None:
+            self.at_fix = measured
+            snap = None
+        else:
+            snap = self.kf.snapshot()
+            self.at_fix = snap.apply(measured)
+        if measured is not None and self.keep_views:
+            self._views.append((fix[0], measured, snap))
 
     def predicted_as_of_fixes(self, t_s: float) -> VehicleEstimate | None:
         """The estimate predicted to ``t_s`` from the newest fix at or before it, as things stood when that fix was
-        the newest: a bridge's prediction across a gap, rebuilt from a log that already shows the next fix."""
+        the newest: a bridge's prediction across a gap, rebuilt from a log that already shows the next fix (the
+        last VIEWS fixes are kept with ``keep_views``, as replay asks)."""
         for fix_t, measured, snap in reversed(self._views):
             if fix_t <= t_s:
                 return snap.apply(measured, t_s) if snap is not None else measured

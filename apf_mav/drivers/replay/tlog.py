@@ -202,7 +202,7 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     timeline = Timeline(opts, setup, gsetup)
 
     # the bridge's own path from messages to estimates (Telemetry + Kalman filter), fed in log order
-    obs = Observer(geodetic=not gsetup.local_mission, use_filter=opts.estimator)
+    obs = Observer(geodetic=not gsetup.local_mission, use_filter=opts.estimator, keep_views=own)
     if origin is not None and setup.origin_source != "GPS_GLOBAL_ORIGIN":
         obs.set_origin(origin)  # the bridge fell back to HOME_POSITION; it set it before flying
     tel = obs.tel
