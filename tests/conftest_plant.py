@@ -11,7 +11,7 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,7 @@ from apf_mav.drivers.sitl import free_udp_port  # one helper for a free loopback
 
 ROOT = Path(__file__).resolve().parent.parent
 
-__all__ = ["free_udp_port", "mavutil_link", "plant", "plant_env", "pymavlink_mavutil"]
+__all__ = ["free_udp_port", "gcs_upload", "mavutil_link", "plant", "plant_env", "pymavlink_mavutil"]
 
 
 def plant_env() -> dict[str, str]:
@@ -87,3 +87,27 @@ def summary_counts(stderr: str) -> dict[str, int]:
         if m:
             counts[name] = int(m.group(1))
     return counts
+
+
+def gcs_upload(link: Any, count: int, send_item: Callable[[int], None], mission_type: int = 0,
+               texts: list[str] | None = None, wall_s: float = 10.0) -> Any:  # fmt: skip
+    """A ground station's side of a mission (or fence) upload over pymavlink ``link``: MISSION_COUNT, each
+    request answered with ``send_item(seq)``; the vehicle's MISSION_ACK (None if none came), its STATUSTEXTs on
+    the way into ``texts``."""
+    link.mav.mission_count_send(1, 1, count, mission_type)
+    deadline = time.monotonic() + wall_s
+    while time.monotonic() < deadline:
+        msg = link.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "STATUSTEXT"],
+                              blocking=True, timeout=1)  # fmt: skip
+        if msg is None:
+            continue
+        if msg.get_type() == "STATUSTEXT":
+            if texts is not None:
+                texts.append(msg.text)
+        elif getattr(msg, "mission_type", 0) != mission_type:
+            continue
+        elif msg.get_type() == "MISSION_ACK":
+            return msg
+        else:
+            send_item(msg.seq)
+    return None

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest_plant import free_udp_port, mavutil_link, plant, pymavlink_mavutil
+from conftest_plant import free_udp_port, gcs_upload, mavutil_link, plant, pymavlink_mavutil
 
 from apf_mav.core.geo import GeoOrigin
 from apf_mav.core.mission import Mission
@@ -92,17 +92,8 @@ def test_pilot_takeover_stops_commands_at_once_and_resume_only_if_asked(tmp_path
 
 
 def upload(gcs: Any, items: list[tuple]) -> None:  # type: ignore[type-arg]
-    gcs.mav.mission_count_send(1, 1, len(items), 0)
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        msg = gcs.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=1)
-        if msg is None:
-            continue
-        if msg.get_type() == "MISSION_ACK":
-            assert msg.type == ml.MAV_MISSION_ACCEPTED
-            return
-        gcs.mav.mission_item_int_send(1, 1, *items[msg.seq], 0)
-    raise AssertionError("mission upload did not finish")
+    ack = gcs_upload(gcs, len(items), lambda seq: gcs.mav.mission_item_int_send(1, 1, *items[seq], 0))
+    assert ack is not None and ack.type == ml.MAV_MISSION_ACCEPTED, "mission upload did not finish"
 
 
 INT_FRAME = {0: 5, 3: 6}  # GLOBAL -> GLOBAL_INT, GLOBAL_RELATIVE_ALT -> its _INT twin, as MISSION_ITEM_INT carries them

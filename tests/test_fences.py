@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest_plant import mavutil_link, plant
+from conftest_plant import gcs_upload, mavutil_link, plant
 
 from apf_mav.core.field import Obstacle, polygon_obstacle
 from apf_mav.core.geo import GeoOrigin
@@ -127,14 +127,20 @@ def test_bad_fence_items_are_one_line_naming_the_item(change, says) -> None:
     assert says in str(exc.value) and "\n" not in str(exc.value)
 
 
-def _bad_plan(tmp_path: Path, change) -> str:  # type: ignore[no-untyped-def]
-    data = json.loads(PLAN.read_text())
-    change(data["geoFence"])
-    path = tmp_path / "bad.plan"
+def _bad(tmp_path: Path, src: Path, key: str, change) -> str:  # type: ignore[no-untyped-def]
+    """The one-line error of ``src`` with ``change`` made to its ``key`` part."""
+    data = json.loads(src.read_text())
+    change(data[key])
+    path = tmp_path / f"bad{src.suffix}"
     path.write_text(json.dumps(data))
     with pytest.raises(InputError) as exc:
         read_obstacles(path, HOME)
+    assert "\n" not in str(exc.value)
     return str(exc.value)
+
+
+def _bad_plan(tmp_path: Path, change) -> str:  # type: ignore[no-untyped-def]
+    return _bad(tmp_path, PLAN, "geoFence", change)
 
 
 def test_bad_plan_fences_and_geojson_zones_are_one_line(tmp_path: Path) -> None:
@@ -150,14 +156,7 @@ def test_bad_plan_fences_and_geojson_zones_are_one_line(tmp_path: Path) -> None:
         tmp_path, lambda f: f["polygons"][0]["polygon"].insert(1, f["polygons"][0]["polygon"].pop(2)))
 
     def geo(change) -> str:  # type: ignore[no-untyped-def]
-        data = json.loads(GEOJSON.read_text())
-        change(data["features"])
-        path = tmp_path / "bad.geojson"
-        path.write_text(json.dumps(data))
-        with pytest.raises(InputError) as exc:
-            read_obstacles(path, HOME)
-        assert "\n" not in str(exc.value)
-        return str(exc.value)
+        return _bad(tmp_path, GEOJSON, "features", change)
 
     assert "features[0].properties.fence: must be 'exclusion' or 'inclusion'" in geo(
         lambda fs: fs[0]["properties"].update(fence="maybe"))
@@ -189,21 +188,13 @@ def _read_geojson(data: Any) -> tuple[Obstacle, ...]:
 
 def _transfer(gcs: Any, items: list[MissionItem], mission_type: int = 1, texts: list[str] | None = None) -> Any:
     """Upload ``items`` as ``mission_type``; the MISSION_ACK (None if none came); STATUSTEXTs into ``texts``."""
-    gcs.mav.mission_count_send(1, 1, len(items), mission_type)
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        msg = gcs.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK", "STATUSTEXT"], blocking=True, timeout=1)
-        if msg is not None and msg.get_type() == "STATUSTEXT":
-            (texts if texts is not None else []).append(msg.text)
-            continue
-        if msg is None or getattr(msg, "mission_type", 0) != mission_type:
-            continue
-        if msg.get_type() == "MISSION_ACK":
-            return msg
-        it = items[msg.seq]
-        gcs.mav.mission_item_int_send(1, 1, msg.seq, it.frame, it.command, 0, 1, *it.params, it.x, it.y, it.z,
+
+    def send(seq: int) -> None:
+        it = items[seq]
+        gcs.mav.mission_item_int_send(1, 1, seq, it.frame, it.command, 0, 1, *it.params, it.x, it.y, it.z,
                                       mission_type)  # fmt: skip
-    return None
+
+    return gcs_upload(gcs, len(items), send, mission_type, texts)
 
 
 def _download(gcs: Any, mission_type: int = 1) -> list[Any]:

@@ -38,19 +38,40 @@ MISSION_RESULTS = {1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_
 TYPE_NAMES = {0: "mission", 1: "fence", 2: "rally points"}
 
 
-class MissionDownload:
+class _Transfer:
+    """What a download and an upload share: the peer, the mission type, the deadline, the failure."""
+
+    def __init__(self, target: tuple[int, int], timeout_s: float, mission_type: int) -> None:
+        self.target = target
+        self.timeout_s = timeout_s
+        self.mission_type = mission_type
+        self.failure: str | None = None
+        self._deadline: float | None = None
+
+    @property
+    def done(self) -> bool:
+        raise NotImplementedError
+
+    @property
+    def what(self) -> str:
+        return TYPE_NAMES.get(self.mission_type, f"mission type {self.mission_type}")
+
+    def _going(self, now: float) -> bool:
+        """False once done; the deadline starts at the first step."""
+        if self._deadline is None:
+            self._deadline = now + self.timeout_s
+        return not self.done
+
+
+class MissionDownload(_Transfer):
     """Download the mission (or, with ``mission_type``, the fence) of ``target`` (system, component); done when
     :attr:`items` is set."""
 
     def __init__(self, target: tuple[int, int], timeout_s: float, mission_type: int = MAV_MISSION_TYPE_MISSION) -> None:
-        self.target = target
-        self.timeout_s = timeout_s
-        self.mission_type = mission_type
+        super().__init__(target, timeout_s, mission_type)
         self.count: int | None = None
         self.items: list[MissionItemInt] | None = None  # the whole mission, in seq order, once done
-        self.failure: str | None = None
         self._got: dict[int, MissionItemInt] = {}
-        self._deadline: float | None = None
         self._last_ask = -math.inf
         self._asked_seq: int | None = None
 
@@ -60,12 +81,9 @@ class MissionDownload:
 
     def step(self, records: Iterable[Record], now: float) -> list[Record]:
         """Take what arrived; the requests to send now."""
-        if self.done:
+        if not self._going(now):
             return []
-        if self._deadline is None:
-            self._deadline = now + self.timeout_s
-        ts, mt = self.target[0], self.mission_type
-        what = TYPE_NAMES.get(mt, f"mission type {mt}")
+        ts, mt, what = self.target[0], self.mission_type, self.what
         for rec in records:
             kind = type(rec)
             if kind is MissionCount and rec.sysid == ts and rec.mission_type == mt and self.count is None:
@@ -102,20 +120,16 @@ def _result(code: int) -> str:
     return MISSION_RESULTS.get(code, str(code))
 
 
-class MissionUpload:
+class MissionUpload(_Transfer):
     """Upload ``items`` (MISSION_ITEM_INT records, seq from 0, any target) to ``target`` as ``mission_type``;
     done when :attr:`accepted` is True (or :attr:`failure` is set)."""
 
     def __init__(self, target: tuple[int, int], items: list[MissionItemInt], timeout_s: float,
                  mission_type: int = MAV_MISSION_TYPE_MISSION) -> None:  # fmt: skip
-        self.target = target
+        super().__init__(target, timeout_s, mission_type)
         self.items = [it._replace(target_system=target[0], target_component=target[1], seq=k, mission_type=mission_type)
                       for k, it in enumerate(items)]  # fmt: skip
-        self.timeout_s = timeout_s
-        self.mission_type = mission_type
         self.accepted = False
-        self.failure: str | None = None
-        self._deadline: float | None = None
         self._last_count = -math.inf
         self._last_heard = -math.inf
         self._requested = False
@@ -126,12 +140,9 @@ class MissionUpload:
 
     def step(self, records: Iterable[Record], now: float) -> list[Record]:
         """Take what arrived; the records to send now."""
-        if self.done:
+        if not self._going(now):
             return []
-        if self._deadline is None:
-            self._deadline = now + self.timeout_s
-        ts, mt = self.target[0], self.mission_type
-        what = TYPE_NAMES.get(mt, f"mission type {mt}")
+        ts, mt, what = self.target[0], self.mission_type, self.what
         out: list[Record] = []
         for rec in records:
             kind = type(rec)
