@@ -183,8 +183,8 @@ class Observer:
         self.kf: Any = None
         self.at_fix: VehicleEstimate | None = None  # the estimate as the newest fix arrived (what a command is made on)
         self._restarts: list[float] = []  # restart_filter's vehicle times still ahead
-        self.keep_views = keep_views
-        self._views: deque[tuple[float, VehicleEstimate, Any]] = deque(maxlen=VIEWS)  # fixes: time, measured, filter
+        # the newest fixes (VIEWS of them with keep_views, as replay asks; else the last): time, measured, filter
+        self._views: deque[tuple[float, VehicleEstimate, Any]] = deque(maxlen=VIEWS if keep_views else 1)
 
     def set_origin(self, origin: GeoOrigin | None) -> None:
         if self.geodetic and origin is not None and origin != self.origin:
@@ -242,13 +242,13 @@ class Observer:
         else:
             snap = self.kf.snapshot()
             self.at_fix = snap.apply(measured)
-        if measured is not None and self.keep_views:
+        if measured is not None:
             self._views.append((fix[0], measured, snap))
 
     def predicted_as_of_fixes(self, t_s: float) -> VehicleEstimate | None:
         """The estimate predicted to ``t_s`` from the newest fix at or before it, as things stood when that fix was
-        the newest: a bridge's prediction across a gap, rebuilt from a log that already shows the next fix (the
-        last VIEWS fixes are kept with ``keep_views``, as replay asks)."""
+        the newest (its attitude and airspeed too): the bridge's prediction across a telemetry gap, which replay
+        rebuilds the same from a log that may already show the next fix or attitude (it keeps VIEWS fixes)."""
         for fix_t, measured, snap in reversed(self._views):
             if fix_t <= t_s:
                 return snap.apply(measured, t_s) if snap is not None else measured

@@ -372,7 +372,7 @@ class FlightSession:
         """Command from the newest estimate (or the one predicted to ``predict_to``) when the clock says so;
         then end the flight at the mission's end or the time limit."""
         assert self.guidance is not None and self.gstate is not None
-        est = self.obs.estimate(predict_to) if predict_to is not None else self.obs.at_fix
+        est = self.obs.predicted_as_of_fixes(predict_to) if predict_to is not None else self.obs.at_fix
         if predict_to is None and not self.clock.due(est):
             return
         assert est is not None
