@@ -32,8 +32,8 @@ def _parser() -> argparse.ArgumentParser:
         help="fly a scenario offline (guidance + the paper's plant in one process)",
         description="Fly a scenario offline and write trajectory.csv and summary.json.",
     )
-    sim.add_argument("scenario", metavar="SCENARIO", help="a built-in name (paper-figure8, "
-                     "paper-figure8-hemisphere) or a scenario TOML file")  # fmt: skip
+    sim.add_argument("scenario", metavar="SCENARIO", help="a built-in name (paper-figure8, paper-figure8-hemisphere, "
+                     "arduplane-figure8, traffic-head-on, traffic-crossing) or a scenario TOML file")  # fmt: skip
     sim.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output directory (default: runs/<scenario name>)")  # fmt: skip
     sim.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (or built-in name)")
@@ -191,6 +191,9 @@ def _print_summary(summary: dict, out_dir: Path) -> None:  # type: ignore[type-a
         )
     for o in summary["obstacles"]:
         print(f"  {o['name']}: min clearance {o['min_clearance_m']:.2f} m at t={o['time_s']:.1f} s")
+    for i in summary.get("intruders", []):
+        print(f"  intruder {i['name']}: min separation {i['min_separation_m']:.2f} m at t={i['time_s']:.1f} s "
+              f"(protected {i['protected_radius_m']:g} m)")  # fmt: skip
     sp = summary["speed_mps"]
     print(f"  speed {sp['min']:.2f}..{sp['max']:.2f} m/s, min altitude {summary['min_alt_m']:.2f} m")
     for f in summary["failures"]:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -108,3 +110,54 @@ def test_repulsion_is_finite_and_bounded_for_any_encounter(n, e, d, vn, ve, vd, 
     f = traffic_repulsion(g, (0.0, 0.0, -50.0), (15.0 * math.cos(psi), 15.0 * math.sin(psi), 0.0), psi, [tr], 0.0)
     assert all(math.isfinite(x) for x in f)
     assert math.hypot(*f) <= g.repulsion_n * (1.0 + g.swirl) * 1.5 + 1e-9
+
+
+# ------------------------------------------------------------------------------------- flown in apf-mav sim
+
+
+@pytest.mark.parametrize("name", ["traffic-head-on", "traffic-crossing"])
+def test_the_built_in_encounters_keep_separation_by_turning_right(name: str) -> None:
+    from apf_mav.drivers.sim import run
+    from apf_mav.formats.scenario import load_scenario
+
+    sc = load_scenario(name)
+    s = run(sc).summary
+    assert s["success"], s["failures"]
+    (i,) = s["intruders"]
+    assert i["min_separation_m"] >= i["protected_radius_m"] == 15.0
+    # the ownship (north-bound) passes with the intruder on its left: it gave way to the right, to the east
+    assert i["own_ned"][1] > i["intruder_ned"][1] + 15.0
+
+
+BAD_INTRUDERS = [
+    ('speed_mps = nan', "intruder[0].speed_mps: must be a finite number"),
+    ('speed_mps = 400.0', "intruder[0].speed_mps: must be within (0, 350] m/s, got 400.0"),
+    ('speed_mps = 15.0\nradius_m = -1.0', "intruder[0].radius_m: must be positive"),
+    ('speed_mps = 15.0\nwingspan = 3', "intruder[0]: unknown field 'wingspan'"),
+]
+
+
+@pytest.mark.parametrize("extra, says", BAD_INTRUDERS)
+def test_bad_intruders_are_one_line(tmp_path, extra: str, says: str) -> None:
+    from apf_mav.formats.scenario import load_scenario
+
+    base = (Path(__file__).parent.parent / "apf_mav" / "scenarios" / "traffic-head-on.toml").read_text()
+    text = base.replace("speed_mps = 15.0\n", "", 2).replace('heading_deg = 180.0\n', f'heading_deg = 180.0\n{extra}\n')
+    text = text.replace("[start]\n", "[start]\nspeed_mps = 15.0\n")
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(InputError, match=re.escape(says)):
+        load_scenario(str(f))
+
+
+def test_two_intruders_with_one_name_and_sitl_with_intruders_are_refused(tmp_path) -> None:
+    from apf_mav.drivers.sitl import run_sitl
+    from apf_mav.formats.scenario import load_scenario
+
+    base = (Path(__file__).parent.parent / "apf_mav" / "scenarios" / "traffic-head-on.toml").read_text()
+    f = tmp_path / "twice.toml"
+    f.write_text(base + base[base.index("[[intruder]]"):])
+    with pytest.raises(InputError, match="two intruders share a name"):
+        load_scenario(str(f))
+    with pytest.raises(InputError, match="scripted intruders fly in apf-mav sim only so far"):
+        run_sitl(load_scenario("traffic-head-on"), tmp_path / "o")

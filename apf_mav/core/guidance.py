@@ -10,16 +10,18 @@ eq. (16) when that equation is integrated (``Gains.velocity_tau_s > 0``).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from .airframe import Airframe
 from .capture import Capture, run_up_point
 from .field import Obstacle, attraction, obstacle_params, repulsion_and_senses, surfaces_at
 from .flyby import fly_by
-from .frames import wrap_pi
+from .frames import velocity_ned, wrap_pi
 from .gains import Gains
 from .guard import Guard
 from .law import command_law, goal_inside_turn_circle, safe_command, turn_radius_m
 from .mission import Mission
+from .traffic import Track, TrafficConfig, traffic_repulsion
 from .types import Command, GuidanceState, LegProgress, Vector, VehicleEstimate
 
 NO_PROGRESS = LegProgress()
@@ -29,9 +31,11 @@ class Guidance:
     """One mission, obstacle set, airframe and gain set; :meth:`step` is a pure function."""
 
     def __init__(
-        self, airframe: Airframe, gains: Gains, mission: Mission, obstacles: tuple[Obstacle, ...] = ()
-    ) -> None:
+        self, airframe: Airframe, gains: Gains, mission: Mission, obstacles: tuple[Obstacle, ...] = (),
+        traffic_cfg: TrafficConfig | None = None,
+    ) -> None:  # fmt: skip
         self.airframe = airframe
+        self.traffic_cfg = traffic_cfg or TrafficConfig()
         self.gains = gains
         self.mission = mission
         self.obstacles = tuple(obstacles)
@@ -50,18 +54,20 @@ class Guidance:
     def initial_state(self) -> GuidanceState:
         return GuidanceState(0, math.inf, None, None)
 
-    def step(self, gs: GuidanceState, est: VehicleEstimate) -> tuple[Command, GuidanceState]:
-        """Advance the waypoint sequencing and compute the command for the estimate ``est``.
+    def step(self, gs: GuidanceState, est: VehicleEstimate,
+             traffic: Sequence[Track] = ()) -> tuple[Command, GuidanceState]:  # fmt: skip
+        """Advance the waypoint sequencing and compute the command for the estimate ``est``; ``traffic``: the other
+        aircraft known now (:mod:`apf_mav.core.traffic`), repelling from their closest approach.
 
         Always returns a finite command within the airframe's limits: a state so far out
         that the arithmetic overflows gets the safe command (wings level, level flight).
         """
         try:
-            return self._step(gs, est)
+            return self._step(gs, est, traffic)
         except ArithmeticError:
             return safe_command(self.airframe, self.gains, est), gs
 
-    def _step(self, gs: GuidanceState, est: VehicleEstimate) -> tuple[Command, GuidanceState]:
+    def _step(self, gs: GuidanceState, est: VehicleEstimate, traffic: Sequence[Track]) -> tuple[Command, GuidanceState]:
         wps = self.mission.waypoints_ned
         radii = self._radii
         idx, best, u_prev, t_prev, senses, progress, start, guard, approach = gs  # unpacked once: this is the hot path
@@ -147,6 +153,15 @@ class Guidance:
                 turn_rate *= a_h / (a_h + r_h)
         else:
             r = att
+        if traffic:  # other aircraft: eq. (14) at their closest approach, turning right (apf_mav.core.traffic)
+            v = est.airspeed_mps
+            vel = velocity_ned(v, est.heading_rad, est.gamma_rad)
+            tr = traffic_repulsion(g, pos, vel, est.heading_rad, traffic, est.t_s, self.traffic_cfg)
+            if tr != (0.0, 0.0, 0.0):
+                if hold:  # as for a surface: the hold acts on the attraction alone
+                    r = _plus(self._hold_attraction(est, att, goal), (r[0] - att[0], r[1] - att[1], r[2] - att[2]))
+                    hold = False
+                r = _plus(r, tr)
         if v_cmd is not None:  # cruise: the field gives the direction, the mission the speed
             u_eq, v_cmd = self._cruise_velocity(est, r, att, v_cmd, goal, pursuit, radii[idx])
         else:
@@ -311,3 +326,7 @@ def _merge_senses(latched: tuple[int, ...], used: tuple[int, ...]) -> tuple[int,
     if not latched:
         return used
     return tuple(a if a != 0 else b for a, b in zip(latched, used))
+
+
+def _plus(a: Vector, b: Vector) -> Vector:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])

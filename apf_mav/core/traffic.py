@@ -74,6 +74,10 @@ class Track:
         vn, ve = self.vn_mps, self.ve_mps
         return (self.north_m + vn * s - ve * c, self.east_m + ve * s + vn * c, self.down_m + self.vd_mps * dt)
 
+    def moved_to(self, t_s: float) -> Track:
+        """The track as it would be reported at ``t_s``: a scripted intruder's state at every step."""
+        return Track(self.ident, t_s, *self.at(t_s), *self.velocity_at(t_s), self.radius_m, self.turn_rate_rps)
+
     def velocity_at(self, t_s: float) -> Vector:
         a = self.turn_rate_rps * (t_s - self.t_s)
         c, s = math.cos(a), math.sin(a)

@@ -55,7 +55,8 @@ def fly(sc: Scenario) -> list[Row]:
     for k in range(steps + 1):
         t = k * dt
         # the true state as the estimate: PlantState's first seven fields are the estimate's (tests/test_sim.py)
-        cmd, gs = guidance.step(gs, new(VehicleEstimate, (t, *s[:7])))
+        traffic = [tr.moved_to(t) for tr in sc.intruders]  # scripted intruders, known exactly (none: [])
+        cmd, gs = guidance.step(gs, new(VehicleEstimate, (t, *s[:7])), traffic)
         n, e, d, psi, v, gam, phi, thr = s
         append(new(Row, (t, n, e, -d, psi, v, gam, phi, thr, cos(gam) / cos(phi), cmd.gamma_rad, cmd.bank_rad,
                          cmd.thrust_n, gs.wp_index, cmd.heading_rad, cmd.speed_mps, cmd.load_factor)))  # fmt: skip
@@ -77,6 +78,7 @@ def scenario_summary(sc: Scenario, rows: list[Row], extra: dict[str, Any], *,
         gains=sc.gains,
         mission=sc.mission,
         obstacles=sc.obstacles,
+        intruders=sc.intruders,
         min_clearance_m=su.min_clearance_m,
         min_speed_mps=su.min_speed_mps if su.min_speed_mps is not None else sc.airframe.speed_min_mps,
         speed_check_after_s=su.speed_check_after_s,

@@ -105,6 +105,9 @@ def run_sitl(
     ``--gps-glitch``, ``--blackout``, ...); ``signing_key_file`` signs both ends; ``resume`` lets
     the bridge fly on after a link failsafe.
     """
+    if sc.intruders:
+        raise InputError("intruder", "scripted intruders fly in apf-mav sim only so far: the plant does not broadcast "
+                         "them yet (issue 14)")  # fmt: skip
     if not lockstep and not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
         raise InputError("--speedup", f"must be within 0.1..100, got {speedup!r}")
     out_dir.mkdir(parents=True, exist_ok=True)

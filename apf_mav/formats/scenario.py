@@ -1,4 +1,4 @@
-"""Scenario files (TOML): start state, waypoints, obstacles, airframe, gains, wind, duration.
+"""Scenario files (TOML): start state, waypoints, obstacles, intruders, airframe, gains, wind, duration.
 
 Everything people type is in north/east/altitude metres and degrees; it is turned
 into NED and radians here, once. Every mistake is one :class:`InputError` line that
@@ -12,6 +12,9 @@ names the field and the value. The file format::
                                   # change_speed = [{from_waypoint = K, speed_mps = V}] (DO_CHANGE_SPEED)
     [[obstacles]]                 # shape = sphere | hemisphere | cylinder, north_m, east_m, radius_m,
                                   # alt_m (sphere centre) or base_alt_m (hemisphere, cylinder), height_m (cylinder)
+    [[intruder]]                  # another aircraft on a scripted track (apf-mav sim): name, north_m, east_m,
+                                  # alt_m, heading_deg, speed_mps, climb_mps (0), turn_rate_deg_s (0, + right),
+                                  # radius_m (the separation to keep, 15)
     [gains]                       # any field of apf_mav.core.gains.Gains
     [wind]                        # north_mps, east_mps, down_mps (constant)
     [success]                     # min_clearance_m (default 5), min_speed_mps (default V_min), speed_check_after_s
@@ -31,13 +34,15 @@ from ..core.field import Obstacle
 from ..core.frames import down_from_alt
 from ..core.gains import Gains, gains_from_mapping
 from ..core.mission import Mission
+from ..core.traffic import Track
 from ..errors import InputError
 from .airframes import BUILTIN_AIRFRAMES, airframe_from_mapping, builtin_airframe, load_airframe
 from .files import load_toml
 from .obstacles import obstacle_from_table
 from .tables import check_keys, mission_from_table, number, table
 
-BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere", "arduplane-figure8")
+BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere", "arduplane-figure8", "traffic-head-on",
+                     "traffic-crossing")
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,6 +78,7 @@ class Scenario:
     plant_substeps: int = 1
     success: SuccessCriteria = field(default_factory=SuccessCriteria)
     description: str = ""
+    intruders: tuple[Track, ...] = ()  # scripted traffic, their state at t = 0
 
 
 def _airframe(spec: Any, base_dir: Path | None, override: str | Path | None) -> Airframe:
@@ -108,6 +114,7 @@ def scenario_from_mapping(
             "start",
             "mission",
             "obstacles",
+            "intruder",
             "gains",
             "wind",
             "success",
@@ -141,6 +148,13 @@ def scenario_from_mapping(
     if not isinstance(obstacles_raw, list):
         raise InputError("obstacles", f"must be an array of tables ([[obstacles]]), got {obstacles_raw!r}")
     obstacles = tuple(obstacle_from_table(item, i) for i, item in enumerate(obstacles_raw))
+    intruders_raw = data.get("intruder", [])
+    if not isinstance(intruders_raw, list):
+        raise InputError("intruder", f"must be an array of tables ([[intruder]]), got {intruders_raw!r}")
+    intruders = tuple(_intruder(item, i) for i, item in enumerate(intruders_raw))
+    names = [t.ident for t in intruders]
+    if len(set(names)) != len(names):
+        raise InputError("intruder", f"two intruders share a name: {sorted(names)}")
     gains = gains_from_mapping(table(data, "gains", "scenario"), "gains")
     wind_t = table(data, "wind", "scenario")
     check_keys(wind_t, {"north_mps", "east_mps", "down_mps"}, "wind")
@@ -174,7 +188,33 @@ def scenario_from_mapping(
         control_rate_hz=rate,
         success=success,
         description=description,
+        intruders=intruders,
     )
+
+
+INTRUDER_KEYS = {"name", "north_m", "east_m", "alt_m", "heading_deg", "speed_mps", "climb_mps", "turn_rate_deg_s",
+                 "radius_m"}  # fmt: skip
+
+
+def _intruder(item: Any, i: int) -> Track:
+    where = f"intruder[{i}]"
+    if not isinstance(item, dict):
+        raise InputError(where, f"must be a table, got {item!r}")
+    check_keys(item, INTRUDER_KEYS, where)
+    name = item.get("name", f"intruder-{i}")
+    if not isinstance(name, str):
+        raise InputError(f"{where}.name", f"must be a string, got {name!r}")
+    speed = number(item, "speed_mps", where)
+    if not 0.0 < speed <= 350.0:
+        raise InputError(f"{where}.speed_mps", f"must be within (0, 350] m/s, got {speed!r}")
+    radius = number(item, "radius_m", where, 15.0)
+    if radius <= 0:
+        raise InputError(f"{where}.radius_m", f"must be positive, got {radius!r}")
+    psi = math.radians(number(item, "heading_deg", where))
+    return Track(name, 0.0, number(item, "north_m", where), number(item, "east_m", where),
+                 down_from_alt(number(item, "alt_m", where)), speed * math.cos(psi), speed * math.sin(psi),
+                 -number(item, "climb_mps", where, 0.0), radius,
+                 math.radians(number(item, "turn_rate_deg_s", where, 0.0)))  # fmt: skip
 
 
 def load_scenario(spec: str | Path, airframe: str | Path | None = None) -> Scenario:

@@ -18,6 +18,7 @@ from ..core.field import Obstacle
 from ..core.frames import alt_from_down
 from ..core.gains import Gains
 from ..core.mission import Mission
+from ..core.traffic import Track
 from ..core.types import TRAJECTORY_COLUMNS, TrajectoryRow
 
 COLUMNS = TRAJECTORY_COLUMNS
@@ -59,6 +60,7 @@ def summarize(
     speed_check_after_s: float,
     extra: dict[str, Any] | None = None,
     judge_flown_limits: bool = True,
+    intruders: Sequence[Track] = (),
 ) -> dict[str, Any]:
     """The mission summary: waypoints, clearances, limits, speed range and the verdict.
 
@@ -101,6 +103,17 @@ def summarize(
         )
         if clear[k_min] < min_clearance_m:
             failures.append(f"clearance to {ob.name or ob.shape} {clear[k_min]:.2f} m < {min_clearance_m} m")
+
+    intruder_report = []
+    for tr in intruders:  # separation in 3D from each scripted intruder, against its protected radius
+        sep = [math.dist((n[k], e[k], -alt[k]), tr.at(t[k])) for k in range(len(rows))]
+        k_min = min(range(len(sep)), key=sep.__getitem__)
+        q = tr.at(t[k_min])
+        intruder_report.append({"name": tr.ident, "min_separation_m": sep[k_min], "time_s": t[k_min],
+                                "own_ned": [n[k_min], e[k_min], -alt[k_min]], "intruder_ned": list(q),
+                                "protected_radius_m": tr.radius_m})  # fmt: skip
+        if sep[k_min] < tr.radius_m:
+            failures.append(f"separation from {tr.ident} {sep[k_min]:.2f} m < {tr.radius_m:g} m")
 
     path = sum(math.dist((n[k], e[k], alt[k]), (n[k + 1], e[k + 1], alt[k + 1])) for k in range(len(rows) - 1))
     speeds = [r.speed_mps for r in rows]
@@ -149,6 +162,7 @@ def summarize(
         "waypoints": waypoints,
         "acceptance_radius_m": mission.acceptance_radius_m,
         "obstacles": obstacle_report,
+        "intruders": intruder_report,
         "min_clearance_required_m": min_clearance_m,
         "limits": {k: {"min": lo, "max": hi} for k, (lo, hi) in limits.items()},
         "within_limits": within,
