@@ -255,6 +255,30 @@ class MissionAck(NamedTuple):
     compid: int = 0
 
 
+class AdsbVehicle(NamedTuple):
+    """ADSB_VEHICLE (ArduPilot forwards its ADS-B receiver's traffic) in SI units: altitude AMSL (m), heading
+    (rad, from north), horizontal speed and climb (m/s, up positive), seconds since its last report; ``flags``
+    (ADSB_FLAGS) say which fields are valid."""
+
+    MSG_ID = 246
+    icao: int
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    heading_rad: float
+    hor_speed_mps: float
+    climb_mps: float
+    callsign: str
+    tslc_s: int
+    flags: int
+    sysid: int = 0
+    compid: int = 0
+
+
+ADSB_VALID_COORDS, ADSB_VALID_ALTITUDE, ADSB_VALID_HEADING, ADSB_VALID_VELOCITY = 1, 2, 4, 8
+ADSB_VERTICAL_VELOCITY_VALID = 128
+
+
 class GpsRawInt(NamedTuple):
     MSG_ID = 24
     fix_type: int  # GPS_FIX_TYPE: 3 = 3D fix
@@ -360,6 +384,13 @@ def _mission_item(m: Any, s: int, c: int) -> MissionItemInt:
                           float(m.z), m.mission_type, s, c)  # fmt: skip
 
 
+def _adsb_vehicle(m: Any, s: int, c: int) -> AdsbVehicle:
+    call = m.callsign.decode("ascii", "replace") if isinstance(m.callsign, bytes) else str(m.callsign)
+    return AdsbVehicle(m.ICAO_address, m.lat * 1e-7, m.lon * 1e-7, m.altitude * 1e-3, math.radians(m.heading / 100.0),
+                       m.hor_velocity / 100.0, m.ver_velocity / 100.0, call.rstrip("\0 "), m.tslc, m.flags, s,
+                       c)  # fmt: skip
+
+
 def _by_name(kind: Any) -> Callable[[Any, int, int], Record]:
     """The decoder of a record whose fields are the message's own, by name and unit."""
     names = kind._fields[:-2]
@@ -393,6 +424,7 @@ DECODERS: dict[str, tuple[int, Callable[[Any, int, int], Record]]] = {  # messag
     "COMMAND_LONG": (CommandLong.MSG_ID, _command_long),
     "MISSION_ITEM": (MSG_ID_MISSION_ITEM, _mission_item),
     "MISSION_REQUEST": (MSG_ID_MISSION_REQUEST, _by_name(MissionRequestInt)),  # the float form asks the same
+    "ADSB_VEHICLE": (AdsbVehicle.MSG_ID, _adsb_vehicle),
 }
 DECODED_IDS = frozenset(mid for mid, _ in DECODERS.values())
 _ENCODE_NAMES = {kind: f"{name.lower()}_encode" for name, kind in PLAIN.items()}

@@ -1,0 +1,84 @@
+"""The traffic a link brings, as tracks for the guidance (issue 14): ADS-B targets and, in a fleet, the others.
+
+* ADSB_VEHICLE (ArduPilot forwards what its ADS-B receiver hears): a target needs valid coordinates and
+  altitude (ADSB_FLAGS_VALID_COORDS, _VALID_ALTITUDE); its velocity is used where ADSB_FLAGS_VALID_HEADING and
+  _VALID_VELOCITY say it is valid (else it is taken as standing still, its radius growing as it ages), its climb
+  where _VERTICAL_VELOCITY_VALID does. ``tslc`` (seconds since the receiver last heard it) dates the report back.
+* With ``fleet``: every other system's GLOBAL_POSITION_INT on the link (the rest of one's own fleet), its
+  velocity included.
+
+Positions go through :func:`apf_mav.core.geo.geodetic_to_ned` about the ownship's origin, the conversion its
+own position takes. A track's time is the ownship's vehicle time when the report came (other vehicles' clocks
+are their own). A report that no aircraft could make (a position beyond 100 km, a speed over 350 m/s) is
+counted in :attr:`TrafficTable.refused` and dropped; nothing raises. Pure: records in, tracks out.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..core.geo import GeoOrigin, geodetic_to_ned
+from ..core.traffic import MAX_SPEED_MPS, Track
+from ..errors import InputError
+from ..mavlink.messages import (
+    ADSB_VALID_ALTITUDE,
+    ADSB_VALID_COORDS,
+    ADSB_VALID_HEADING,
+    ADSB_VALID_VELOCITY,
+    ADSB_VERTICAL_VELOCITY_VALID,
+    AdsbVehicle,
+    GlobalPositionInt,
+    Record,
+)
+
+MAX_RANGE_M = 100_000.0
+
+
+class TrafficTable:
+    """The newest report of each other aircraft, as :class:`apf_mav.core.traffic.Track` (see the module docs)."""
+
+    def __init__(self, origin: GeoOrigin, own_sysid: int, *, fleet: bool = False, radius_m: float = 15.0) -> None:
+        self.origin = origin
+        self.own_sysid = own_sysid
+        self.fleet = fleet
+        self.radius_m = radius_m
+        self._tracks: dict[str, Track] = {}
+        self.refused = 0
+
+    def update(self, rec: Record, now_s: float) -> None:
+        """Take one record at the ownship's vehicle time ``now_s``; others than ADSB_VEHICLE and (fleet) other
+        systems' GLOBAL_POSITION_INT are ignored."""
+        kind = type(rec)
+        if kind is AdsbVehicle:
+            self._adsb(rec, now_s)
+        elif kind is GlobalPositionInt and self.fleet and rec.sysid not in (self.own_sysid, 0):
+            self._put(f"sys{rec.sysid}", now_s, rec.lat_deg, rec.lon_deg, rec.alt_m,
+                      (rec.vn_mps, rec.ve_mps, rec.vd_mps))  # fmt: skip
+
+    def tracks(self) -> list[Track]:
+        return list(self._tracks.values())
+
+    def _adsb(self, rec: AdsbVehicle, now_s: float) -> None:
+        need = ADSB_VALID_COORDS | ADSB_VALID_ALTITUDE
+        if rec.flags & need != need:
+            return  # not a position: nothing to keep clear of
+        vel = (0.0, 0.0, 0.0)
+        if rec.flags & (ADSB_VALID_HEADING | ADSB_VALID_VELOCITY) == ADSB_VALID_HEADING | ADSB_VALID_VELOCITY:
+            vel = (rec.hor_speed_mps * math.cos(rec.heading_rad), rec.hor_speed_mps * math.sin(rec.heading_rad), 0.0)
+        if rec.flags & ADSB_VERTICAL_VELOCITY_VALID:
+            vel = (vel[0], vel[1], -rec.climb_mps)
+        self._put(f"icao-{rec.icao:06X}", now_s - rec.tslc_s, rec.lat_deg, rec.lon_deg, rec.alt_m, vel)
+
+    def _put(self, ident: str, t_s: float, lat: float, lon: float, alt_m: float,
+             vel: tuple[float, float, float]) -> None:  # fmt: skip
+        if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and math.isfinite(alt_m)):
+            self.refused += 1
+            return
+        n, e, d = geodetic_to_ned(lat, lon, alt_m, self.origin)
+        if math.hypot(n, e) > MAX_RANGE_M or math.hypot(*vel) > MAX_SPEED_MPS:
+            self.refused += 1
+            return
+        try:
+            self._tracks[ident] = Track(ident, t_s, n, e, d, vel[0], vel[1], vel[2], self.radius_m)
+        except InputError:
+            self.refused += 1
