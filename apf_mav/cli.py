@@ -224,7 +224,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         from .plots import plot_trajectory
 
         plot_trajectory(result.rows, out_dir, airframe=sc.airframe, mission=sc.mission, obstacles=sc.obstacles,
-                        title=sc.name)  # fmt: skip
+                        title=sc.name, intruders=sc.intruders)  # fmt: skip
     if not args.quiet:
         _print_summary(result.summary, out_dir)
     return 0 if result.summary["success"] else 1

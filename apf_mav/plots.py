@@ -15,6 +15,7 @@ from .core.airframe import Airframe
 from .core.field import Obstacle
 from .core.frames import alt_from_down
 from .core.mission import Mission
+from .core.traffic import Track
 from .formats.trajectory import Row
 
 
@@ -78,6 +79,7 @@ def plot_trajectory(
     obstacles: Sequence[Obstacle] = (),
     title: str = "",
     overlays: dict[str, Sequence[tuple[float, float]]] | None = None,
+    intruders: Sequence[Track] = (),
 ) -> list[Path]:
     """Write the paper's figures as PNGs into ``out_dir``; returns the paths written.
 
@@ -147,6 +149,15 @@ def plot_trajectory(
             ax.add_patch(plt.Polygon([(v[1], v[0]) for v in ob.vertices], color="grey", alpha=0.5))
         else:
             ax.add_patch(plt.Circle((ob.east_m, ob.north_m), ob.radius_m, color="grey", alpha=0.5))
+    for k, tr in enumerate(intruders):  # each intruder's track over the flight, its place at the closest moment
+        path = [tr.at(tt) for tt in t]
+        ax.plot([q[1] for q in path], [q[0] for q in path], "--", color=f"C{k + 1}", lw=1.0,
+                label=f"intruder {tr.ident}")
+        k_min = min(range(len(t)), key=lambda i: math.dist((north[i], east[i], -alt[i]), path[i]))
+        ax.add_patch(plt.Circle((path[k_min][1], path[k_min][0]), tr.radius_m, fill=False, color=f"C{k + 1}", lw=0.8))
+        ax.plot([east[k_min], path[k_min][1]], [north[k_min], path[k_min][0]], ":", color="k", lw=0.8)
+    if intruders:
+        ax.legend(loc="best", fontsize=8)
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal")
