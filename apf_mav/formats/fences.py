@@ -38,7 +38,8 @@ from ..core.field import Obstacle, polygon_obstacle
 from ..core.frames import alt_from_down, down_from_alt
 from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned, ned_to_geodetic
 from ..errors import InputError
-from .missions import MissionItem, _as_item, _check_range
+from .missions import FRAMES_AMSL, FRAMES_RELATIVE, FRAMES_TERRAIN, MissionItem, _as_item, _check_range
+from .tables import check_latlon
 
 FENCE_RETURN_POINT = 5000
 POLYGON_INCLUSION = 5001
@@ -48,7 +49,7 @@ CIRCLE_EXCLUSION = 5004
 FENCE_COMMANDS = {FENCE_RETURN_POINT: "FENCE_RETURN_POINT", POLYGON_INCLUSION: "POLYGON_VERTEX_INCLUSION",
                   POLYGON_EXCLUSION: "POLYGON_VERTEX_EXCLUSION", CIRCLE_INCLUSION: "CIRCLE_INCLUSION",
                   CIRCLE_EXCLUSION: "CIRCLE_EXCLUSION"}  # fmt: skip
-GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})  # the frames ArduPilot takes for fence items
+GLOBAL_FRAMES = FRAMES_AMSL | FRAMES_RELATIVE | FRAMES_TERRAIN  # the frames ArduPilot takes for fence items
 FRAME_GLOBAL_INT = 5
 FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 MAX_VERTICES = 255
@@ -96,14 +97,10 @@ class Fence:
 
 
 def _check_latlon(lat: Any, lon: Any, where: str) -> tuple[float, float]:
-    for key, v, lim in (("lat", lat, 90.0), ("lon", lon, 180.0)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise InputError(f"{where}.{key}", f"must be a finite number, got {v!r}")
-        if abs(v) > lim:
-            raise InputError(f"{where}.{key}", f"must be within -{lim:g}..{lim:g}, got {v!r}")
+    lat, lon = check_latlon(lat, lon, where)
     if lat == 0 and lon == 0:
         raise InputError(where, "at 0, 0: that is 'no position' to ArduPilot; give the point's position")
-    return float(lat), float(lon)
+    return lat, lon
 
 
 def _check_radius(r: Any, where: str) -> float:
@@ -128,7 +125,7 @@ def _solid(item: MissionItem, where: str) -> Solid | None:
         raise InputError(f"{where} z", f"must be a finite altitude, got {z!r}")
     if shape in ("cylinder", "prism") and not (math.isfinite(height) and height > 0):
         raise InputError(f"{where} param4", f"a {shape}'s height must be positive, got {height!r}")
-    if item.frame not in (3, 6):
+    if item.frame not in FRAMES_RELATIVE:
         raise InputError(
             f"{where} frame", f"an apf-mav shape's altitude is above home (frame 3 or 6), got {item.frame}"
         )

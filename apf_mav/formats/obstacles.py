@@ -34,7 +34,7 @@ from ..errors import InputError
 from .fences import fence_from_plan, geojson_zone, zone_obstacle
 from .files import load_json, load_toml
 from .missions import _check_range
-from .tables import check_keys, finite, number
+from .tables import check_keys, check_latlon, finite, number
 
 
 def _vertices(item: dict[str, Any], where: str) -> tuple[tuple[float, float], ...]:
@@ -138,11 +138,7 @@ def _geo_obstacle(
         raise InputError(f"{where}.shape", f"must be sphere, hemisphere or cylinder, got {shape!r}")
     if origin is None:
         raise InputError(where, "a geodetic obstacle (lat_deg/lon_deg) needs an origin for the local frame")
-    for key, v, lim in (("lat_deg", lat, 90.0), ("lon_deg", lon, 180.0)):
-        if not finite(v):
-            raise InputError(f"{where}.{key}", f"must be a finite number, got {v!r}")
-        if abs(v) > lim:
-            raise InputError(f"{where}.{key}", f"must be within -{lim:g}..{lim:g}, got {v!r}")
+    check_latlon(lat, lon, where, ("lat_deg", "lon_deg"))
     prefix = "alt" if shape == "sphere" else "base_alt"
     given = [k for k in (f"{prefix}_amsl_m", f"{prefix}_rel_m") if k in props]
     all_alt = ("alt_amsl_m", "alt_rel_m", "base_alt_amsl_m", "base_alt_rel_m")

@@ -40,6 +40,16 @@ def finite(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
+def check_latlon(lat: Any, lon: Any, where: str, names: tuple[str, str] = ("lat", "lon")) -> tuple[float, float]:
+    """Latitude and longitude in degrees, finite and on the globe; else one InputError line naming ``names``."""
+    for key, v, lim in ((names[0], lat, 90.0), (names[1], lon, 180.0)):
+        if not finite(v):
+            raise InputError(f"{where}.{key}", f"must be a finite number, got {v!r}")
+        if abs(v) > lim:
+            raise InputError(f"{where}.{key}", f"must be within -{lim:g}..{lim:g}, got {v!r}")
+    return float(lat), float(lon)
+
+
 def waypoints_from_table(mission: dict[str, Any]) -> tuple[tuple[float, float, float], ...]:
     wps = mission.get("waypoints")
     if wps is None:
