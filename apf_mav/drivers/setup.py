@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from ..core.field import Obstacle
 from ..core.geo import GeoOrigin
 from ..core.mission import Mission
-from ..formats.fences import Fence, fence_from_items, fence_items, obstacle_zones
+from ..formats.fences import Fence, fence_from_items, fence_items, obstacle_zones, zones_said
 from ..formats.missions import MissionItem, geo_mission_from_items, mission_items
 from ..mavlink.messages import (
     MAV_CMD_REQUEST_MESSAGE,
@@ -185,7 +185,7 @@ class SetUp:
                 records = [item_record(it, target, mt) for it in items]
                 self._transfers.append(MissionUpload(target, records, cfg.wait_s, mt))
             self._out.append(Say(f"uploading the mission ({len(mission)} waypoints) and the fence "
-                                 f"({_zones(len(fence.zones))})"))  # fmt: skip
+                                 f"({zones_said(len(fence.zones))})"))  # fmt: skip
         if cfg.upload or cfg.mission.kind == "vehicle":
             self._mission_dl = MissionDownload(target, cfg.wait_s)
             self._transfers.append(self._mission_dl)
@@ -226,7 +226,7 @@ class SetUp:
             assert self._fence_dl.items is not None and origin is not None
             fence = fence_from_items(self._fence_dl.items, "vehicle fence")
             obstacles = fence.obstacles(origin, home)
-            self._out.append(Say(f"vehicle fence: {_zones(len(fence.zones))}" + (" and a return point (not flown)"
+            self._out.append(Say(f"vehicle fence: {zones_said(len(fence.zones))}" + (" and a return point (not flown)"
                                  if fence.return_point is not None else "")))  # fmt: skip
         else:
             obstacles = self.cfg.obstacles.place(origin, home)
@@ -240,7 +240,3 @@ class SetUp:
         fix = self.obs.tel.fix(self.obs.origin)
         self.filter_from_ms = time_boot_ms(fix[0]) if fix is not None else 0
         self.obs.restart_filter(self.filter_from_ms / 1000.0)
-
-
-def _zones(n: int) -> str:
-    return f"{n} zone" if n == 1 else f"{n} zones"

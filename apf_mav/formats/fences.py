@@ -84,6 +84,11 @@ class Zone:
         return self.radius_m > 0.0
 
 
+def zones_said(n: int) -> str:
+    """``n`` zones, in words: "1 zone", "3 zones"."""
+    return f"{n} zone" if n == 1 else f"{n} zones"
+
+
 @dataclass(frozen=True)
 class Fence:
     """The zones, in order, and the return point (not flown), as read from ``source``."""

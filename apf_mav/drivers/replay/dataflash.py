@@ -75,7 +75,6 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
     g = gsetup.guidance
     gs = g.initial_state() if g is not None else None
     timeline = Timeline(opts, setup, gsetup)
-    was_guided = False
     origin = GeoOrigin(*setup.origin) if setup.origin is not None else None
     stats = ReadStats(str(opts.log))
     clock = CommandClock(opts.rate_hz)
@@ -132,11 +131,7 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
                 if not clock.due(est):
                     continue
                 clock.fired(est)
-                g_now, guided_now = timeline.guidance_at(t), mode == "GUIDED"
-                if g_now is not g or (guided_now and not was_guided):  # a new upload in force, or engaged: afresh
-                    g = g_now
-                    gs = g.initial_state() if g is not None else None
-                was_guided = guided_now
+                g, gs = timeline.follow(t, mode == "GUIDED", g, gs)  # afresh for a new upload, or engaged here
                 cmd = None
                 if g is not None and gs is not None:
                     cmd, gs = g.step(gs, est)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -61,20 +62,21 @@ class LogSetup:
     filter_restarts_s: list[float] = field(default_factory=list)  # the vehicle times the flight notes name
 
     def choose_first(self, first_command_t: float | None) -> None:
-        """``mission_items`` and ``fence_items``: those in force at our first command (else the first mission)."""
-        if not self.missions:
-            return
-        t = first_command_t if first_command_t is not None else self.missions[0][0]
-        self.mission_items_t_s, self.mission_items = in_force(self.missions, t) or self.missions[0]
-        fence = in_force(self.fences, max(t, self.mission_items_t_s))
-        if fence is None and self.fences:
-            fence = self.fences[0]
-        self.fence_items_t_s, self.fence_items = fence if fence is not None else (None, None)
+        """``mission_items`` and ``fence_items``: those in force at our first command (else at the first mission)."""
+        t = first_command_t if first_command_t is not None else self.missions[0][0] if self.missions else -math.inf
+        mission = in_force(self.missions, t)
+        if mission is not None:
+            self.mission_items_t_s, self.mission_items = mission
+            t = max(t, mission[0])
+        fence = in_force(self.fences, t)
+        if fence is not None:
+            self.fence_items_t_s, self.fence_items = fence
 
 
 def in_force(uploads: list[tuple[float, list[MissionItem]]], t: float) -> tuple[float, list[MissionItem]] | None:
-    """The last complete upload at or before ``t`` (None before the first)."""
-    best = None
+    """The last complete upload at or before ``t``; before the first, the first (a DataFlash log dumps the mission
+    it holds as logging begins, a ground station downloads what the vehicle held already); None without any."""
+    best = uploads[0] if uploads else None
     for u in uploads:
         if u[0] > t:
             break
@@ -135,6 +137,7 @@ def log_fence(opts: ReplayOptions, items: list[MissionItem], origin: GeoOrigin |
 def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
     """The guidance replay runs: mission, obstacles, gains and airframe from the options and the log."""
     from ...formats.airframes import builtin_airframe, load_airframe
+    from ...formats.fences import zones_said
     from ...formats.resolve import resolve_mission, resolve_obstacles
     from ...formats.scenario import load_gains
 
@@ -185,19 +188,15 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
     if from_log:
         if not setup.fences:
             raise InputError("--obstacles log", f"{opts.log} holds no complete fence (MISSION_ITEM_INT, type FENCE)")
-        t_f, items = (setup.fence_items_t_s, setup.fence_items) if setup.fence_items is not None else setup.fences[0]
-        obstacles, fence_t = log_fence(opts, items, origin, home), t_f
-        notes.append(f"obstacles: the log's fence ({_zones(len(obstacles))})")
+        assert setup.fence_items is not None  # (choose_first: the fence in force, once the log has one)
+        obstacles, fence_t = log_fence(opts, setup.fence_items, origin, home), setup.fence_items_t_s
+        notes.append(f"obstacles: the log's fence ({zones_said(len(obstacles))})")
     elif opts.obstacles is not None:
         obstacles = resolve_obstacles(opts.obstacles).place(origin, home)
     if opts.gains is not None:
         gains = load_gains(opts.gains, gains)
     guidance = Guidance(airframe, gains, mission, obstacles) if mission is not None else None
     return GuidanceSetup(airframe, gains, guidance, source, notes, local, text == "log", from_log, mission_t, fence_t)
-
-
-def _zones(n: int) -> str:
-    return f"{n} zone" if n == 1 else f"{n} zones"
 
 
 def progress_bar(opts: ReplayOptions, total: int) -> tuple[Callable[[int], None] | None, Any]:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from ...core.geo import GeoOrigin
 from ...core.guidance import Guidance
+from ...core.types import GuidanceState
 from ...errors import InputError
 from .setup import GuidanceSetup, LogSetup, ReplayOptions, in_force, log_fence, log_mission
 
@@ -29,6 +30,7 @@ class Timeline:
         self.home = GeoOrigin(*setup.home) if setup.home is not None else self.origin
         self._built: dict[tuple[float | None, float | None], Guidance | None] = {}
         self.in_force: list[dict[str, object]] = []  # for the summary: each change, when and what
+        self._was_guided = False
         if gsetup.guidance is not None and gsetup.mission_t_s is not None:  # the one build_guidance chose
             self._built[(gsetup.mission_t_s, gsetup.fence_t_s)] = gsetup.guidance
             self._seed: dict[str, object] | None = {
@@ -41,13 +43,10 @@ class Timeline:
         g = self.gsetup
         if not g.mission_from_log:
             return g.guidance
-        missions, fences = self.setup.missions, self.setup.fences
-        if not missions:
+        mission = in_force(self.setup.missions, t)
+        if mission is None:
             return g.guidance
-        # (the first upload in a log is in force from its start: a DataFlash log dumps the mission it holds as
-        # logging begins, a ground station downloads what the vehicle held already)
-        mission = in_force(missions, t) or missions[0]
-        fence = (in_force(fences, t) or fences[0]) if g.obstacles_from_log and fences else None
+        fence = in_force(self.setup.fences, t) if g.obstacles_from_log else None
         key = (mission[0], fence[0] if fence is not None else None)
         if key not in self._built:
             self._built[key] = self._build(mission, fence, t)
@@ -56,6 +55,20 @@ class Timeline:
             self.in_force.append(self._seed)  # first flown now
             self._seed = None
         return guidance
+
+    def start(self, t: float) -> tuple[Guidance | None, GuidanceState | None]:
+        """The guidance in force at ``t`` and its initial state: a flight started afresh there."""
+        return _afresh(self.guidance_at(t))
+
+    def follow(self, t: float, guided: bool, g: Guidance | None,
+               gs: GuidanceState | None) -> tuple[Guidance | None, GuidanceState | None]:  # fmt: skip
+        """A position-stepped replay's guidance and state at ``t``: started afresh when a new upload comes in force,
+        or as the vehicle enters GUIDED (``guided``: it is in GUIDED now), else as they were."""
+        now = self.guidance_at(t)
+        if now is not g or (guided and not self._was_guided):
+            g, gs = _afresh(now)
+        self._was_guided = guided
+        return g, gs
 
     def _build(self, mission: tuple[float, list], fence: tuple[float, list] | None, t: float) -> Guidance | None:
         g = self.gsetup
@@ -70,3 +83,7 @@ class Timeline:
         entry.update(waypoints=len(m), obstacles=len(obstacles))  # type: ignore[arg-type]
         self.in_force.append(entry)
         return Guidance(g.airframe, g.gains, m, obstacles)  # type: ignore[arg-type]
+
+
+def _afresh(g: Guidance | None) -> tuple[Guidance | None, GuidanceState | None]:
+    return g, g.initial_state() if g is not None else None

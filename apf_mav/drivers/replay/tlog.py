@@ -212,7 +212,6 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
         obs.restart_filter(*setup.filter_restarts_s)
     sessions = list(setup.own_sessions) if own else []
     fresh = False
-    was_guided = False
     clock = CommandClock(opts.rate_hz)
     logcmd = _LogCommand()
     diffs = Diffs()
@@ -253,8 +252,7 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
             if est is None:
                 continue
             if fresh:  # a new bridge session's first command: its guidance from the start, the mission in force now
-                g, fresh = timeline.guidance_at(t), False
-                gs = g.initial_state() if g is not None else None
+                (g, gs), fresh = timeline.start(t), False
             cmd = None
             if g is not None and gs is not None:
                 cmd, gs = g.step(gs, est)
@@ -303,11 +301,7 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
             est = obs.estimate(last_att_t)  # the filter's prediction to the newest attitude
         else:
             est = _carried_forward(est, tel, origin, last_att_t)
-        g_now, guided_now = timeline.guidance_at(t), tel.mode == guided
-        if g_now is not g or (guided_now and not was_guided):  # a new upload in force, or engaged here: afresh
-            g = g_now
-            gs = g.initial_state() if g is not None else None
-        was_guided = guided_now
+        g, gs = timeline.follow(t, tel.mode == guided, g, gs)  # afresh for a new upload, or engaged here
         cmd = None
         if g is not None and gs is not None:
             cmd, gs = g.step(gs, est)
