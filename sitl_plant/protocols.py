@@ -134,10 +134,7 @@ class MissionProtocol:
             )
             return
         if msg.count == 0:
-            if mt == M.MAV_MISSION_TYPE_FENCE:
-                self._set_fence([])
-            else:
-                self._set_mission([self.mission.home_item()])
+            self._store(mt, [])
             self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_ACCEPTED, mt))
             return
         self._upload = _Upload(msg.count, peer, [], time.monotonic(), mission_type=mt)
@@ -167,16 +164,20 @@ class MissionProtocol:
             self._send(self.mav.mission_request_int_encode(*up.peer, len(up.items), mt))
             return
         self._upload = None
-        if mt == M.MAV_MISSION_TYPE_FENCE:
-            problem = validate_fence(up.items)
-            if problem is not None:
-                self.outbox.statustext(problem, M.MAV_SEVERITY_WARNING)
-                self._send(self.mav.mission_ack_encode(*up.peer, M.MAV_MISSION_ERROR, mt))
-                return
-            self._set_fence(up.items)
-        else:
-            self._set_mission(up.items)
+        problem = validate_fence(up.items) if mt == M.MAV_MISSION_TYPE_FENCE else None
+        if problem is not None:
+            self.outbox.statustext(problem, M.MAV_SEVERITY_WARNING)
+            self._send(self.mav.mission_ack_encode(*up.peer, M.MAV_MISSION_ERROR, mt))
+            return
+        self._store(mt, up.items)
         self._send(self.mav.mission_ack_encode(*up.peer, M.MAV_MISSION_ACCEPTED, mt))
+
+    def _store(self, mission_type: int, items: list[MissionItem]) -> None:
+        """Keep an upload of ``mission_type`` (none: cleared; the mission keeps its home item)."""
+        if mission_type == M.MAV_MISSION_TYPE_FENCE:
+            self._set_fence(items)
+        elif mission_type == M.MAV_MISSION_TYPE_MISSION:
+            self._set_mission(items or [self.mission.home_item()])
 
     def _set_fence(self, items: list[MissionItem]) -> None:
         self.mission.fence = [stored(it) for it in items]
@@ -237,10 +238,7 @@ class MissionProtocol:
     def _on_mission_clear_all(self, msg: Any) -> None:
         peer = _peer(msg)
         mt = getattr(msg, "mission_type", 0)
-        if mt == M.MAV_MISSION_TYPE_MISSION:
-            self._set_mission([self.mission.home_item()])
-        elif mt == M.MAV_MISSION_TYPE_FENCE:
-            self._set_fence([])
+        self._store(mt, [])
         self._send(self.mav.mission_ack_encode(*peer, M.MAV_MISSION_ACCEPTED, mt))
 
     def _on_mission_set_current(self, msg: Any) -> None:
