@@ -7,8 +7,8 @@ constant velocity, or on a circle at its turn rate (with its vertical speed kept
 :func:`closest_approach` finds, within ``horizon_s``, when the two predicted paths come closest (the ownship
 flown straight at its present velocity: the question is where the present course leads). For two straight
 paths that is the closed form ``t* = -(p . w) / |w|^2`` (p, w: the intruder's position and velocity relative
-to the ownship), clamped to [0, horizon]; a turning intruder is sampled every ``step_s`` and refined by the
-same closed form about the best sample.
+to the ownship), clamped to [0, horizon]; a turning intruder is sampled every ``step_s`` and refined by a
+golden-section search about the best sample.
 
 :func:`traffic_repulsion` is eq. (14) for each track, measured at that closest approach: the magnitude
 ``K_rep (exp(-k_rep s) - exp(-k_rep d0)) / (1 - exp(-k_rep d0))`` of the swirl form, with ``s`` the distance
@@ -137,17 +137,12 @@ def closest_approach(own: Vector, own_vel: Vector, track: Track, now_s: float,
         q = track.at(now_s + t)
         return math.dist(o, q), o, q
 
-    def local(t0: float, t_max: float) -> float:  # the straight closed form about the track's state at t0
-        q = track.at(now_s + t0)
-        v = track.velocity_at(now_s + t0)
-        o = (own[0] + own_vel[0] * t0, own[1] + own_vel[1] * t0, own[2] + own_vel[2] * t0)
-        p = (q[0] - o[0], q[1] - o[1], q[2] - o[2])
-        w = (v[0] - own_vel[0], v[1] - own_vel[1], v[2] - own_vel[2])
-        return t0 + _straight_cpa(p, w, t_max - t0)
-
     horizon = cfg.horizon_s
-    if abs(track.turn_rate_rps) < 1e-6:
-        t = local(0.0, horizon)
+    if abs(track.turn_rate_rps) < 1e-6:  # two straight paths: the closed form
+        q = track.at(now_s)
+        p = (q[0] - own[0], q[1] - own[1], q[2] - own[2])
+        w = (track.vn_mps - own_vel[0], track.ve_mps - own_vel[1], track.vd_mps - own_vel[2])
+        t = _straight_cpa(p, w, horizon)
     else:
         n = max(1, math.ceil(horizon / cfg.step_s))
         samples = [k * horizon / n for k in range(n + 1)]

@@ -51,11 +51,12 @@ def fly(sc: Scenario) -> list[Row]:
     append = rows.append
     cos = math.cos
     step = dyn.step
+    intruders = sc.intruders
     new = tuple.__new__  # the hot loop builds its records without the NamedTuple constructors' Python frames
     for k in range(steps + 1):
         t = k * dt
         # the true state as the estimate: PlantState's first seven fields are the estimate's (tests/test_sim.py)
-        traffic = [tr.moved_to(t) for tr in sc.intruders]  # scripted intruders, known exactly (none: [])
+        traffic = [tr.moved_to(t) for tr in intruders] if intruders else ()  # scripted intruders, known exactly
         cmd, gs = guidance.step(gs, new(VehicleEstimate, (t, *s[:7])), traffic)
         n, e, d, psi, v, gam, phi, thr = s
         append(new(Row, (t, n, e, -d, psi, v, gam, phi, thr, cos(gam) / cos(phi), cmd.gamma_rad, cmd.bank_rad,
