@@ -21,19 +21,23 @@ from __future__ import annotations
 from apf_mav.mavlink.messages import GLOBAL_FRAMES
 from apf_mav.mavlink.messages import MissionItemInt as Item
 
-RETURN_POINT, POLY_INCLUSION, POLY_EXCLUSION, CIRCLE_INCLUSION, CIRCLE_EXCLUSION = 5000, 5001, 5002, 5003, 5004
+from .transport import M
+
+RETURN_POINT, POLY_INCLUSION, POLY_EXCLUSION = (M.MAV_CMD_NAV_FENCE_RETURN_POINT,
+                                                M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                                                M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)  # fmt: skip
+CIRCLE_INCLUSION, CIRCLE_EXCLUSION = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
 FENCE_COMMANDS = frozenset({RETURN_POINT, POLY_INCLUSION, POLY_EXCLUSION, CIRCLE_INCLUSION, CIRCLE_EXCLUSION})
-MISSION_ERROR, UNSUPPORTED_FRAME, UNSUPPORTED, INVALID_PARAM1 = 1, 2, 3, 6
 
 
 def check_item(it: Item) -> int:
     """0 if ArduPlane takes the item on arrival, else the MAV_MISSION_RESULT it answers."""
     if it.frame not in GLOBAL_FRAMES:
-        return UNSUPPORTED_FRAME
+        return M.MAV_MISSION_UNSUPPORTED_FRAME
     if it.command not in FENCE_COMMANDS:
-        return UNSUPPORTED
+        return M.MAV_MISSION_UNSUPPORTED
     if it.command in (POLY_INCLUSION, POLY_EXCLUSION) and it.param1 > 255:
-        return INVALID_PARAM1
+        return M.MAV_MISSION_INVALID_PARAM1
     return 0
 
 
