@@ -10,7 +10,9 @@ from hypothesis import strategies as st
 
 from apf_mav.core.geo import (
     GeoOrigin,
+    alt_rel_from_down,
     deg_from_e7,
+    down_from_alt_rel,
     e7_from_deg,
     geodetic_to_ned,
     m_from_mm,
@@ -132,3 +134,14 @@ def test_bad_origin_is_one_line(args: tuple[float, float, float], field: str) ->
     with pytest.raises(InputError, match=f"^{field}: ") as exc:
         GeoOrigin(*args)
     assert "\n" not in str(exc.value)
+
+
+def test_altitude_above_home_from_down_about_another_origin() -> None:
+    """A relative-altitude item's z: the origin 10 m above home, a point 30 m below the origin's level is
+    20 m below home; and back."""
+    origin, home = GeoOrigin(-35.36, 149.16, 594.0), GeoOrigin(-35.36, 149.16, 584.0)
+    assert alt_rel_from_down(30.0, origin, home) == pytest.approx(-20.0)
+    assert alt_rel_from_down(-50.0, origin, home) == pytest.approx(60.0)
+    assert down_from_alt_rel(60.0, origin, home) == pytest.approx(-50.0)
+    for down in (-123.4, 0.0, 7.5):
+        assert down_from_alt_rel(alt_rel_from_down(down, origin, home), origin, home) == pytest.approx(down, abs=1e-9)

@@ -90,6 +90,16 @@ def ned_to_geodetic(north_m: float, east_m: float, down_m: float, origin: GeoOri
     return (lat, lon, origin.alt_m - down_m)
 
 
+def alt_rel_from_down(down_m: float, origin: GeoOrigin, home: GeoOrigin) -> float:
+    """The altitude above ``home`` of local down ``down_m`` about ``origin`` (a relative-altitude item's z)."""
+    return origin.alt_m - down_m - home.alt_m
+
+
+def down_from_alt_rel(alt_rel_m: float, origin: GeoOrigin, home: GeoOrigin) -> float:
+    """Local down about ``origin`` of an altitude ``alt_rel_m`` above ``home``; inverse of :func:`alt_rel_from_down`."""
+    return origin.alt_m - home.alt_m - alt_rel_m
+
+
 def deg_from_e7(value_e7: int) -> float:
     """Degrees from MAVLink's integer degE7 (MISSION_ITEM_INT x/y, GLOBAL_POSITION_INT lat/lon)."""
     return value_e7 / 1e7  # division: 1491652300 gives exactly float("149.16523")

@@ -35,8 +35,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..core.field import Obstacle, polygon_obstacle
-from ..core.frames import alt_from_down, down_from_alt
-from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned, ned_to_geodetic
+from ..core.geo import (
+    GeoOrigin,
+    alt_rel_from_down,
+    deg_from_e7,
+    down_from_alt_rel,
+    e7_from_deg,
+    geodetic_to_ned,
+    ned_to_geodetic,
+)
 from ..errors import InputError
 from .missions import FRAMES_AMSL, FRAMES_RELATIVE, FRAMES_TERRAIN, MissionItem, _as_item, _check_range
 from .tables import check_latlon
@@ -243,7 +250,7 @@ def zone_obstacle(z: Zone, origin: GeoOrigin, home: GeoOrigin | None, where: str
         if z.circle:
             return Obstacle("cylinder", pts[0][0], pts[0][1], COLUMN_BASE_DOWN_M, z.radius_m, math.inf, name)
         return polygon_obstacle("prism", verts, COLUMN_BASE_DOWN_M, math.inf, name, where)
-    down = down_from_alt(home.alt_m + s.alt_rel_m - origin.alt_m)
+    down = down_from_alt_rel(s.alt_rel_m, origin, home)
     if s.shape == "prism":
         if z.circle:
             raise InputError(where, "a circle cannot be a prism")
@@ -271,7 +278,7 @@ def obstacle_zones(obstacles: Sequence[Obstacle], origin: GeoOrigin, home: GeoOr
         elif ob.shape in ("cylinder", "prism") and math.isinf(ob.height_m):
             out.append(Zone(False, pts, radius, ob.name))
         else:
-            alt_rel = alt_from_down(ob.down_m) + origin.alt_m - home.alt_m
+            alt_rel = alt_rel_from_down(ob.down_m, origin, home)
             out.append(Zone(False, pts, radius, ob.name, Solid(ob.shape, alt_rel, ob.height_m)))
     return tuple(out)
 

@@ -37,7 +37,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from ..core.geo import GeoOrigin, deg_from_e7, e7_from_deg, geodetic_to_ned, ned_to_geodetic
+from ..core.geo import GeoOrigin, alt_rel_from_down, deg_from_e7, e7_from_deg, geodetic_to_ned, ned_to_geodetic
 from ..core.mission import Mission
 from ..errors import InputError
 
@@ -375,11 +375,8 @@ def mission_items(mission: Mission, origin: GeoOrigin, home: GeoOrigin | None = 
     def add(frame: int, command: int, x: int, y: int, z: float, params: tuple[float, float, float, float]) -> None:
         out.append(MissionItem(len(out), frame, command, x, y, z, params=params))
 
-    def rel(down_m: float) -> float:
-        return origin.alt_m - down_m - home.alt_m
-
     if mission.takeoff_down_m is not None:
-        add(6, NAV_TAKEOFF, 0, 0, rel(mission.takeoff_down_m), (0.0, 0.0, 0.0, 0.0))
+        add(6, NAV_TAKEOFF, 0, 0, alt_rel_from_down(mission.takeoff_down_m, origin, home), (0.0, 0.0, 0.0, 0.0))
     speed: float | None = None
     last = len(mission) - 1
     for i, (n, e, d) in enumerate(mission.waypoints_ned):
@@ -390,7 +387,7 @@ def mission_items(mission: Mission, origin: GeoOrigin, home: GeoOrigin | None = 
         lat, lon, _ = ned_to_geodetic(n, e, d, origin)
         command = NAV_LOITER_UNLIM if i == last and mission.end_mode == "LOITER" else NAV_WAYPOINT
         radius = mission.radius_m(i) if command == NAV_WAYPOINT else 0.0
-        add(6, command, e7_from_deg(lat), e7_from_deg(lon), rel(d), (0.0, radius, 0.0, 0.0))
+        add(6, command, e7_from_deg(lat), e7_from_deg(lon), alt_rel_from_down(d, origin, home), (0.0, radius, 0.0, 0.0))
     if mission.end_mode == "RTL":
         add(2, NAV_RETURN_TO_LAUNCH, 0, 0, 0.0, (0.0, 0.0, 0.0, 0.0))
     return out
