@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+from ..core.frames import velocity_ned
 from ..core.geo import GeoOrigin, geodetic_to_ned
 from ..core.traffic import MAX_SPEED_MPS, Track
 from ..errors import InputError
@@ -64,7 +65,7 @@ class TrafficTable:
             return  # not a position: nothing to keep clear of
         vel = (0.0, 0.0, 0.0)
         if rec.flags & (ADSB_VALID_HEADING | ADSB_VALID_VELOCITY) == ADSB_VALID_HEADING | ADSB_VALID_VELOCITY:
-            vel = (rec.hor_speed_mps * math.cos(rec.heading_rad), rec.hor_speed_mps * math.sin(rec.heading_rad), 0.0)
+            vel = velocity_ned(rec.hor_speed_mps, rec.heading_rad, 0.0)
         if rec.flags & ADSB_VERTICAL_VELOCITY_VALID:
             vel = (vel[0], vel[1], -rec.climb_mps)
         self._put(f"icao-{rec.icao:06X}", now_s - rec.tslc_s, rec.lat_deg, rec.lon_deg, rec.alt_m, vel)

@@ -31,7 +31,7 @@ from typing import Any
 from ..core.airframe import Airframe
 from ..core.feasibility import Finding, check
 from ..core.field import Obstacle
-from ..core.frames import down_from_alt
+from ..core.frames import down_from_alt, velocity_ned
 from ..core.gains import Gains, gains_from_mapping
 from ..core.mission import Mission
 from ..core.traffic import Track
@@ -210,10 +210,9 @@ def _intruder(item: Any, i: int) -> Track:
     radius = number(item, "radius_m", where, 15.0)
     if radius <= 0:
         raise InputError(f"{where}.radius_m", f"must be positive, got {radius!r}")
-    psi = math.radians(number(item, "heading_deg", where))
+    vn, ve, _ = velocity_ned(speed, math.radians(number(item, "heading_deg", where)), 0.0)  # speed: horizontal
     return Track(name, 0.0, number(item, "north_m", where), number(item, "east_m", where),
-                 down_from_alt(number(item, "alt_m", where)), speed * math.cos(psi), speed * math.sin(psi),
-                 -number(item, "climb_mps", where, 0.0), radius,
+                 down_from_alt(number(item, "alt_m", where)), vn, ve, -number(item, "climb_mps", where, 0.0), radius,
                  math.radians(number(item, "turn_rate_deg_s", where, 0.0)))  # fmt: skip
 
 
