@@ -33,7 +33,8 @@ def _parser() -> argparse.ArgumentParser:
         description="Fly a scenario offline and write trajectory.csv and summary.json.",
     )
     sim.add_argument("scenario", metavar="SCENARIO", help="a built-in name (paper-figure8, paper-figure8-hemisphere, "
-                     "arduplane-figure8, traffic-head-on, traffic-crossing) or a scenario TOML file")  # fmt: skip
+                     "arduplane-figure8, traffic-head-on, traffic-crossing; fleets: fleet-swap-4, fleet-figure8-3) or "
+                     "a scenario or fleet TOML file")  # fmt: skip
     sim.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output directory (default: runs/<scenario name>)")  # fmt: skip
     sim.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (or built-in name)")
@@ -212,7 +213,11 @@ def _warn_feasibility(sc: object, quiet: bool) -> None:
 
 def _cmd_sim(args: argparse.Namespace) -> int:
     from .drivers.sim import run, write_outputs
+    from .formats.fleet import is_fleet
     from .formats.resolve import resolve_scenario
+
+    if is_fleet(args.scenario):
+        return _cmd_sim_fleet(args)
 
     sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
                           acceptance_radius_m=args.acceptance_radius)
@@ -228,6 +233,42 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print_summary(result.summary, out_dir)
     return 0 if result.summary["success"] else 1
+
+
+def _fleet(args: argparse.Namespace) -> Any:
+    from .formats.fleet import resolve_fleet
+
+    fleet = resolve_fleet(args.scenario, airframe=args.airframe, gains=args.gains,
+                          acceptance_radius_m=args.acceptance_radius)  # fmt: skip
+    for v in fleet.vehicles:
+        _warn_feasibility(v.scenario, args.quiet)
+    return fleet
+
+
+def _fleet_outputs(args: argparse.Namespace, result: Any, out_dir: Path, title: str) -> int:
+    """Write a fleet run's figures (``--plot``) and print its summary; the exit status."""
+    from .formats.fleet_report import print_fleet_summary
+
+    fleet = result.fleet
+    if args.plot:
+        from .plots import plot_fleet
+
+        plot_fleet(result.rows, {v.name: v.scenario.mission for v in fleet.vehicles}, out_dir,
+                   obstacles=fleet.obstacles, intruders=fleet.intruders, separation_m=fleet.separation_m,
+                   closest=result.summary["closest"], title=title)  # fmt: skip
+    if not args.quiet:
+        print_fleet_summary(result.summary, out_dir)
+    return 0 if result.summary["success"] else 1
+
+
+def _cmd_sim_fleet(args: argparse.Namespace) -> int:
+    from .drivers.fleet_sim import run_fleet, write_fleet_outputs
+
+    fleet = _fleet(args)
+    out_dir = args.out if args.out is not None else Path("runs") / fleet.name
+    result = run_fleet(fleet)
+    write_fleet_outputs(result, out_dir)
+    return _fleet_outputs(args, result, out_dir, fleet.name)
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:

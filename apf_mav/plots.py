@@ -141,14 +141,7 @@ def plot_trajectory(
     for i, w in enumerate(wps):
         ax.annotate(str(i + 1), (w[1], w[0]), textcoords="offset points", xytext=(5, 5))
         ax.add_patch(plt.Circle((w[1], w[0]), mission.acceptance_radius_m, fill=False, color="r", lw=0.6))
-    for ob in obstacles:
-        if ob.shape == "keep-in":
-            on, oe = _outline(ob)
-            ax.plot(oe, on, "r--", lw=0.8)
-        elif ob.vertices:
-            ax.add_patch(plt.Polygon([(v[1], v[0]) for v in ob.vertices], color="grey", alpha=0.5))
-        else:
-            ax.add_patch(plt.Circle((ob.east_m, ob.north_m), ob.radius_m, color="grey", alpha=0.5))
+    _plan_obstacles(ax, obstacles, plt)
     for k, tr in enumerate(intruders):  # each intruder's track over the flight, its place at the closest moment
         path = [tr.at(tt) for tt in t]
         ax.plot([q[1] for q in path], [q[0] for q in path], "--", color=f"C{k + 1}", lw=1.0,
@@ -192,6 +185,74 @@ def plot_trajectory(
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="best")
         written.append(_save(fig, out_dir / fname, plt))
+    return written
+
+
+def _plan_obstacles(ax, obstacles: Sequence[Obstacle], plt) -> None:  # type: ignore[no-untyped-def]
+    """Obstacles on a plan view (east right, north up): keep-in walls dashed, the rest filled grey."""
+    for ob in obstacles:
+        if ob.shape == "keep-in":
+            on, oe = _outline(ob)
+            ax.plot(oe, on, "r--", lw=0.8)
+        elif ob.vertices:
+            ax.add_patch(plt.Polygon([(v[1], v[0]) for v in ob.vertices], color="grey", alpha=0.5))
+        else:
+            ax.add_patch(plt.Circle((ob.east_m, ob.north_m), ob.radius_m, color="grey", alpha=0.5))
+
+
+def plot_fleet(rows: dict[str, Sequence[Row]], missions: dict[str, Mission], out_dir: Path, *,
+               obstacles: Sequence[Obstacle] = (), intruders: Sequence[Track] = (), separation_m: float = 15.0,
+               closest: dict | None = None, title: str = "") -> list[Path]:  # type: ignore[type-arg]  # fmt: skip
+    """A fleet's figures: ``plan_view.png`` with every vehicle's and intruder's track (the closest pair joined,
+    the protected radius drawn about it) and ``separation.png``, each vehicle's distance to its nearest other
+    aircraft over time against the protected radius."""
+    plt = _pyplot()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 6.5))
+    _plan_obstacles(ax, obstacles, plt)
+    t_all = sorted({round(r.t_s, 3) for rs in rows.values() for r in rs})
+    for k, (name, rs) in enumerate(rows.items()):
+        c = f"C{k % 10}"
+        ax.plot([r.east_m for r in rs], [r.north_m for r in rs], color=c, lw=1.3, label=name)
+        ax.plot([rs[0].east_m], [rs[0].north_m], "^", color=c)
+        wps = missions[name].waypoints_ned
+        ax.plot([w[1] for w in wps], [w[0] for w in wps], "o", color=c, ms=4, mfc="none")
+    for tr in intruders:
+        path = [tr.at(t) for t in t_all]
+        ax.plot([q[1] for q in path], [q[0] for q in path], "k--", lw=1.0, label=f"intruder {tr.ident}")
+    if closest is not None:
+        a = closest.get("a_at", closest.get("vehicle_at"))
+        b = closest.get("b_at", closest.get("intruder_at"))
+        ax.plot([a[1], b[1]], [a[0], b[0]], "k:", lw=1.0)
+        ax.add_patch(plt.Circle((a[1], a[0]), separation_m, fill=False, color="r", lw=0.8))
+        ax.annotate(f"{closest['min_separation_m']:.1f} m at {closest['time_s']:.1f} s", (a[1], a[0]),
+                    textcoords="offset points", xytext=(8, -12), fontsize=8)  # fmt: skip
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title or "Fleet plan view")
+    written = [_save(fig, out_dir / "plan_view.png", plt)]
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    at = {name: {round(r.t_s, 3): (r.north_m, r.east_m, -r.alt_m) for r in rs} for name, rs in rows.items()}
+    for k, name in enumerate(rows):
+        ts, ds = [], []
+        for t, p in at[name].items():
+            others = [q[t] for o, q in at.items() if o != name and t in q] + [tr.at(t) for tr in intruders]
+            if others:
+                ts.append(t)
+                ds.append(min(math.dist(p, q) for q in others))
+        ax.plot(ts, ds, color=f"C{k % 10}", lw=1.2, label=name)
+    ax.axhline(separation_m, color="r", lw=0.8, label="protected radius")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("nearest other aircraft (m)")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title("Separation")
+    written.append(_save(fig, out_dir / "separation.png", plt))
     return written
 
 

@@ -12,6 +12,7 @@ import signal
 import sys
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 from apf_mav.errors import InputError
 
@@ -53,9 +54,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
     p.add_argument(
         "--start",
+        action="append",
+        default=None,
         metavar="N,E,ALT,HDG,V",
-        help="start flying level at north N, east E (m from home), ALT m above home, heading HDG deg, airspeed V m/s",
+        help="start flying level at north N, east E (m from home), ALT m above home, heading HDG deg, airspeed V m/s "
+        "(with --vehicles: once per vehicle, in system id order)",
     )
+    fl = p.add_argument_group("fleet", "several aircraft in one process, stepped together (sitl_plant.fleet)")
+    fl.add_argument("--vehicles", type=int, default=None, metavar="N",
+                    help="fly N aircraft, system ids 1..N, each with its own --start; all on the --master endpoint "
+                    "(packets routed by target system) unless --endpoint-per-vehicle")  # fmt: skip
+    fl.add_argument("--endpoint-per-vehicle", action="store_true",
+                    help="vehicle k on --master's port + k - 1; every vehicle's GLOBAL_POSITION_INT also goes to "
+                    "every other vehicle's endpoint")  # fmt: skip
+    fl.add_argument("--intruder", action="append", default=[], metavar="N,E,ALT,HDG,V[,CLIMB,TURN]",
+                    help="another aircraft on a scripted track (m from home, deg, m/s, deg/s right), forwarded by "
+                    "every vehicle as ADSB_VEHICLE at 2 Hz (repeatable)")  # fmt: skip
     p.add_argument(
         "--start-mode",
         choices=("LOITER", "GUIDED", "AUTO", "RTL", "MANUAL"),
@@ -215,6 +229,16 @@ def _home(text: str | None):  # type: ignore[no-untyped-def]
     return GeoOrigin(lat, lon, alt)
 
 
+def _start(text: str) -> tuple[float, float, float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 5:
+        raise InputError("--start", f"expected N,E,ALT,HEADING_DEG,SPEED, got {text!r}")
+    n, e, a, hdg, v = (_number(x, "--start") for x in parts)
+    if v <= 0:
+        raise InputError("--start", f"airspeed must be positive, got {v!r}")
+    return (n, e, a, math.radians(hdg), v)
+
+
 def _stop(signum: int, frame: FrameType | None) -> None:
     from .vehicle import Stop
 
@@ -235,15 +259,13 @@ def main(argv: list[str] | None = None) -> int:
             airborne = _number(args.airborne, "--airborne")
             if airborne <= 0:
                 raise InputError("--airborne", f"must be a positive altitude in metres, got {args.airborne!r}")
-        start = None
-        if args.start is not None:
-            parts = args.start.split(",")
-            if len(parts) != 5:
-                raise InputError("--start", f"expected N,E,ALT,HEADING_DEG,SPEED, got {args.start!r}")
-            n, e, a, hdg, v = (_number(x, "--start") for x in parts)
-            if v <= 0:
-                raise InputError("--start", f"airspeed must be positive, got {v!r}")
-            start = (n, e, a, math.radians(hdg), v)
+        starts = [_start(text) for text in args.start or ()]
+        if len(starts) > 1 and args.vehicles is None:
+            raise InputError("--start", "one start per vehicle: more than one needs --vehicles N")
+        start = starts[0] if starts else None
+        if args.vehicles is None and (args.intruder or args.endpoint_per_vehicle):
+            raise InputError("--intruder" if args.intruder else "--endpoint-per-vehicle", "needs --vehicles N")
+        if start is not None:
             if airborne is not None:
                 raise InputError("--start", "give --start or --airborne, not both")
         if args.start_mode is not None and start is None and airborne is None:
@@ -295,7 +317,14 @@ def main(argv: list[str] | None = None) -> int:
             signing_key=signing_key,
             lockstep_resend_s=resend_s,
         )
-        vehicle = Vehicle(cfg, airframe, ap_cfg)
+        if args.vehicles is not None:
+            from .fleet import FleetConfig, FleetPlant, intruder_from_text
+
+            intruders = tuple(intruder_from_text(t, i) for i, t in enumerate(args.intruder))
+            vehicle: Any = FleetPlant(cfg, airframe, ap_cfg, FleetConfig(args.vehicles, tuple(starts),
+                                      args.endpoint_per_vehicle, intruders))  # fmt: skip
+        else:
+            vehicle = Vehicle(cfg, airframe, ap_cfg)
     except InputError as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return 2

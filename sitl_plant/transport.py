@@ -232,14 +232,18 @@ class Inbox:
         self.queue: collections.deque[Received] = collections.deque()
 
     def arrive(self, link: Link, data: bytes, addr: tuple[str, int], delay_us: int) -> None:
-        """One datagram that the faults let through: the input budget, then parsing."""
+        """One datagram that the faults let through: the input budget, then parsing, then the queue."""
+        self.queue.extend(self.take(link, data, addr, delay_us))
+
+    def take(self, link: Link, data: bytes, addr: tuple[str, int], delay_us: int) -> list[Received]:
+        """One datagram's valid packets, within the input budget (drops counted here), not queued."""
         if link.over_budget(addr) or len(data) > MAX_DATAGRAM_BYTES:
             self.counters.received += 1
             self.drop("overload", "Dropped datagrams over the input budget")
-            return
-        self._parse(link, data, addr, delay_us)
+            return []
+        return self._parse(link, data, addr, delay_us)
 
-    def _parse(self, link: Link, data: bytes, addr: tuple[str, int], delay_us: int) -> None:
+    def _parse(self, link: Link, data: bytes, addr: tuple[str, int], delay_us: int) -> list[Received]:
         parser = link.parser
         try:
             msgs = parser.parse_buffer(data) or []
@@ -267,6 +271,6 @@ class Inbox:
             valid.append(Received(link, msg, False, delay_us))
         if valid:
             valid[-1] = valid[-1]._replace(end=True)
-            self.queue.extend(valid)
             if link.endpoint.kind == "udpin":
                 link.peer = addr  # answer the last sender of something valid (garbage cannot steal the link)
+        return valid

@@ -81,7 +81,10 @@ class Stop(Exception):
 class Vehicle:
     """The plant as a MAVLink vehicle. ``run()`` flies until the duration ends or :class:`Stop`."""
 
-    def __init__(self, config: VehicleConfig, airframe: Airframe, autopilot: AutopilotConfig) -> None:
+    def __init__(self, config: VehicleConfig, airframe: Airframe, autopilot: AutopilotConfig, *,
+                 links: list[Link] | None = None) -> None:  # fmt: skip
+        """``links``: endpoints shared with other vehicles (a fleet on one endpoint, :mod:`sitl_plant.fleet`)
+        instead of this vehicle's own ``master`` and ``outs``; they are not closed with it."""
         if not (math.isfinite(config.rate_hz) and 1.0 <= config.rate_hz <= 1000.0):
             raise InputError("--rate", f"must be 1..1000 Hz, got {config.rate_hz!r}")
         if not (math.isfinite(config.speedup) and config.speedup > 0):
@@ -116,10 +119,14 @@ class Vehicle:
         self._tlog: IO[bytes] | None = None
         self._truth: IO[str] | None = None
         self.links: list[Link] = []
+        self._own_links = links is None
         try:
-            self.links.append(Link(config.master, config.bind_host, self.codec.new_parser(), master=True))
-            for ep in config.outs:
-                self.links.append(Link(ep, config.bind_host, self.codec.new_parser(), master=False))
+            if links is not None:
+                self.links = list(links)
+            else:
+                self.links.append(Link(config.master, config.bind_host, self.codec.new_parser(), master=True))
+                for ep in config.outs:
+                    self.links.append(Link(ep, config.bind_host, self.codec.new_parser(), master=False))
         except InputError:
             self.close()
             raise
@@ -250,7 +257,7 @@ class Vehicle:
             handler(msg)
 
     def close(self) -> None:
-        for link in self.links:
+        for link in self.links if self._own_links else ():
             link.close()
         for fh in (self._tlog, self._truth):
             if fh is not None:

@@ -58,8 +58,10 @@ def test_lockstep_meets_the_paper_bars(lockstep_and_sim):
 
 def test_lockstep_matches_sim_to_float32_rounding(lockstep_and_sim):
     """The same core on both sides: the SITL flight is the offline one of the mission and obstacles as the
-    vehicle holds them (uploaded as degE7 and float32, issue 13) but for float32 telemetry (<= 1.8e-5 m).
-    Against the scenario as written the difference is the upload's centimetre."""
+    vehicle holds them (uploaded as degE7 and float32, issue 13) but for float32 telemetry: 1.8e-5 m, and
+    1.3e-4 m on the hemisphere since issue 14's turn-circle margin (the rounding amplified by the flight's
+    saturated turns, doubling at three moments between 35 and 40 s, never a different decision). Against the
+    scenario as written the difference is the upload's centimetre."""
     name, out = lockstep_and_sim
     sitl = {round(r[0], 3): r for r in read_csv(out / "sitl" / "trajectory.csv")}
 
@@ -67,7 +69,7 @@ def test_lockstep_matches_sim_to_float32_rounding(lockstep_and_sim):
         assert abs(len(sitl) - len(rows)) <= 2
         return max(math.dist(r[1:4], sitl[round(r[0], 3)][1:4]) for r in rows if round(r[0], 3) in sitl)
 
-    assert worst(fly(held_scenario(load_scenario(name)))) < 5e-5
+    assert worst(fly(held_scenario(load_scenario(name)))) < 2.5e-4
     assert worst(read_csv(out / "sim" / "trajectory.csv")) < 0.05
 
 

@@ -184,7 +184,10 @@ class Guidance:
             if u[2] > max_down:
                 u = (u[0], u[1], max_down)
         # still holding (nothing in range): the command law holds the heading, the speed of eq. (21) kept
-        cmd = command_law(self.airframe, g, est, u, goal if hold else None, v_cmd, turn_rate)  # eqs. (17)-(24)
+        # the hold's margin, the acceptance radius, here only: on the attraction-alone hold beside surfaces and in
+        # the pursuit arc it cost 2 of the 300 obstacle fields (issue 14's note)
+        cmd = command_law(self.airframe, g, est, u, goal if hold else None, v_cmd, turn_rate,
+                          radii[idx])  # eqs. (17)-(24)
         if self.guard is not None and at_pos is not None:  # the last-resort layer (apf_mav.core.guard)
             cmd, guard = self.guard.apply(est, cmd, guard, [s[0] for s in at_pos])
         return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress, start, guard, approach)

@@ -48,6 +48,7 @@ def command_law(
     goal_ned: tuple[float, float, float] | None = None,
     speed_cmd_mps: float | None = None,
     turn_rate_rps: float = 0.0,
+    hold_margin_m: float = 0.0,
 ) -> Command:
     """Eqs. (17)-(24) for desired velocity ``u_ned``; always finite and within the airframe's limits.
 
@@ -62,7 +63,7 @@ def command_law(
     eq. (23), so a tracked arc needs no heading error.
     """
     try:
-        cmd = _law(af, g, est, u_ned, goal_ned, speed_cmd_mps, turn_rate_rps)
+        cmd = _law(af, g, est, u_ned, goal_ned, speed_cmd_mps, turn_rate_rps, hold_margin_m)
     except (ArithmeticError, ValueError):
         cmd = None
     isfinite = math.isfinite
@@ -87,6 +88,7 @@ def _law(
     goal_ned: tuple[float, float, float] | None,
     speed_cmd_mps: float | None = None,
     turn_rate_rps: float = 0.0,
+    hold_margin_m: float = 0.0,
 ) -> Command:
     un, ue, ud = u_ned
     grav = af.gravity_mps2
@@ -97,7 +99,8 @@ def _law(
     gamma_c = clamp(math.atan2(-ud, u_h), af.gamma_min_rad, af.gamma_max_rad)  # eq. (17)
     psi_c = math.atan2(ue, un) if u_h > 0.0 else psi  # eq. (18)
     e_psi = wrap_pi(psi_c - psi)
-    if goal_ned is not None and e_psi != 0.0 and goal_inside_turn_circle(af, est, v, e_psi, goal_ned):
+    if goal_ned is not None and e_psi != 0.0 and goal_inside_turn_circle(af, est, v, e_psi, goal_ned,
+                                                                               hold_margin_m):
         e_psi = 0.0
         psi_c = psi
     # eqs. (19)-(21): x_b = (cos th cos psi, cos th sin psi, -sin th), th = gamma for the point mass
@@ -146,9 +149,16 @@ def turn_radius_m(af: Airframe, speed_mps: float) -> float:
 
 
 def goal_inside_turn_circle(
-    af: Airframe, est: VehicleEstimate, v: float, e_psi: float, goal: tuple[float, float, float]
+    af: Airframe, est: VehicleEstimate, v: float, e_psi: float, goal: tuple[float, float, float],
+    margin_m: float = 0.0,
 ) -> bool:
-    """Whether ``goal`` lies inside the bank-limited turn circle on the side ``e_psi`` turns to (right if > 0)."""
+    """Whether ``goal`` lies inside the bank-limited turn circle on the side ``e_psi`` turns to (right if > 0),
+    by more than ``margin_m``.
+
+    A goal inside by less than the margin (the waypoint's acceptance radius) is reached by turning: the max-bank
+    circle passes within the margin of it. Without the margin a goal on the circle's edge toggled the hold on and
+    off every second, and the average of full bank and wings level orbited the waypoint at two turn radii for
+    good (issue 14's encounter benchmark)."""
     r = turn_radius_m(af, v * math.cos(est.gamma_rad))
     dn = goal[0] - est.north_m
     de = goal[1] - est.east_m
@@ -159,7 +169,8 @@ def goal_inside_turn_circle(
     # centre of the turn circle: r to the right (or left) of the velocity
     cn = -side * r * math.sin(psi)
     ce = side * r * math.cos(psi)
-    return (dn - cn) ** 2 + (de - ce) ** 2 < r * r
+    inner = r - margin_m
+    return inner > 0.0 and (dn - cn) ** 2 + (de - ce) ** 2 < inner * inner
 
 
 def safe_command(af: Airframe, g: Gains, est: VehicleEstimate) -> Command:

@@ -17,7 +17,11 @@ between the two predicted positions less the protected radius, weighted by how s
 of relative size ``Gains.swirl`` toward the ownship's RIGHT while they close in. Every aircraft flying this turns
 right, as the rules of the air say (two aircraft head-on each alter course to the right), so a head-on pair
 passes left side to left side instead of mirroring each other into a collision; on an exact head-on course,
-where the radial part vanishes, the right turn alone separates them.
+where the radial part vanishes, the right turn alone separates them. Only conflicts ahead repel: a track that is
+clear of its protected radius and no closer ahead (diverging, or at a steady distance: the closest approach is
+now) exerts nothing, so two aircraft whose conflict is past both go on to their waypoints, even to waypoints
+close together (with the repulsion on, two aircraft parting 40 m apart beside their waypoints pushed each other
+off them for a minute of loops).
 
 A track not updated for ``stale_after_s`` grows its protected radius at ``growth_mps`` (the distance it may
 have strayed), and is dropped after ``drop_after_s`` (:func:`effective_radius`). Pure: no I/O; NED metres,
@@ -174,7 +178,7 @@ def traffic_repulsion(gains: Gains, own: Vector, own_vel: Vector, heading_rad: f
             continue
         cpa = closest_approach(own, own_vel, tr, now_s, cfg)
         s = cpa.distance_m - radius
-        if s > d0:
+        if s > d0 or (s > 0.0 and cpa.t_s <= 0.0):  # too far, or clear and no closer ahead: no conflict to solve
             continue
         x = s if s > 0.0 else 0.0
         mag = scale * (math.exp(-kr * x) - floor) * (1.0 - cpa.t_s / cfg.horizon_s)

@@ -28,7 +28,7 @@ from typing import Any, Protocol, TextIO
 
 from ..formats.tlog import TlogWriter
 from ..mavlink.dialect import ARDUPILOTMEGA, Codec
-from ..mavlink.messages import Timesync, decode, encode
+from ..mavlink.messages import GlobalPositionInt, Timesync, decode, encode
 from ..mavlink.transport import Address, Transport, open_transport
 from .session import FlightSession, Received, Say, Send, SessionConfig, SessionResult, Status
 
@@ -92,6 +92,7 @@ class Bridge:
         self.quality = LinkQuality()
         self.abort_if: Callable[[], str | None] | None = None  # polled: a reason ends every session (peer died)
         self.helpers: list[Helper] = []  # stepped beside the first session, sent as it (a take-off, ...)
+        self.linger = False  # run on after every session has ended (a lockstep fleet's bridge process: until killed)
         self._live = bool(getattr(out, "isatty", lambda: False)())
         self._status_shown = False
         self._status_width = 0
@@ -120,9 +121,12 @@ class Bridge:
             self.transport = None
 
     def _targets(self) -> set[int] | None:
-        """The system ids followed, or None while a session still waits for its vehicle (no screening)."""
+        """The system ids followed, or None while a session still waits for its vehicle or hears a fleet (no
+        screening: every other system's positions are traffic)."""
         targets = {s.tel.target_system for s in self.sessions}
-        return None if None in targets else targets  # type: ignore[return-value]
+        if None in targets or any(s.cfg.fleet for s in self.sessions):
+            return None
+        return targets  # type: ignore[return-value]
 
     def _pump(self, timeout_s: float) -> list[Received]:
         """Wait up to ``timeout_s`` for traffic, then read what is pending (bounded), as (time, record)."""
@@ -183,6 +187,27 @@ class Bridge:
         if good and self.transport is not None:
             self.transport.answer(addr)
 
+    def _shares(self, received: list[Received]) -> Callable[[FlightSession], list[Received]]:
+        """What each session is given: with several sessions, its vehicle's records and (fleet) the others'
+        positions, not every vehicle's telemetry (a fleet of 16 otherwise takes every record 16 times); a
+        session still looking for its vehicle gets everything."""
+        if len(self.sessions) == 1:
+            return lambda s: received
+        by_system: dict[int, list[Received]] = {}
+        for item in received:
+            by_system.setdefault(getattr(item[1], "sysid", 0), []).append(item)
+        gpi = GlobalPositionInt
+
+        def share(s: FlightSession) -> list[Received]:
+            target = s.tel.target_system
+            if target is None:
+                return received
+            if not s.cfg.fleet:
+                return by_system.get(target, [])
+            return [item for item in received if item[1].sysid == target or type(item[1]) is gpi]  # type: ignore[attr-defined]
+
+        return share
+
     def _send(self, index: int, rec: Any) -> None:
         codec = self.codecs[index]
         codec.system = self.sessions[index].system_id
@@ -236,7 +261,7 @@ class Bridge:
             now = time.monotonic()
             for i, s in enumerate(self.sessions):  # our first heartbeat before the first read: a router's log then
                 self._do(i, s.step([], now))  # shows where this session began (replay starts it afresh there)
-            while not all(s.done for s in self.sessions) and not (until is not None and until()):
+            while not (all(s.done for s in self.sessions) and not self.linger) and not (until is not None and until()):
                 try:
                     self._cycle()
                 except KeyboardInterrupt:
@@ -256,12 +281,13 @@ class Bridge:
                 self._do(i, s.abort(reason))
             return
         active = [s for s in self.sessions if not s.done]
-        received = self._pump(min((s.wait_hint_s for s in active), default=0.02))
+        received = self._pump(min((s.wait_hint_s for s in active), default=0.002 if self.linger else 0.02))
         now = time.monotonic()
+        shares = self._shares(received)
         for i, s in enumerate(self.sessions):
-            if not s.done:
+            if not s.done or s.cfg.linger:  # a lingering session answers the step markers
                 s.packets_rejected, s.packets_other = self.rejected, self.other
-                self._do(i, s.step(received, now))
+                self._do(i, s.step(shares(s), now))
         for h in self.helpers:
             if not h.done and h.failure is None:
                 self._do(0, h.step(received, now))

@@ -74,6 +74,8 @@ from .session_types import (
 )
 from .setup import SetUp, flight_note, stream_requests
 from .streams import StreamWatch
+from .traffic_table import TRAFFIC_RECORDS, HeardTraffic
+from .vehicle_clock import VehicleClock
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_LINK", "EXIT_OK", "EXIT_TAKEOVER", "Action", "FlightSession",
            "Phase", "Received", "Say", "Send", "SessionConfig", "SessionResult", "Status"]  # fmt: skip
@@ -110,8 +112,8 @@ class FlightSession:
         self._link_lost: str | None = None  # the failsafe in force, while waiting for the link (resume)
         self._link_back_since: float | None = None
         self._last_cmd_wall = -math.inf
-        self._clock_ref: tuple[float, float] | None = None  # (vehicle time, local time) of an early fix
-        self._clock_rate = 1.0  # vehicle seconds per local second (sitl --speedup runs faster)
+        self.vclock = VehicleClock(self.obs)
+        self.traffic = HeardTraffic(fleet=cfg.fleet, radius_m=cfg.separation_m)  # the other aircraft, once flying
         self._start_vehicle_t: float | None = None
         self._engaging_since: float | None = None
         self._engage_stream_t0: float | None = None
@@ -158,6 +160,11 @@ class FlightSession:
         """Take what arrived (in order) and the local time ``now``; what to do, in order."""
         out = self._out = []
         if self.result is not None:
+            if self.cfg.linger and self.cfg.lockstep:  # the others' time goes on: answer each marker, idle
+                ts1, again = self.lockstep.marker(received, self.tel.target_system)
+                for rec in (again, None if ts1 is None else self.lockstep.answered(Timesync(1, ts1))):
+                    if rec is not None:
+                        self._send(rec)
             return out
         if now - self._last_hb_sent >= 1.0:
             self._last_hb_sent = now
@@ -175,6 +182,8 @@ class FlightSession:
         if self.phase is Phase.FLYING:  # also in the step that finished the set-up: its telemetry is fresh
             self._flying(received, now)
         elif self.phase is Phase.EXITING:
+            if self.cfg.lockstep:  # time must go on for the vehicle to take the mode (and its heartbeat to show it)
+                self._lockstep_reply(received, False, now)
             self._exiting(now)
         return out
 
@@ -210,8 +219,9 @@ class FlightSession:
 
     def _take(self, rec: Record, rx: float) -> None:
         self.obs.update(rec, rx)
-        if self._clock_ref is None and type(rec) is self.obs.position_type and self.tel.local is not None:
-            self._clock_ref = (self.tel.local.t_s, rx)
+        self.vclock.take(rec, rx)
+        if type(rec) in TRAFFIC_RECORDS and self.phase is Phase.FLYING:
+            self.traffic.hear(rec)
 
     def _set_mode(self, name: str) -> None:
         for rec in mode_requests(self.autopilot, self._target(), name):
@@ -297,7 +307,7 @@ class FlightSession:
                 self._lockstep_reply(received, False, now)  # time must go on for the link to come back
             # back once the telemetry has been fresh for a second of the vehicle's time (lockstep runs
             # many vehicle seconds per wall second; real time one)
-            vt = self._vehicle_time()
+            vt = self.vclock.fix_time()
             if not healthy or vt is None:
                 self._link_back_since = None
             elif self._link_back_since is None:
@@ -333,36 +343,14 @@ class FlightSession:
         elif self._commanding and any(type(rec) is position_type for _, rec in received):
             self._maybe_command(now, pos_rx)
         elif self._commanding and self.obs.at_fix is not None and (  # (at_fix: a fix since the filter restart)
-                now - self._last_cmd_wall > 2.5 * self.clock.period_s / self._rate()):  # fmt: skip
-            self._maybe_command(now, None, predict_to=self._vehicle_now(now))  # bridge a telemetry gap
+                now - self._last_cmd_wall > 2.5 * self.clock.period_s / self.vclock.rate()):  # fmt: skip
+            self._maybe_command(now, None, predict_to=self.vclock.now(now))  # bridge a telemetry gap
         if self.phase is Phase.FLYING:
             self._status(now)
 
-    def _rate(self) -> float:
-        """Vehicle seconds per local second, from the fixes so far (1 until there are 2 s of them)."""
-        tel = self.tel
-        if self._clock_ref is not None and tel.local is not None and tel.local_rx_s is not None:
-            dt_wall = tel.local_rx_s - self._clock_ref[1]
-            if dt_wall > 2.0:
-                self._clock_rate = max(0.1, min(100.0, (tel.local.t_s - self._clock_ref[0]) / dt_wall))
-        return self._clock_rate
-
-    def _vehicle_now(self, now: float) -> float:
-        """The vehicle's time now, extrapolated from its newest fix, to the millisecond a command carries (replay
-        predicts to that time_boot_ms: the same instant)."""
-        pos_rx = self.tel.position_rx_s(self.obs.origin)
-        est = self.obs.estimate()
-        assert est is not None and pos_rx is not None
-        return round((est.t_s + (now - pos_rx) * self._rate()) * 1000.0) / 1000.0
-
-    def _vehicle_time(self) -> float | None:
-        """The vehicle time of the newest position fix."""
-        fix = self.tel.fix(self.obs.origin)
-        return fix[0] if fix is not None else None
-
     def _mode_request_due(self, now: float) -> bool:
         """A mode request at most once a second, of local time or of vehicle time, whichever passes first."""
-        vt = self._vehicle_time()
+        vt = self.vclock.fix_time()
         due = now - self._last_mode_request >= 1.0 or (vt is not None and vt - self._last_mode_request_vt >= 1.0)
         if due:
             self._last_mode_request, self._last_mode_request_vt = now, vt if vt is not None else -math.inf
@@ -392,7 +380,8 @@ class FlightSession:
 
     def _command(self, est: VehicleEstimate, rx_s: float | None, now: float) -> None:
         assert self.guidance is not None and self.gstate is not None
-        cmd, self.gstate = self.guidance.step(self.gstate, est)
+        tracks = self.traffic.tracks(est.t_s, self.tel.origin or self.tel.home, self.tel.target_system or 1)
+        cmd, self.gstate = self.guidance.step(self.gstate, est, tracks)
         try:
             rec = setpoint(cmd, self.cfg.airframe, self.autopilot, est.heading_rad, est.t_s, self._target(),
                            est.airspeed_mps)
@@ -429,7 +418,7 @@ class FlightSession:
         elif commanding and est is not None and 0.0 < t_k - est.t_s <= LOCKSTEP_PREDICT_MAX_S:
             # the step's telemetry is late or lost (latency, loss): the filter's prediction to t_k
             self._maybe_command(now, None, predict_to=t_k)
-        if self.commands_sent == sent_before and self.phase is Phase.FLYING:
+        if self.commands_sent == sent_before and self.phase in (Phase.FLYING, Phase.EXITING):
             if not commanding and self._engaging_since is not None and self.autopilot == "px4" and est is not None:
                 self._send(self.lockstep.answered(self._hold(est)))  # PX4's proof of life is the reply
             else:

@@ -71,6 +71,9 @@ class SessionConfig:
     lockstep: bool = False  # answer the plant's lockstep markers (sitl-plant --lockstep)
     upload: bool = False  # put the mission and obstacles on the vehicle (mission, fence) and fly what it holds
     link_name: str = "the link"  # for messages ("no vehicle heartbeat on udpin:...")
+    fleet: bool = False  # every other system's GLOBAL_POSITION_INT on the link is traffic (ADS-B always is)
+    separation_m: float = 15.0  # the protected radius of the traffic heard
+    linger: bool = False  # lockstep fleets: after the end, go on answering step markers (idle) for the others
 
     def __post_init__(self) -> None:
         if not (0.5 <= self.rate_hz <= 200.0):
@@ -78,6 +81,8 @@ class SessionConfig:
         self.on_exit = self.on_exit.upper()
         if self.on_exit not in ("LOITER", "RTL"):
             raise InputError("--on-exit", f"must be LOITER or RTL, got {self.on_exit!r}")
+        if not (self.separation_m > 0.0 and self.separation_m < 10_000.0):
+            raise InputError("--separation", f"must be a positive number of metres, got {self.separation_m!r}")
         if self.upload and (self.mission.kind == "vehicle" or self.obstacles.from_vehicle):
             raise InputError("--upload", "puts --mission FILE and --obstacles FILE on the vehicle; 'vehicle' is there "
                              "already")

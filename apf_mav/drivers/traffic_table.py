@@ -16,6 +16,7 @@ counted in :attr:`TrafficTable.refused` and dropped; nothing raises. Pure: recor
 from __future__ import annotations
 
 import math
+from collections import deque
 
 from ..core.frames import velocity_ned
 from ..core.geo import GeoOrigin, geodetic_to_ned
@@ -33,6 +34,8 @@ from ..mavlink.messages import (
 )
 
 MAX_RANGE_M = 100_000.0
+MAX_TRACKS = 200  # beyond this many aircraft the longest unheard is forgotten (a flood of ICAO addresses)
+TRAFFIC_RECORDS = (AdsbVehicle, GlobalPositionInt)  # the records a table takes
 
 
 class TrafficTable:
@@ -83,3 +86,36 @@ class TrafficTable:
             self._tracks[ident] = Track(ident, t_s, n, e, d, vel[0], vel[1], vel[2], self.radius_m)
         except InputError:
             self.refused += 1
+            return
+        if len(self._tracks) > MAX_TRACKS:
+            del self._tracks[min(self._tracks, key=lambda k: self._tracks[k].t_s)]
+
+
+class HeardTraffic:
+    """The traffic a flight session hears: reports since its last command, dated at the next command.
+
+    :meth:`hear` keeps each report; :meth:`tracks`, called as a command is made at vehicle time ``t_s``, puts
+    them into the :class:`TrafficTable` dated ``t_s`` (their age is under a command period) and returns the
+    tracks. A date that does not depend on how the reports and the ownship's own telemetry interleaved makes a
+    lockstep fleet reproducible whether it shares one endpoint or not. The table is made on the first report
+    once the ownship's origin (EKF origin, else home) is known.
+    """
+
+    def __init__(self, *, fleet: bool, radius_m: float) -> None:
+        self.fleet = fleet
+        self.radius_m = radius_m
+        self.table: TrafficTable | None = None
+        self._pending: deque[Record] = deque(maxlen=1000)
+
+    def hear(self, rec: Record) -> None:
+        self._pending.append(rec)
+
+    def tracks(self, t_s: float, origin: tuple[float, float, float] | None, own_sysid: int) -> list[Track]:
+        if self.table is None:
+            if not self._pending or origin is None:
+                return []
+            self.table = TrafficTable(GeoOrigin(*origin), own_sysid, fleet=self.fleet, radius_m=self.radius_m)
+        for rec in self._pending:
+            self.table.update(rec, t_s)
+        self._pending.clear()
+        return self.table.tracks()
