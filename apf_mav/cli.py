@@ -160,6 +160,9 @@ def _parser() -> argparse.ArgumentParser:
         help="the plant's wire conventions (default ardupilot)",
     )
     sitl.add_argument("--plot", action="store_true", help="also write the paper's figures as PNG (needs matplotlib)")
+    sitl.add_argument("--bridges", choices=("one", "process"), default="one",
+                      help="a fleet: one bridge process for every vehicle (default) or one per vehicle, as one "
+                      "companion computer per aircraft flies it")  # fmt: skip
     sitl.add_argument("--resume", action="store_true", help="fly on after a link failsafe once the link is back")
     sitl.add_argument("--signing-key", default=None, metavar="FILE", help="sign the link at both ends (MAVLink 2)")
     add_guidance_options(sitl)
@@ -312,12 +315,34 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return fly(args.connect, cfg, tlog_path=tlog, signing_key=signing_key, status=not args.quiet).exit_code
 
 
+def _cmd_sitl_fleet(args: argparse.Namespace, fleet: Any) -> int:
+    from .drivers.fleet_sitl import run_fleet_sitl
+
+    for flag in ("ardupilot", "alt_offset", "speedup", "resume", "signing_key", *FAULT_FLAGS):
+        if getattr(args, flag) not in (None, False):
+            raise InputError(f"--{flag.replace('_', '-')}", "is for a single aircraft; a fleet (or traffic) flies the "
+                             "bundled plant in lockstep")  # fmt: skip
+    if args.autopilot != "ardupilot":
+        raise InputError("--autopilot", "a fleet flies the plant's ArduPlane face so far")
+    out_dir = args.out if args.out is not None else Path("runs") / f"{fleet.name}-sitl"
+    result = run_fleet_sitl(fleet, out_dir, bridges=args.bridges, status=not args.quiet)
+    return _fleet_outputs(args, result, out_dir, f"{fleet.name} (SITL)")
+
+
 def _cmd_sitl(args: argparse.Namespace) -> int:
     from .drivers.sitl import run_sitl
+    from .formats.fleet import fleet_of_one, is_fleet
     from .formats.resolve import resolve_scenario
 
+    if is_fleet(args.scenario):
+        return _cmd_sitl_fleet(args, _fleet(args))
     sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
                           acceptance_radius_m=args.acceptance_radius)
+    if sc.intruders and args.ardupilot is None:  # scripted traffic: the fleet plant forwards it as ADS-B
+        _warn_feasibility(sc, args.quiet)
+        return _cmd_sitl_fleet(args, fleet_of_one(sc))
+    if args.bridges != "one":
+        raise InputError("--bridges", "is for a fleet file")
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
     _warn_feasibility(sc, args.quiet)
     if args.ardupilot is not None:

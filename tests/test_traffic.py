@@ -159,5 +159,5 @@ def test_two_intruders_with_one_name_and_sitl_with_intruders_are_refused(tmp_pat
     f.write_text(base + base[base.index("[[intruder]]"):])
     with pytest.raises(InputError, match="two intruders share a name"):
         load_scenario(str(f))
-    with pytest.raises(InputError, match="scripted intruders fly in apf-mav sim only so far"):
+    with pytest.raises(InputError, match="scripted intruders fly on the fleet plant"):
         run_sitl(load_scenario("traffic-head-on"), tmp_path / "o")

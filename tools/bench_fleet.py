@@ -75,7 +75,8 @@ def main() -> int:
           f"{pern * args.vehicles:.0f} vehicle-steps/s, {pern:.0f} steps/s per vehicle "
           f"({pern / per1:.2f} of the lone aircraft's)")  # fmt: skip
     verdict = "SUCCESS" if summary["success"] else f"FAILED: {summary['failures'][:3]}"
-    print(f"  {verdict}; min separation {summary['min_separation_m']:.1f} m (protected {summary['protected_radius_m']:g} m)")
+    print(f"  {verdict}; min separation {summary['min_separation_m']:.1f} m (protected "
+          f"{summary['protected_radius_m']:g} m)")  # fmt: skip
     return 0 if summary["success"] and sn / wn >= 5.0 else 1
 
 

@@ -66,6 +66,18 @@ class Track:
         if math.hypot(self.vn_mps, self.ve_mps, self.vd_mps) > MAX_SPEED_MPS:
             raise InputError(f"track {self.ident!r}", f"a speed over {MAX_SPEED_MPS:g} m/s is not an aircraft's")
 
+    @classmethod
+    def checked_by_caller(cls, ident: str, t_s: float, north_m: float, east_m: float, down_m: float, vn_mps: float,
+                          ve_mps: float, vd_mps: float, radius_m: float) -> Track:  # fmt: skip
+        """A track from values the caller has checked (finite floats, a positive radius, an aircraft's speed),
+        without :meth:`__post_init__`'s checks: a fleet's traffic table makes hundreds a second."""
+        tr = object.__new__(cls)
+        for key, value in (("ident", ident), ("t_s", t_s), ("north_m", north_m), ("east_m", east_m),
+                           ("down_m", down_m), ("vn_mps", vn_mps), ("ve_mps", ve_mps), ("vd_mps", vd_mps),
+                           ("radius_m", radius_m), ("turn_rate_rps", 0.0)):  # fmt: skip
+            object.__setattr__(tr, key, value)
+        return tr
+
     def at(self, t_s: float) -> Vector:
         """The predicted position at ``t_s``: straight on, or round the circle of its turn rate."""
         dt = t_s - self.t_s

@@ -137,7 +137,8 @@ def run_ardupilot(
     """Fly ``sc`` on ArduPlane SITL (see the module docstring); InputError for bad input (exit 2),
     LinkFailure when ArduPlane does not start, talk or take off (exit 3)."""
     if sc.intruders:
-        raise InputError("intruder", "scripted intruders fly in apf-mav sim only so far (issue 14)")
+        raise InputError("intruder", "scripted intruders fly in apf-mav sim and on the bundled plant (apf-mav sitl "
+                         "without --ardupilot), not in ArduPlane SITL")  # fmt: skip
     exe = check_binary(binary)
     if not (math.isfinite(alt_offset_m) and 0.0 <= alt_offset_m <= 10_000.0):
         raise InputError("--alt-offset", f"must be within 0..10000 m, got {alt_offset_m!r}")

@@ -106,8 +106,8 @@ def run_sitl(
     the bridge fly on after a link failsafe.
     """
     if sc.intruders:
-        raise InputError("intruder", "scripted intruders fly in apf-mav sim only so far: the plant does not broadcast "
-                         "them yet (issue 14)")  # fmt: skip
+        raise InputError("intruder", "scripted intruders fly on the fleet plant, which forwards them as ADS-B: "
+                         "apf_mav.drivers.fleet_sitl (apf-mav sitl does so)")  # fmt: skip
     if not lockstep and not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
         raise InputError("--speedup", f"must be within 0.1..100, got {speedup!r}")
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -45,6 +45,8 @@ class TrafficTable:
         self.origin = origin
         self.own_sysid = own_sysid
         self.fleet = fleet
+        if not (math.isfinite(radius_m) and radius_m > 0.0):
+            raise InputError("traffic", f"the protected radius must be a positive number of metres, got {radius_m!r}")
         self.radius_m = radius_m
         self._tracks: dict[str, Track] = {}
         self.refused = 0
@@ -79,14 +81,13 @@ class TrafficTable:
             self.refused += 1
             return
         n, e, d = geodetic_to_ned(lat, lon, alt_m, self.origin)
-        if math.hypot(n, e) > MAX_RANGE_M or math.hypot(*vel) > MAX_SPEED_MPS:
+        speed = math.hypot(*vel)
+        if not (math.hypot(n, e) <= MAX_RANGE_M and speed <= MAX_SPEED_MPS and math.isfinite(t_s)):  # NaN: refused
             self.refused += 1
             return
-        try:
-            self._tracks[ident] = Track(ident, t_s, n, e, d, vel[0], vel[1], vel[2], self.radius_m)
-        except InputError:
-            self.refused += 1
-            return
+        # checked here: finite position (a finite lat, lon, alt), finite velocity (speed <= the bar), positive radius
+        self._tracks[ident] = Track.checked_by_caller(ident, float(t_s), n, e, d, float(vel[0]), float(vel[1]),
+                                                      float(vel[2]), self.radius_m)  # fmt: skip
         if len(self._tracks) > MAX_TRACKS:
             del self._tracks[min(self._tracks, key=lambda k: self._tracks[k].t_s)]
 

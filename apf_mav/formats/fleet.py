@@ -178,3 +178,8 @@ def resolve_fleet(spec: str | Path, airframe: str | Path | None = None, gains: s
         vehicles.append(replace(v, scenario=sc))
     return replace(fleet, vehicles=tuple(vehicles))
 
+
+
+def fleet_of_one(sc: Scenario, system_id: int = 1) -> Fleet:
+    """A single-aircraft scenario as a fleet (its intruders flown by the fleet plant as ADS-B traffic)."""
+    return Fleet(sc.name, sc.description, (FleetVehicle(system_id, sc),))
