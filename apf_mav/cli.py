@@ -113,11 +113,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     fly.add_argument(
         "--target-system",
-        type=int,
         default=None,
-        metavar="N",
-        help="follow only this vehicle (default: the first vehicle heartbeat)",
+        metavar="N[,M...]",
+        help="follow only this vehicle (default: the first vehicle heartbeat); several: fly each through the one "
+        "link, each its [[vehicle]] of a fleet --mission",
     )
+    fly.add_argument("--fleet", action="store_true",
+                     help="every other system's GLOBAL_POSITION_INT on the link is traffic to keep clear of (ADS-B "
+                     "always is); on with several --target-system")  # fmt: skip
+    fly.add_argument("--separation", type=float, default=None, metavar="M",
+                     help="the protected radius kept from other aircraft (default 15 m; a fleet's own)")  # fmt: skip
     fly.add_argument(
         "--no-estimator",
         dest="estimator",
@@ -220,7 +225,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     from .formats.resolve import resolve_scenario
 
     if is_fleet(args.scenario):
-        return _cmd_sim_fleet(args)
+        from .cli_fleet import cmd_sim_fleet
+
+        return cmd_sim_fleet(args)
 
     sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
                           acceptance_radius_m=args.acceptance_radius)
@@ -238,40 +245,10 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return 0 if result.summary["success"] else 1
 
 
-def _fleet(args: argparse.Namespace) -> Any:
-    from .formats.fleet import resolve_fleet
-
-    fleet = resolve_fleet(args.scenario, airframe=args.airframe, gains=args.gains,
-                          acceptance_radius_m=args.acceptance_radius)  # fmt: skip
-    for v in fleet.vehicles:
-        _warn_feasibility(v.scenario, args.quiet)
-    return fleet
 
 
-def _fleet_outputs(args: argparse.Namespace, result: Any, out_dir: Path, title: str) -> int:
-    """Write a fleet run's figures (``--plot``) and print its summary; the exit status."""
-    from .formats.fleet_report import print_fleet_summary
-
-    fleet = result.fleet
-    if args.plot:
-        from .plots import plot_fleet
-
-        plot_fleet(result.rows, {v.name: v.scenario.mission for v in fleet.vehicles}, out_dir,
-                   obstacles=fleet.obstacles, intruders=fleet.intruders, separation_m=fleet.separation_m,
-                   closest=result.summary["closest"], title=title)  # fmt: skip
-    if not args.quiet:
-        print_fleet_summary(result.summary, out_dir)
-    return 0 if result.summary["success"] else 1
 
 
-def _cmd_sim_fleet(args: argparse.Namespace) -> int:
-    from .drivers.fleet_sim import run_fleet, write_fleet_outputs
-
-    fleet = _fleet(args)
-    out_dir = args.out if args.out is not None else Path("runs") / fleet.name
-    result = run_fleet(fleet)
-    write_fleet_outputs(result, out_dir)
-    return _fleet_outputs(args, result, out_dir, fleet.name)
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
@@ -289,13 +266,24 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     for name, value in timeouts:
         if not (value > 0 and value < 3600):
             raise InputError(name, f"must be a positive number of seconds, got {value!r}")
-    if args.target_system is not None and not 1 <= args.target_system <= 255:
-        raise InputError("--target-system", f"must be 1..255, got {args.target_system}")
+    from .cli_fleet import fleet_configs, target_systems
+
+    targets = target_systems(args.target_system)
     signing_key = None
     if args.signing_key is not None:
         from .mavlink.signing import load_signing_key
 
         signing_key = load_signing_key(args.signing_key)
+    tlog = args.tlog if args.tlog is not None else Path(time.strftime("apf-mav-%Y%m%d-%H%M%S.tlog"))
+    from .formats.fleet import is_fleet
+
+    if is_fleet(args.mission) or len(targets) > 1:
+        from .drivers.bridge import Bridge
+        from .drivers.session import FlightSession
+
+        results = Bridge(args.connect, [FlightSession(c) for c in fleet_configs(args, targets)], tlog_path=tlog,
+                         signing_key=signing_key, status=not args.quiet).run()  # fmt: skip
+        return max(r.exit_code for r in results)
     mission = resolve_mission(args.mission, airframe=args.airframe, allow=("local", "geodetic", "vehicle"),
                               acceptance_radius_m=args.acceptance_radius)  # fmt: skip
     sc = mission.scenario  # a scenario brings its obstacles, gains (and airframe unless --airframe)
@@ -308,25 +296,17 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                                     allow_vehicle=True, mission=args.mission), upload=args.upload,
                         autopilot=args.autopilot, engage=args.engage, resume=args.resume, rate_hz=args.rate,
                         on_exit=args.on_exit, sysid=args.sysid, compid=args.compid, wait_s=args.wait_s,
-                        max_flight_s=args.max_flight_s, estimator=args.estimator, target_system=args.target_system,
-                        telemetry_timeout_s=args.telemetry_timeout, heartbeat_timeout_s=args.heartbeat_timeout,
-                        link_name=args.connect)  # fmt: skip
-    tlog = args.tlog if args.tlog is not None else Path(time.strftime("apf-mav-%Y%m%d-%H%M%S.tlog"))
+                        max_flight_s=args.max_flight_s, estimator=args.estimator,
+                        target_system=targets[0] if targets else None, telemetry_timeout_s=args.telemetry_timeout,
+                        heartbeat_timeout_s=args.heartbeat_timeout, link_name=args.connect, fleet=args.fleet,
+                        separation_m=15.0 if args.separation is None else args.separation)  # fmt: skip
     return fly(args.connect, cfg, tlog_path=tlog, signing_key=signing_key, status=not args.quiet).exit_code
 
 
-def _cmd_sitl_fleet(args: argparse.Namespace, fleet: Any) -> int:
-    from .drivers.fleet_sitl import run_fleet_sitl
 
-    for flag in ("ardupilot", "alt_offset", "speedup", "resume", "signing_key", *FAULT_FLAGS):
-        if getattr(args, flag) not in (None, False):
-            raise InputError(f"--{flag.replace('_', '-')}", "is for a single aircraft; a fleet (or traffic) flies the "
-                             "bundled plant in lockstep")  # fmt: skip
-    if args.autopilot != "ardupilot":
-        raise InputError("--autopilot", "a fleet flies the plant's ArduPlane face so far")
-    out_dir = args.out if args.out is not None else Path("runs") / f"{fleet.name}-sitl"
-    result = run_fleet_sitl(fleet, out_dir, bridges=args.bridges, status=not args.quiet)
-    return _fleet_outputs(args, result, out_dir, f"{fleet.name} (SITL)")
+
+
+
 
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
@@ -335,12 +315,16 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     from .formats.resolve import resolve_scenario
 
     if is_fleet(args.scenario):
-        return _cmd_sitl_fleet(args, _fleet(args))
+        from .cli_fleet import cmd_sitl_fleet, load_fleet_args
+
+        return cmd_sitl_fleet(args, load_fleet_args(args))
     sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
                           acceptance_radius_m=args.acceptance_radius)
     if sc.intruders and args.ardupilot is None:  # scripted traffic: the fleet plant forwards it as ADS-B
+        from .cli_fleet import cmd_sitl_fleet
+
         _warn_feasibility(sc, args.quiet)
-        return _cmd_sitl_fleet(args, fleet_of_one(sc))
+        return cmd_sitl_fleet(args, fleet_of_one(sc))
     if args.bridges != "one":
         raise InputError("--bridges", "is for a fleet file")
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"

@@ -143,7 +143,7 @@ def test_unflyable_mission_is_warned_before_flight(tmp_path: Path):
     [
         (["--telemetry-timeout", "-1"], "--telemetry-timeout: must be a positive number"),
         (["--signing-key", "/nonexistent/key"], "--signing-key: no such file"),
-        (["--target-system", "300"], "--target-system: must be 1..255"),
+        (["--target-system", "300"], "--target-system: must be system ids 1..255"),
         (["--rate", "0"], "--rate: must be within"),
         (["--obstacles", "/nonexistent/fence.plan"], "/nonexistent/fence.plan: no such file"),
         (["--obstacles", "fence.kml"], "unknown obstacle file type: expected .toml, .geojson, .json or .plan"),

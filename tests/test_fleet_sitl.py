@@ -63,6 +63,10 @@ def test_an_ads_b_intruder_through_the_plant_is_passed_on_the_right(tmp_path) ->
     (pair,) = s["intruders"]
     assert pair["min_separation_m"] >= 15.0
     assert pair["vehicle_at"][1] > pair["intruder_at"][1] + 15.0  # north-bound, it passed to the east: right
+    p = apf("replay", str(tmp_path / "flight.tlog"), "--out", str(tmp_path / "replay"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    c = json.loads((tmp_path / "replay" / "summary.json").read_text())["commands"]
+    assert c["exact_float32"]["matches"] == c["exact_float32"]["of"] > 500  # the ADS-B reports re-heard
 
 
 def test_one_endpoint_carries_every_vehicle_and_routes_by_target() -> None:
@@ -136,3 +140,55 @@ def test_bad_fleet_plant_arguments_are_one_line(args: list[str], says: str) -> N
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and says in lines[0], p.stderr
+
+
+def test_fly_flies_several_vehicles_of_a_fleet_through_one_link(tmp_path) -> None:
+    """``apf-mav fly --mission FLEET --target-system 1,2,3,4`` against a real-time fleet plant (x3)."""
+    port = free_udp_port()
+    starts = ["--start=-150,-150,50,45,15", "--start=150,-150,50,135,15", "--start=150,150,50,225,15",
+              "--start=-150,150,50,315,15"]  # fmt: skip
+    with plant("--vehicles", "4", *starts, "--start-mode", "GUIDED", "--rate", "25", "--speedup", "3",
+               "--truth", str(tmp_path / "truth.csv"), port=port):  # fmt: skip
+        p = apf("fly", "--connect", f"udpin:127.0.0.1:{port}", "--mission", "fleet-swap-4", "--target-system",
+                "1,2,3,4", "--upload", "--engage", "--tlog", str(tmp_path / "fleet.tlog"), "--quiet", timeout=90)
+    assert p.returncode == 0, p.stderr
+    tracks = [{round(r.t_s, 2): (r.north_m, r.east_m, r.alt_m) for r in read_csv(tmp_path / f"truth-{k}.csv")}
+              for k in (1, 2, 3, 4)]  # fmt: skip
+    closest = min(math.dist(a[t], b[t]) for i, a in enumerate(tracks) for b in tracks[i + 1:] for t in a
+                  if t in b and 2.0 < t < 30.0)  # fmt: skip
+    assert closest >= 15.0
+    assert tmp_path.joinpath("fleet.tlog").stat().st_size > 50_000
+
+
+FLY_BAD = [
+    (["--mission", "fleet-swap-4"], "--mission: a fleet file: say which vehicles with --target-system"),
+    (["--mission", "fleet-swap-4", "--target-system", "1,9"], "the fleet fleet-swap-4 has no vehicle with system id 9"),
+    (["--mission", "paper-figure8", "--target-system", "1,2"], "several vehicles fly a fleet --mission"),
+    (["--mission", "fleet-swap-4", "--target-system", "1,1"], "--target-system: names a vehicle twice"),
+    (["--mission", "paper-figure8", "--target-system", "0"], "--target-system: must be system ids 1..255"),
+    (["--mission", "paper-figure8", "--separation", "-1"], "--separation: must be a positive number of metres"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("args, says", FLY_BAD)
+def test_bad_fleet_fly_arguments_are_one_line(args: list[str], says: str) -> None:
+    p = apf("fly", "--connect", "udpin:127.0.0.1:1", *args, "--wait-s", "0.5", timeout=20)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], p.stderr
+
+
+def test_a_fleet_log_replays_each_vehicle_with_the_traffic_it_heard(swap_runs, tmp_path) -> None:
+    """The one bridge's tlog holds four sessions: replay re-computes each vehicle's commands, with the others'
+    positions as the session heard them (from its flight note on), bit for bit; so does one bridge process's."""
+    p = apf("replay", str(swap_runs / "one" / "flight.tlog"), "--out", str(tmp_path / "one"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    for k in (1, 2, 3, 4):
+        c = json.loads((tmp_path / "one" / f"vehicle-{k}" / "summary.json").read_text())["commands"]
+        assert c["exact_float32"]["matches"] == c["exact_float32"]["of"] > 700
+    p = apf("replay", str(swap_runs / "process" / "nw" / "flight.tlog"), "--out", str(tmp_path / "nw"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    c = json.loads((tmp_path / "nw" / "summary.json").read_text())["commands"]
+    assert c["exact_float32"]["matches"] == c["exact_float32"]["of"] > 700
+    p = apf("replay", str(swap_runs / "one" / "flight.tlog"), "--vehicle", "9", "--out", str(tmp_path / "9"))
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr

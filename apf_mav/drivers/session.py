@@ -252,7 +252,8 @@ class FlightSession:
         self.guidance = Guidance(self.cfg.airframe, self.cfg.gains, mission, obstacles)
         self.gstate = self.guidance.initial_state()
         self._say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
-        self._send(flight_note(mission, obstacles, self.cfg.mission.local_frame, self.setup.filter_from_ms))
+        self._send(flight_note(mission, obstacles, self.cfg.mission.local_frame, self.setup.filter_from_ms,
+                               self.cfg.separation_m if self.cfg.fleet else None))  # fmt: skip
         for finding in check(self.cfg.airframe, self.cfg.gains, mission, obstacles):
             self._say(f"warning: {finding}")
         self.phase = Phase.FLYING

@@ -61,12 +61,15 @@ FLIGHT_NOTE = "apf-mav: {wp} wp, {ob} obst, {frame}, t={ms}"  # <= 50 characters
 
 
 def flight_note(mission: Mission, obstacles: tuple[Obstacle, ...], local_frame: bool,
-                filter_from_ms: int) -> Statustext:  # fmt: skip
+                filter_from_ms: int, fleet_separation_m: float | None = None) -> Statustext:  # fmt: skip
     """The STATUSTEXT the bridge sends as it starts flying. Ground stations show it; replay reads from it which
-    positions the guidance flew on (LOCAL_POSITION_NED for a mission in local metres, else GLOBAL_POSITION_INT)
-    and the fix the filter started afresh on (``t=`` its time_boot_ms)."""
+    positions the guidance flew on (LOCAL_POSITION_NED for a mission in local metres, else GLOBAL_POSITION_INT),
+    the fix the filter started afresh on (``t=`` its time_boot_ms) and, in a fleet, `` fleet R``: the others'
+    positions were traffic, R metres the protected radius (left out where it would not fit in 50 characters)."""
     text = FLIGHT_NOTE.format(wp=len(mission), ob=len(obstacles), frame="LOCAL" if local_frame else "GLOBAL",
                               ms=filter_from_ms)  # fmt: skip
+    if fleet_separation_m is not None and len(text) + len(suffix := f" fleet {fleet_separation_m:g}") <= 50:
+        text += suffix
     return Statustext(MAV_SEVERITY_INFO, text)
 
 

@@ -9,6 +9,7 @@ from typing import Any
 
 from ...errors import InputError
 from ...formats.resolve import check_acceptance_radius
+from ...formats.tlog import log_format
 from ...mavlink.messages import MAV_COMP_ID_ONBOARD_COMPUTER
 from ...options import add_guidance_options
 from . import replay
@@ -52,6 +53,9 @@ def add_replay_parser(subparsers: Any) -> None:
                    help="most steps per vehicle second on position messages (default 25, the bridge's)")  # fmt: skip
     p.add_argument("--compid", type=int, default=MAV_COMP_ID_ONBOARD_COMPUTER,
                    help="our component id in the log (default 191)")  # fmt: skip
+    p.add_argument("--vehicle", type=int, default=None, metavar="N",
+                   help="replay vehicle N of a fleet's log (default: each vehicle our bridge commanded, into "
+                   "DIR/vehicle-N, when there are several)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
@@ -61,12 +65,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.refly_duration is not None and not (math.isfinite(args.refly_duration) and args.refly_duration > 0):
         raise InputError("--refly-duration", f"must be a positive number of seconds, got {args.refly_duration!r}")
     check_acceptance_radius(args.acceptance_radius)
+    if args.vehicle is not None and not 1 <= args.vehicle <= 255:
+        raise InputError("--vehicle", f"must be a system id 1..255, got {args.vehicle}")
     opts = ReplayOptions(log=args.log, mission=args.mission, obstacles=args.obstacles, airframe=args.airframe,
                          gains=args.gains, acceptance_radius_m=args.acceptance_radius, compid=args.compid,
                          rate_hz=args.rate, steps=args.steps, estimator=args.estimator,
-                         progress=False if args.no_progress or args.quiet else None)  # fmt: skip
-    result = replay(opts)
+                         progress=False if args.no_progress or args.quiet else None, vehicle=args.vehicle)  # fmt: skip
     out_dir = args.out if args.out is not None else Path("runs") / f"replay-{args.log.stem}"
+    if args.vehicle is None and log_format(args.log) == "tlog":
+        from .tlog import own_systems
+
+        fleet = own_systems(args.log, args.compid)
+        if len(fleet) > 1:  # one bridge flew several vehicles: each replayed with the traffic it heard
+            for k in fleet:
+                sub = argparse.Namespace(**{**vars(args), "vehicle": k, "out": out_dir / f"vehicle-{k}"})
+                cmd_replay(sub)
+            return 0
+    result = replay(opts)
     write_outputs(result, out_dir)
     if args.plot:
         plot(result, out_dir)

@@ -39,6 +39,7 @@ class ReplayOptions:
     steps: str = "auto"  # auto | commands | positions
     estimator: bool = True  # the bridge's Kalman filter between telemetry and guidance (as flown)
     progress: bool | None = None  # None: on a terminal, for logs of a few MB and more
+    vehicle: int | None = None  # replay this system id's flight (a fleet's log); None: the first vehicle heard
 
 
 @dataclass
@@ -60,6 +61,7 @@ class LogSetup:
     own_sessions: list[float] = field(default_factory=list)  # when each of our bridge sessions began flying
     sessions_from_notes: bool = False  # own_sessions are the flight notes (else: own packets after a silence)
     filter_restarts_s: list[float] = field(default_factory=list)  # the vehicle times the flight notes name
+    fleet_separation_m: float | None = None  # the flight note's "fleet R": the others' positions were traffic
 
     def choose_first(self, first_command_t: float | None) -> None:
         """``mission_items`` and ``fence_items``: those in force at our first command (else at the first mission)."""

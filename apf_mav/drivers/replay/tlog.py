@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 from ...core.frames import quaternion_to_euler
@@ -34,6 +34,7 @@ from ...formats.missions import MissionItem
 from ...formats.tlog import ReadStats, TlogIndex, index_tlog, iter_index
 from ...mavlink.messages import (
     IGNORE_ATTITUDE,
+    AdsbVehicle,
     Attitude,
     AttitudeTarget,
     CommandLong,
@@ -54,6 +55,7 @@ from ...mavlink.messages import MSG_ID_MISSION_ITEM as MISSION_ITEM_ID
 from ...mavlink.modes import guided_mode
 from ...mavlink.setpoints import attitude_target, time_boot_ms
 from ..observer import CommandClock, Observer, Telemetry
+from ..traffic_table import TRAFFIC_RECORDS, HeardTraffic
 from .outputs import Diffs, LogCommand, ReplayRow, make_row, origin_report, summarize
 from .setup import (
     LOG_COMMAND_MAX_AGE_S,
@@ -67,13 +69,14 @@ from .setup import (
 from .timeline import Timeline
 
 TELEMETRY = (Heartbeat, Attitude, LocalPositionNed, GlobalPositionInt, VfrHud, GpsGlobalOrigin, HomePosition)
-REPLAY_IDS = frozenset({r.MSG_ID for r in (*TELEMETRY, SetAttitudeTarget, AttitudeTarget, NavControllerOutput)})
+REPLAY_IDS = frozenset({r.MSG_ID for r in (*TELEMETRY, SetAttitudeTarget, AttitudeTarget, NavControllerOutput,
+                                           AdsbVehicle, Statustext)})  # fmt: skip
 SETUP_IDS = frozenset({r.MSG_ID for r in (Heartbeat, GpsGlobalOrigin, HomePosition, SetAttitudeTarget, MissionCount,
                                          MissionItemInt, Statustext, CommandLong)} | {MISSION_ITEM_ID})  # fmt: skip
 # (COMMAND_LONG: a bridge's first packet a router sees is its stream request -- the heartbeat before it went to no
 # one, a udpin port knowing no peer yet -- so it marks where the session began, before the origin it asks for)
 SESSION_GAP_S = 3.0  # own packets resuming after this long of silence: another bridge session (its heartbeat is 1 Hz)
-FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obst, (LOCAL|GLOBAL), t=(\d+)")  # drivers.setup.flight_note
+FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obst, (LOCAL|GLOBAL), t=(\d+)(?: fleet ([0-9.e+]+))?")  # setup.py
 POSITION_IDS = (LocalPositionNed.MSG_ID, GlobalPositionInt.MSG_ID)
 
 
@@ -94,7 +97,7 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
     last_own_t = -math.inf
     gaps: list[float] = []  # (logs from before the flight note: a bridge starting is its first packet after a silence)
     notes: list[float] = []
-    for t, rec in iter_index(index, SETUP_IDS):
+    for t, rec in _of_vehicle(iter_index(index, SETUP_IDS), opts.vehicle):
         kind = type(rec)
         if rec.compid == opts.compid:
             if t - last_own_t >= SESSION_GAP_S:
@@ -115,6 +118,8 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
                 notes.append(t)
                 setup.filter_restarts_s.append(int(note.group(2)) / 1000.0)
                 setup.positions = setup.positions or note.group(1)
+                if note.group(3) is not None and setup.fleet_separation_m is None:
+                    setup.fleet_separation_m = float(note.group(3))
             continue
         if kind is CommandLong:
             continue  # (counted above, for the sessions)
@@ -223,12 +228,21 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     start: VehicleEstimate | None = None
     last_att_t = -math.inf
     step_progress = (lambda pos: progress(size + pos)) if progress is not None else None  # noqa: E731
-    for t, rec in iter_index(index, REPLAY_IDS, stats, step_progress):
+    heard = HeardTraffic(fleet=setup.fleet_separation_m is not None, radius_m=setup.fleet_separation_m or 15.0)
+    for t, rec in _of_vehicle(iter_index(index, REPLAY_IDS, stats, step_progress), opts.vehicle):
         if sessions and t > sessions[0]:
             while sessions and t > sessions[0]:
                 sessions.pop(0)
             fresh, last_own_ms = True, None
         kind = type(rec)
+        if kind is Statustext:  # our flight note: the session hears traffic from here on (in log order, as it did)
+            if rec.compid == compid and FLIGHT_NOTE.match(rec.text):
+                heard = HeardTraffic(fleet=heard.fleet, radius_m=heard.radius_m)
+            continue
+        if kind in TRAFFIC_RECORDS and (kind is AdsbVehicle or rec.sysid != tel.target_system):
+            heard.hear(rec)  # what the session heard: ADS-B, and in a fleet the others' positions
+            if kind is AdsbVehicle:
+                continue
         if rec.compid == compid:
             if kind is not SetAttitudeTarget:
                 continue
@@ -255,7 +269,7 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
                 (g, gs), fresh = timeline.start(t), False
             cmd = None
             if g is not None and gs is not None:
-                cmd, gs = g.step(gs, est)
+                cmd, gs = g.step(gs, est, heard.tracks(est.t_s, tel.origin or tel.home, tel.target_system or 1))
                 _, q, thrust = attitude_target(cmd, af, autopilot, est.heading_rad,  # type: ignore[arg-type]
                                                est.airspeed_mps)
                 if all(f32(a) == b for a, b in zip(q, rec.q)) and f32(thrust) == rec.thrust:
@@ -332,6 +346,27 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     if timeline.in_force:
         summary["mission"]["uploads_flown"] = timeline.in_force
     return ReplayResult(rows, summary, gsetup, start)
+
+
+def _of_vehicle(records: Iterable[tuple[float, Any]], vehicle: int | None) -> Iterator[tuple[float, Any]]:
+    """A fleet log's records of one vehicle (``--vehicle N``): its own and our session's for it (which uses its
+    system id), and every system's GLOBAL_POSITION_INT (the others' are its traffic); all without ``vehicle``."""
+    if vehicle is None:
+        yield from records
+        return
+    for t, rec in records:
+        if rec.sysid == vehicle or type(rec) is GlobalPositionInt:
+            yield t, rec
+
+
+def own_systems(log: Any, compid: int) -> list[int]:
+    """The system ids our component commanded in a tlog (SET_ATTITUDE_TARGET from ``compid``): several in a
+    fleet's log (one bridge, a session per vehicle)."""
+    ids: set[int] = set()
+    for _, rec in iter_index(index_tlog(log, {SetAttitudeTarget.MSG_ID}), {SetAttitudeTarget.MSG_ID}):
+        if rec.compid == compid:
+            ids.add(rec.sysid)
+    return sorted(ids)
 
 
 def _carried_forward(est: VehicleEstimate, tel: Telemetry, origin: GeoOrigin | None, att_t: float) -> VehicleEstimate:
