@@ -22,7 +22,6 @@ every field means what it means there and every mistake is one line, named ``veh
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,7 @@ from ..core.traffic import Track
 from ..errors import InputError
 from .files import load_toml
 from .resolve import check_acceptance_radius
-from .scenario import Scenario, load_gains, scenario_from_mapping
+from .scenario import Scenario, load_gains, scenario_from_mapping, scenario_source
 from .tables import check_keys, number
 
 BUILTIN_FLEETS = ("fleet-swap-4", "fleet-figure8-3")
@@ -142,14 +141,7 @@ def _vehicle(item: Any, i: int, shared: dict[str, Any], base_dir: Path | None,
 
 def load_fleet(spec: str | Path, airframe: str | Path | None = None) -> Fleet:
     """A fleet by built-in name or TOML path (``airframe`` overrides every vehicle's)."""
-    text = str(spec)
-    if text in BUILTIN_FLEETS:
-        import tomllib
-
-        src = resources.files("apf_mav").joinpath(f"scenarios/{text}.toml").read_text(encoding="utf-8")
-        return fleet_from_mapping(tomllib.loads(src), text, None, airframe)
-    path = Path(text)
-    return fleet_from_mapping(load_toml(path), path.stem, path.parent, airframe)
+    return fleet_from_mapping(*scenario_source(spec, BUILTIN_FLEETS), airframe)
 
 
 def is_fleet(spec: str | Path) -> bool:

@@ -216,20 +216,26 @@ def _intruder(item: Any, i: int) -> Track:
                  math.radians(number(item, "turn_rate_deg_s", where, 0.0)))  # fmt: skip
 
 
-def load_scenario(spec: str | Path, airframe: str | Path | None = None) -> Scenario:
-    """A scenario by built-in name or TOML path; ``airframe`` (name or path) overrides the file's."""
+def scenario_source(spec: str | Path, builtins: tuple[str, ...]) -> tuple[dict[str, Any], str, Path | None]:
+    """A built-in's (``apf_mav/scenarios/NAME.toml``) or a TOML file's contents, its name and the folder its
+    relative paths are from (None for a built-in)."""
     text = str(spec)
-    if text in BUILTIN_SCENARIOS:
-        src = resources.files("apf_mav").joinpath(f"scenarios/{text}.toml").read_text(encoding="utf-8")
+    if text in builtins:
         import tomllib
 
-        return scenario_from_mapping(tomllib.loads(src), text, None, airframe)
+        src = resources.files("apf_mav").joinpath(f"scenarios/{text}.toml").read_text(encoding="utf-8")
+        return tomllib.loads(src), text, None
     path = Path(text)
     if not path.exists() and path.suffix != ".toml":
         raise InputError(
             "scenario", f"unknown scenario {text!r}: not a built-in ({', '.join(BUILTIN_SCENARIOS)}) nor a file"
         )
-    return scenario_from_mapping(load_toml(path), path.stem, path.parent, airframe)
+    return load_toml(path), path.stem, path.parent
+
+
+def load_scenario(spec: str | Path, airframe: str | Path | None = None) -> Scenario:
+    """A scenario by built-in name or TOML path; ``airframe`` (name or path) overrides the file's."""
+    return scenario_from_mapping(*scenario_source(spec, BUILTIN_SCENARIOS), airframe)
 
 
 def load_gains(path: str | Path, base: Gains | None = None) -> Gains:
