@@ -14,9 +14,7 @@ from typing import Any
 
 from . import __version__
 from .errors import InputError, LinkFailure
-from .options import add_guidance_options
-
-FAULT_FLAGS = ("loss", "latency_ms", "jitter_ms", "gps_glitch", "blackout", "seed")  # sitl: passed to sitl-plant
+from .options import FAULT_FLAGS, add_guidance_options, warn_feasibility
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -210,15 +208,6 @@ def _print_summary(summary: dict, out_dir: Path) -> None:  # type: ignore[type-a
     print(f"  wrote {out_dir}")
 
 
-def _warn_feasibility(sc: object, quiet: bool) -> None:
-    """The pre-flight feasibility check's findings, one warning line each (stderr)."""
-    from .formats.scenario import check_scenario
-
-    for finding in check_scenario(sc):  # type: ignore[arg-type]
-        if not quiet:
-            print(f"apf-mav: warning: {finding}", file=sys.stderr)
-
-
 def _cmd_sim(args: argparse.Namespace) -> int:
     from .drivers.sim import run, write_outputs
     from .formats.fleet import is_fleet
@@ -232,7 +221,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
                           acceptance_radius_m=args.acceptance_radius)
     out_dir = args.out if args.out is not None else Path("runs") / sc.name
-    _warn_feasibility(sc, args.quiet)
+    warn_feasibility(sc, args.quiet)
     result = run(sc)
     write_outputs(result, out_dir)
     if args.plot:
@@ -323,12 +312,12 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     if sc.intruders and args.ardupilot is None:  # scripted traffic: the fleet plant forwards it as ADS-B
         from .cli_fleet import cmd_sitl_fleet
 
-        _warn_feasibility(sc, args.quiet)
+        warn_feasibility(sc, args.quiet)
         return cmd_sitl_fleet(args, fleet_of_one(sc))
     if args.bridges != "one":
         raise InputError("--bridges", "is for a fleet file")
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
-    _warn_feasibility(sc, args.quiet)
+    warn_feasibility(sc, args.quiet)
     if args.ardupilot is not None:
         return _cmd_sitl_ardupilot(args, sc, out_dir)
     if args.alt_offset is not None:

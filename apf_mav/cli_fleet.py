@@ -7,8 +7,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from .cli import FAULT_FLAGS, _warn_feasibility  # cli imports this module only as its commands run
 from .errors import InputError
+from .options import FAULT_FLAGS, warn_feasibility
 
 
 def load_fleet_args(args: argparse.Namespace) -> Any:
@@ -17,7 +17,7 @@ def load_fleet_args(args: argparse.Namespace) -> Any:
     fleet = resolve_fleet(args.scenario, airframe=args.airframe, gains=args.gains,
                           acceptance_radius_m=args.acceptance_radius)  # fmt: skip
     for v in fleet.vehicles:
-        _warn_feasibility(v.scenario, args.quiet)
+        warn_feasibility(v.scenario, args.quiet)
     return fleet
 
 

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from typing import Any
+
+FAULT_FLAGS = ("loss", "latency_ms", "jitter_ms", "gps_glitch", "blackout", "seed")  # sitl: passed to sitl-plant
 
 
 def add_guidance_options(p: argparse.ArgumentParser) -> None:
@@ -12,3 +16,12 @@ def add_guidance_options(p: argparse.ArgumentParser) -> None:
                    "works); unknown keys are refused")  # fmt: skip
     p.add_argument("--acceptance-radius", type=float, default=None, metavar="M",
                    help="acceptance radius of waypoints without their own (NAV_WAYPOINT param 2)")  # fmt: skip
+
+
+def warn_feasibility(sc: Any, quiet: bool) -> None:
+    """The pre-flight feasibility check's findings on a scenario, one warning line each (stderr)."""
+    from .formats.scenario import check_scenario
+
+    for finding in check_scenario(sc):
+        if not quiet:
+            print(f"apf-mav: warning: {finding}", file=sys.stderr)

@@ -100,6 +100,7 @@ class Bridge:
         # the tlog's clock: wall time, but in lockstep the vehicle's (the plant's step markers), so that log tools
         # (mavsummarize.py, mavflightmodes.py) see the simulated flight's duration: origin + vehicle seconds
         self._lockstep = any(s.cfg.lockstep for s in self.sessions)
+        self._fleet = any(s.cfg.fleet for s in self.sessions)
         self._tlog_origin: float | None = None
         self._vehicle_s = 0.0
 
@@ -121,12 +122,9 @@ class Bridge:
             self.transport = None
 
     def _targets(self) -> set[int] | None:
-        """The system ids followed, or None while a session still waits for its vehicle or hears a fleet (no
-        screening: every other system's positions are traffic)."""
+        """The system ids followed, or None while a session still waits for its vehicle."""
         targets = {s.tel.target_system for s in self.sessions}
-        if None in targets or any(s.cfg.fleet for s in self.sessions):
-            return None
-        return targets  # type: ignore[return-value]
+        return None if None in targets else targets  # type: ignore[return-value]
 
     def _pump(self, timeout_s: float) -> list[Received]:
         """Wait up to ``timeout_s`` for traffic, then read what is pending (bounded), as (time, record)."""
@@ -137,9 +135,10 @@ class Bridge:
         budget_end = time.monotonic() + self.PUMP_BUDGET_S
         parser = self.codecs[0].parser
         targets = self._targets()
+        screen = targets is not None and not self._fleet  # a fleet's sessions hear every system's positions
         for data, addr in tr.read(self.PUMP_MAX_DATAGRAMS):
             if tr.datagrams:
-                if targets is not None:
+                if screen:
                     magic = data[0] if data else 0
                     sysid = (data[5] if magic == MAGIC_V2 and len(data) > 6
                              else data[3] if magic == MAGIC_V1 and len(data) > 4 else -1)  # fmt: skip
