@@ -156,6 +156,9 @@ def _parser() -> argparse.ArgumentParser:
     real.add_argument("--alt-offset", type=float, default=None, metavar="M",
                       help="with --ardupilot: fly the scenario this much higher (default 100 m)")  # fmt: skip
     sitl.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (or built-in name)")
+    sitl.add_argument("--plant-airframe", default=None, metavar="FILE",
+                      help="the aircraft the bundled plant flies, when the guidance's profile is wrong about it "
+                      "(default: the profile)")  # fmt: skip
     sitl.add_argument(
         "--autopilot",
         choices=("ardupilot", "px4"),
@@ -300,6 +303,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
     from .drivers.sitl import run_sitl
+    from .formats.airframes import load_airframe
     from .formats.fleet import fleet_of_one, is_fleet
     from .formats.resolve import resolve_scenario
 
@@ -330,6 +334,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
             plant_args.append(f"--{flag.replace('_', '-')}={value}")
     result = run_sitl(sc, out_dir, lockstep=lockstep, speedup=1.0 if lockstep else args.speedup,
                       autopilot=args.autopilot, status=not args.quiet, plant_args=tuple(plant_args),
+                      plant_airframe=load_airframe(args.plant_airframe) if args.plant_airframe else None,
                       signing_key_file=args.signing_key, resume=args.resume)  # fmt: skip
     if args.plot:
         from .plots import plot_trajectory
@@ -344,7 +349,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 def _cmd_sitl_ardupilot(args: argparse.Namespace, sc: Any, out_dir: Path) -> int:
     from .drivers.ardupilot import ALT_OFFSET_M, run_ardupilot
 
-    for flag in ("lockstep", "resume", "signing_key", *FAULT_FLAGS):  # the bundled plant's own
+    for flag in ("lockstep", "resume", "signing_key", "plant_airframe", *FAULT_FLAGS):  # the bundled plant's own
         if getattr(args, flag) not in (None, False):
             raise InputError(f"--{flag.replace('_', '-')}", "is for the bundled plant; not with --ardupilot")
     if args.autopilot != "ardupilot":

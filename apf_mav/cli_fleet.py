@@ -96,7 +96,7 @@ def fleet_configs(args: argparse.Namespace, targets: list[int]) -> list[Any]:
 def cmd_sitl_fleet(args: argparse.Namespace, fleet: Any) -> int:
     from .drivers.fleet_sitl import run_fleet_sitl
 
-    for flag in ("ardupilot", "alt_offset", "speedup", "resume", "signing_key", *FAULT_FLAGS):
+    for flag in ("ardupilot", "alt_offset", "speedup", "resume", "signing_key", "plant_airframe", *FAULT_FLAGS):
         if getattr(args, flag) not in (None, False):
             raise InputError(f"--{flag.replace('_', '-')}", "is for a single aircraft; a fleet (or traffic) flies the "
                              "bundled plant in lockstep")  # fmt: skip

@@ -63,8 +63,9 @@ class Vehicle:
             self.received.append((self.t, rec))
             if isinstance(rec, mm.SetAttitudeTarget):
                 self._setpoints.append(self.t)
-            if isinstance(rec, mm.SetMode) and rec.target_system == self.sysid:
-                name = mode_name(self.autopilot, rec.custom_mode)  # type: ignore[arg-type]
+            custom = requested_mode(rec, self.autopilot)
+            if custom is not None and rec.target_system == self.sysid:  # type: ignore[attr-defined]
+                name = mode_name(self.autopilot, custom)  # type: ignore[arg-type]
                 stream = [t for t in self._setpoints if t > self.t - 0.6]
                 if name == "OFFBOARD" and (len(stream) < 3 or self.t - stream[0] < 0.5):
                     continue  # PX4: no OFFBOARD without a setpoint stream
@@ -92,7 +93,15 @@ class Vehicle:
 
     def mode_requests(self, name: str) -> int:
         number = mode_number(self.autopilot, name)  # type: ignore[arg-type]
-        return sum(1 for _, r in self.received if isinstance(r, mm.SetMode) and r.custom_mode == number)
+        return sum(1 for _, r in self.received if requested_mode(r, self.autopilot) == number)
+
+
+def requested_mode(rec: object, autopilot: str) -> int | None:
+    """The custom_mode a MAV_CMD_DO_SET_MODE asks for (ArduPilot: param 2; PX4: main and sub mode, params 2-3)."""
+    if not (isinstance(rec, mm.CommandLong) and rec.command == mm.MAV_CMD_DO_SET_MODE):
+        return None
+    p = rec.params
+    return (int(p[1]) << 16 | int(p[2]) << 24) if autopilot == "px4" else int(p[1])
 
 
 def config(mission: Mission = FAR, **kw: object) -> SessionConfig:
@@ -155,7 +164,7 @@ def test_engage_selects_guided_and_repeats_until_the_vehicle_shows_it() -> None:
     real_obey = v.obey
 
     def obey(actions: list[object]) -> None:  # ignores the first two requests, as a busy link might
-        if stubborn[0] and any(isinstance(a, Send) and isinstance(a.record, mm.SetMode) for a in actions):
+        if stubborn[0] and any(isinstance(a, Send) and requested_mode(a.record, "ardupilot") for a in actions):
             if v.mode_requests("GUIDED") >= 1:
                 stubborn[0] = False
             v.received += [(v.t, a.record) for a in actions if isinstance(a, Send)]
@@ -174,7 +183,7 @@ def test_px4_engage_streams_setpoints_before_offboard() -> None:
     s, v = FlightSession(config(engage=True, autopilot="px4")), Vehicle(autopilot="px4", mode="LOITER")
     fly(s, [v], 3.0)
     assert v.mode == "OFFBOARD"
-    t_mode = next(t for t, r in v.received if isinstance(r, mm.SetMode))
+    t_mode = next(t for t, r in v.received if requested_mode(r, "px4") is not None)
     before = [r for t, r in v.received if isinstance(r, mm.SetAttitudeTarget) and t <= t_mode]
     assert len(before) >= 20  # a second of wings-level setpoints at 25 Hz first
     assert all(r.type_mask == 7 for r in before)

@@ -40,8 +40,8 @@ class ArduPlane:
                 ok = not self.refuse_arming and self.t >= 4.0
                 self.armed = self.armed or ok
                 self.pending.append(mm.CommandAck(rec.command, 0 if ok else 4, 1, 1))
-            elif isinstance(rec, mm.SetMode):
-                self.mode = rec.custom_mode
+            elif isinstance(rec, mm.CommandLong) and rec.command == mm.MAV_CMD_DO_SET_MODE:
+                self.mode = int(rec.params[1])
 
     def tick(self, dt: float) -> list[object]:
         self.t += dt
@@ -79,7 +79,8 @@ def test_waits_for_gps_and_ekf_then_sets_parameters_arms_and_selects_takeoff() -
     arm = [i for i, r in enumerate(ap.log) if isinstance(r, mm.CommandLong)
            and r.command == mm.MAV_CMD_COMPONENT_ARM_DISARM]  # fmt: skip
     assert arm and arm[0] > max(i for i, k in enumerate(kinds) if k == "ParamSet")
-    assert kinds.index("SetMode") > arm[0]
+    modes = [i for i, r in enumerate(ap.log) if isinstance(r, mm.CommandLong) and r.command == mm.MAV_CMD_DO_SET_MODE]
+    assert modes and modes[0] > arm[0]
     assert ap.t >= 4.0  # not before the EKF
     texts = [a.text for a in out if isinstance(a, Say)]
     assert texts[-1] == "take-off: TAKEOFF selected; ArduPlane climbs to 120 m"

@@ -59,6 +59,9 @@ class Gains:
     capture_final_radii: float = 3.0  # the final's length, in turn radii at the speed floor
     guard_wait_s: float = 0.25  # the APF keeps control while an escape would still be clear after this much more
     pursuit_arc: bool = True  # a pursuit turn flies the arc through the goal (apf_mav.core.guidance._arc_rate)
+    # issue 16: a speed loop that holds when the airframe's profile is wrong (apf_mav.core.guidance._speed_integral)
+    speed_integral_per_s2: float = 0.1  # thrust += m * this * the integral of (v_c - v); 0 = off (eq. 22 alone)
+    speed_integral_max: float = 0.5  # the integral's thrust, at most this share of the thrust range (anti-windup)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -84,10 +87,11 @@ _NON_NEGATIVE = {
     "guard_release_m",
     "guard_wait_s",
     "capture_pass_radii",
+    "speed_integral_per_s2",
 }
 
 
-_FRACTIONS = {"fly_by_turn_fraction"}
+_FRACTIONS = {"fly_by_turn_fraction", "speed_integral_max"}
 # the guard's sample spacing: under 0.02 s a prediction costs more than a step's budget; over 1 s the aircraft flies
 # 13-25 m between samples, and the conflict threshold (margin + half a sample's flight) swallows the field
 _RANGES = {"guard_step_s": (0.02, 1.0)}
@@ -144,4 +148,5 @@ def paper_form() -> Gains:
         guard_horizon_s=0.0,
         capture_pass_radii=0.0,
         pursuit_arc=False,
+        speed_integral_per_s2=0.0,
     )

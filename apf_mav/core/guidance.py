@@ -70,7 +70,7 @@ class Guidance:
     def _step(self, gs: GuidanceState, est: VehicleEstimate, traffic: Sequence[Track]) -> tuple[Command, GuidanceState]:
         wps = self.mission.waypoints_ned
         radii = self._radii
-        idx, best, u_prev, t_prev, senses, progress, start, guard, approach = gs  # unpacked once: this is the hot path
+        idx, best, u_prev, t_prev, senses, progress, start, guard, approach, speed_i = gs  # unpacked once: the hot path
         pos = (est.north_m, est.east_m, est.down_m)
         isfinite = math.isfinite
         if not (isfinite(pos[0]) and isfinite(pos[1]) and isfinite(pos[2]) and isfinite(est.t_s)):
@@ -187,10 +187,31 @@ class Guidance:
         # the hold's margin, the acceptance radius, here only: on the attraction-alone hold beside surfaces and in
         # the pursuit arc it cost 2 of the 300 obstacle fields (issue 14's note)
         cmd = command_law(self.airframe, g, est, u, goal if hold else None, v_cmd, turn_rate,
-                          radii[idx])  # eqs. (17)-(24)
+                          radii[idx], speed_i)  # eqs. (17)-(24)
         if self.guard is not None and at_pos is not None:  # the last-resort layer (apf_mav.core.guard)
             cmd, guard = self.guard.apply(est, cmd, guard, [s[0] for s in at_pos])
-        return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress, start, guard, approach)
+        if g.speed_integral_per_s2 > 0.0:
+            speed_i = self._speed_integral(speed_i, cmd, est, t_prev)
+        return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress, start, guard, approach, speed_i)
+
+    def _speed_integral(self, speed_i: float, cmd: Command, est: VehicleEstimate, t_prev: float | None) -> float:
+        """The speed loop's integral action after a command: ``m * speed_integral_per_s2`` times the airspeed error
+        (v_c - v) integrated over the step, none while the thrust is saturated in the error's direction
+        (conditional integration) and at most ``speed_integral_max`` of the thrust range either way: the drag and
+        thrust the profile gets wrong, learned in flight (issue 16: a hand-made profile is right near one speed)."""
+        v = est.airspeed_mps
+        if t_prev is None or not math.isfinite(v):
+            return speed_i
+        dt = est.t_s - t_prev
+        if not 0.0 < dt <= 0.5:  # a gap: hold what was learned
+            return speed_i
+        af = self.airframe
+        e = cmd.speed_mps - v
+        if (e > 0.0 and cmd.thrust_n >= af.thrust_max_n) or (e < 0.0 and cmd.thrust_n <= af.thrust_min_n):
+            return speed_i
+        lim = self.gains.speed_integral_max * (af.thrust_max_n - af.thrust_min_n)
+        x = speed_i + af.mass_kg * self.gains.speed_integral_per_s2 * e * dt
+        return -lim if x < -lim else lim if x > lim else x
 
     def _hold_attraction(self, est: VehicleEstimate, att: Vector, goal: Vector) -> Vector:
         """The turn-circle hold, on the attraction alone: a goal inside the turn circle on the side the attraction

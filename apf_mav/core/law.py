@@ -49,6 +49,7 @@ def command_law(
     speed_cmd_mps: float | None = None,
     turn_rate_rps: float = 0.0,
     hold_margin_m: float = 0.0,
+    thrust_bias_n: float = 0.0,
 ) -> Command:
     """Eqs. (17)-(24) for desired velocity ``u_ned``; always finite and within the airframe's limits.
 
@@ -63,7 +64,7 @@ def command_law(
     eq. (23), so a tracked arc needs no heading error.
     """
     try:
-        cmd = _law(af, g, est, u_ned, goal_ned, speed_cmd_mps, turn_rate_rps, hold_margin_m)
+        cmd = _law(af, g, est, u_ned, goal_ned, speed_cmd_mps, turn_rate_rps, hold_margin_m, thrust_bias_n)
     except (ArithmeticError, ValueError):
         cmd = None
     isfinite = math.isfinite
@@ -89,6 +90,7 @@ def _law(
     speed_cmd_mps: float | None = None,
     turn_rate_rps: float = 0.0,
     hold_margin_m: float = 0.0,
+    thrust_bias_n: float = 0.0,
 ) -> Command:
     un, ue, ud = u_ned
     grav = af.gravity_mps2
@@ -123,7 +125,7 @@ def _law(
         gamma_c = min(gamma_c, af.gamma_max_rad * w)  # no climb at V_min: trade height for speed
         phi_c = clamp(phi_c, af.bank_min_rad * (0.5 + 0.5 * w), af.bank_max_rad * (0.5 + 0.5 * w))
         n_c = min(n_c, 1.0 / math.cos(phi_c) if abs(phi_c) > 1e-9 else n_c)
-    return Command(thrust_cmd_n(af, g, v, v_c, n_c, gam), phi_c, gamma_c, wrap_pi(psi_c), v_c, n_c)
+    return Command(thrust_cmd_n(af, g, v, v_c, n_c, gam, thrust_bias_n), phi_c, gamma_c, wrap_pi(psi_c), v_c, n_c)
 
 
 def speed_protection(af: Airframe, g: Gains, v: float) -> float:
@@ -137,9 +139,14 @@ def speed_protection(af: Airframe, g: Gains, v: float) -> float:
     return 1.0 if w >= 1.0 else w if w > 0.0 else 0.0
 
 
-def thrust_cmd_n(af: Airframe, g: Gains, v: float, v_c: float, n_c: float, gam: float) -> float:
-    """Eq. (22), saturated: T_rc = D(v, n_c) + omega_v m (v_c - v) + m g sin(gamma)."""
-    thrust = af.drag_n(v, n_c) + g.omega_v_per_s * af.mass_kg * (v_c - v) + af.weight_n * math.sin(gam)
+def thrust_cmd_n(af: Airframe, g: Gains, v: float, v_c: float, n_c: float, gam: float, bias_n: float = 0.0) -> float:
+    """Eq. (22), saturated: T_rc = D(v, n_c) + omega_v m (v_c - v) + m g sin(gamma), plus ``bias_n`` (the speed
+    loop's integral action: what the drag model gets wrong); within the speed protection's band (airspeed under
+    V_min + ``speed_protect_mps``) blended toward full thrust, all of it at V_min."""
+    thrust = af.drag_n(v, n_c) + g.omega_v_per_s * af.mass_kg * (v_c - v) + af.weight_n * math.sin(gam) + bias_n
+    w = speed_protection(af, g, v)
+    if w < 1.0:
+        thrust += (af.thrust_max_n - thrust) * (1.0 - w) if thrust < af.thrust_max_n else 0.0
     return clamp(thrust, af.thrust_min_n, af.thrust_max_n)
 
 

@@ -53,6 +53,7 @@ class GuidanceState(NamedTuple):
     start_ned: Vector | None = None  # where the flight began: the first leg's start, for its fly-by turn
     guard: GuardState | None = None  # the safety layer's running escape (apf_mav.core.guard); None: the APF flies
     approach: Approach | None = None  # a final approach after a missed pass (apf_mav.core.capture); None: none
+    speed_i_n: float = 0.0  # the speed loop's integral action, N (Gains.speed_integral_per_s2)
 
 
 class Approach(NamedTuple):

@@ -2,8 +2,9 @@
 
 1. **connecting**: until a vehicle's heartbeat comes (``wait_s``);
 2. **setting up**: request the telemetry the core needs with MAV_CMD_SET_MESSAGE_INTERVAL
-   (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD at ``rate_hz``) and the EKF origin
-   and home with MAV_CMD_REQUEST_MESSAGE, once a second until they come; HOME_POSITION stands in
+   (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD at ``rate_hz``; again a second later only if
+   a request went without a COMMAND_ACK) and the EKF origin and home with MAV_CMD_REQUEST_MESSAGE, once a
+   second until they come; HOME_POSITION stands in
    for a missing origin after 3 s; a mission in local metres needs neither;
 3. **loading**: place the mission and obstacles about the origin, or download the vehicle's
    mission and fence (:mod:`apf_mav.mavlink.mission_protocol`); with ``upload`` (``apf-mav sitl``,
@@ -29,6 +30,7 @@ from ..mavlink.messages import (
     MAV_MISSION_TYPE_MISSION,
     MAV_SEVERITY_INFO,
     Attitude,
+    CommandAck,
     CommandLong,
     GlobalPositionInt,
     GpsGlobalOrigin,
@@ -93,6 +95,7 @@ class SetUp:
         self._out: list[Action] = []
         self._deadline: float | None = None
         self._last_request = -float("inf")
+        self._streams_unanswered = 0  # SET_MESSAGE_INTERVAL requests sent without a COMMAND_ACK yet
         self._ready_since: float | None = None
         self._transfers: list[MissionUpload | MissionDownload] = []
         self._mission_dl: MissionDownload | None = None
@@ -110,6 +113,10 @@ class SetUp:
         if self.phase is Phase.CONNECTING:
             self._connecting(now)
         if self.phase is Phase.SETTING_UP:
+            target = self.obs.tel.target_system
+            for _, rec in received:
+                if type(rec) is CommandAck and rec.command == MAV_CMD_SET_MESSAGE_INTERVAL and rec.sysid == target:
+                    self._streams_unanswered = max(0, self._streams_unanswered - 1)
             self._setting_up(now, autopilot)
         if self.phase is Phase.LOADING:
             self._loading(received, now, autopilot)
@@ -134,10 +141,15 @@ class SetUp:
         self.phase = Phase.SETTING_UP
         self._deadline = now + cfg.wait_s
 
-    def _request_streams(self) -> None:
+    def _request_streams(self, first: bool) -> None:
+        """The streams at the command rate (again only if a request went unanswered: issue 16, PX4 logged lost
+        command acks when each was sent every second until the telemetry came), and the origin and home."""
         tel = self.obs.tel
         target = target_of(tel)
-        self._out.extend(Send(rec) for rec in stream_requests(tel, self.cfg.rate_hz))
+        if first or self._streams_unanswered > 0:
+            requests = stream_requests(tel, self.cfg.rate_hz)
+            self._streams_unanswered = len(requests)
+            self._out.extend(Send(rec) for rec in requests)
         if tel.origin is None:
             self._out.append(Send(command_long(target, MAV_CMD_REQUEST_MESSAGE, GpsGlobalOrigin.MSG_ID)))
         if tel.home is None:
@@ -146,8 +158,8 @@ class SetUp:
     def _setting_up(self, now: float, autopilot: Autopilot) -> None:
         cfg, tel = self.cfg, self.obs.tel
         if now - self._last_request >= 1.0:  # first of all: the streams at the command rate
+            self._request_streams(first=self._last_request == -float("inf"))
             self._last_request = now
-            self._request_streams()
         need_origin = not cfg.mission.local_frame or cfg.obstacles.needs_origin or cfg.upload
         if tel.estimate() is not None:
             if tel.origin is not None:

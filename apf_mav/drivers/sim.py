@@ -15,6 +15,7 @@ from typing import Any
 
 from sitl_plant.dynamics import Dynamics, PlantState
 
+from ..core.airframe import Airframe
 from ..core.guidance import Guidance
 from ..core.types import VehicleEstimate
 from ..formats.files import write_json
@@ -31,17 +32,23 @@ class SimResult:
 
 def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
     s = sc.start
+    af = dyn.airframe
     thrust = s.thrust_n if s.thrust_n is not None else dyn.trim_thrust_n(s.airspeed_mps, s.gamma_rad, s.bank_rad)
-    thrust = min(max(thrust, sc.airframe.thrust_min_n), sc.airframe.thrust_max_n)
+    thrust = min(max(thrust, af.thrust_min_n), af.thrust_max_n)
     return PlantState(s.north_m, s.east_m, s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad, thrust)
 
 
-def fly(sc: Scenario) -> list[Row]:
-    """Fly the scenario; the trajectory rows (see :data:`apf_mav.formats.trajectory.COLUMNS`)."""
-    dyn = Dynamics(sc.airframe, sc.wind_ned_mps)
+def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
+    """Fly the scenario; the trajectory rows (see :data:`apf_mav.formats.trajectory.COLUMNS`).
+
+    ``plant_airframe``: the aircraft as it really is, when the guidance's profile (``sc.airframe``) is wrong
+    about it: its dynamics fly, and a thrust command is the throttle fraction of the profile's maximum thrust,
+    which makes that fraction of the plant's (as over MAVLink)."""
+    dyn = Dynamics(plant_airframe or sc.airframe, sc.wind_ned_mps)
     guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
     gs = guidance.initial_state()
     s = initial_plant_state(sc, dyn)
+    throttle = (plant_airframe.thrust_max_n / sc.airframe.thrust_max_n) if plant_airframe is not None else 1.0
     dt = 1.0 / sc.control_rate_hz
     sub = sc.plant_substeps
     h = dt / sub
@@ -63,8 +70,9 @@ def fly(sc: Scenario) -> list[Row]:
                          cmd.thrust_n, gs.wp_index, cmd.heading_rad, cmd.speed_mps, cmd.load_factor)))  # fmt: skip
         if gs.wp_index >= n_wp:
             break
+        thrust = cmd.thrust_n * throttle if throttle != 1.0 else cmd.thrust_n
         for _ in range(sub):
-            s = step(s, cmd.thrust_n, cmd.bank_rad, cmd.gamma_rad, h)
+            s = step(s, thrust, cmd.bank_rad, cmd.gamma_rad, h)
     return rows
 
 

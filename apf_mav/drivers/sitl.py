@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from ..core.airframe import Airframe
 from ..core.geo import GeoOrigin
 from ..errors import InputError
 from ..formats.airframes import airframe_to_toml
@@ -61,6 +62,7 @@ def plant_command(
     speedup: float,
     autopilot: str,
     plant_args: tuple[str, ...] = (),
+    plant_airframe: Airframe | None = None,
 ) -> list[str]:
     s = sc.start
     if s.gamma_rad != 0.0 or s.bank_rad != 0.0 or s.thrust_n is not None:
@@ -68,7 +70,7 @@ def plant_command(
             "start", "the SITL plant starts level with level-flight thrust: drop gamma_deg, bank_deg, thrust_n"
         )
     airframe_file = out_dir / "airframe.toml"
-    airframe_file.write_text(airframe_to_toml(sc.airframe), encoding="utf-8")
+    airframe_file.write_text(airframe_to_toml(plant_airframe or sc.airframe), encoding="utf-8")
     start = f"{s.north_m!r},{s.east_m!r},{-s.down_m!r},{math.degrees(s.heading_rad)!r},{s.airspeed_mps!r}"
     cmd = [
         sys.executable, "-m", "sitl_plant.cli",
@@ -98,12 +100,14 @@ def run_sitl(
     plant_args: tuple[str, ...] = (),
     signing_key_file: str | None = None,
     resume: bool = False,
+    plant_airframe: Airframe | None = None,
 ) -> SitlResult:
     """Fly ``sc`` through MAVLink against the plant subprocess; returns the bridge result and the summary.
 
     ``plant_args`` go to ``sitl-plant`` as they are (its fault injection: ``--loss``, ``--latency-ms``,
     ``--gps-glitch``, ``--blackout``, ...); ``signing_key_file`` signs both ends; ``resume`` lets
-    the bridge fly on after a link failsafe.
+    the bridge fly on after a link failsafe. ``plant_airframe``: the aircraft the plant flies, when the guidance's
+    profile (``sc.airframe``) is wrong about it (``--plant-airframe``).
     """
     if sc.intruders:
         raise InputError("intruder", "scripted intruders fly on the fleet plant, which forwards them as ADS-B: "
@@ -142,7 +146,8 @@ def run_sitl(
     with open(log_path, "w", encoding="utf-8") as log:
         plant = subprocess.Popen(
             plant_command(
-                sc, port, out_dir, lockstep=lockstep, speedup=speedup, autopilot=autopilot, plant_args=plant_args
+                sc, port, out_dir, lockstep=lockstep, speedup=speedup, autopilot=autopilot, plant_args=plant_args,
+                plant_airframe=plant_airframe,
             ),  # fmt: skip
             stdout=log,
             stderr=subprocess.STDOUT,
@@ -173,6 +178,7 @@ def run_sitl(
             "packets_rejected": result.packets_rejected,
             "packets_other": result.packets_other,
             "plant_args": list(plant_args),
+            "plant_airframe": (plant_airframe or sc.airframe).to_dict(),
         },
     )
     if result.exit_code != 0:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from .messages import MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CommandLong, SetMode, command_long
+from .messages import MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CommandLong, command_long
 
 Autopilot = Literal["ardupilot", "px4"]
 
@@ -83,17 +83,19 @@ def mode_number(autopilot: Autopilot, name: str) -> int:
     return ARDUPLANE_MODES[name]
 
 
-def mode_requests(autopilot: Autopilot, target: tuple[int, int], name: str) -> tuple[SetMode, CommandLong]:
-    """How to ask ``target`` (system, component) for mode ``name``: SET_MODE and MAV_CMD_DO_SET_MODE (PX4 takes
-    the main and sub mode as params 2 and 3, ArduPilot the mode number as param 2); sent together, the
-    autopilot acts on whichever it handles."""
+def mode_requests(autopilot: Autopilot, target: tuple[int, int], name: str) -> tuple[CommandLong]:
+    """How to ask ``target`` (system, component) for mode ``name``: MAV_CMD_DO_SET_MODE (PX4 takes the main and
+    sub mode as params 2 and 3, ArduPilot the mode number as param 2), which both acknowledge.
+
+    One request per try (issue 16): with SET_MODE beside it, as before, PX4 acted on both, changed mode twice and
+    logged a lost command ack. The session repeats the request each second until the heartbeat shows the mode."""
     number = mode_number(autopilot, name)
     flag = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if autopilot == "px4":
         params: tuple[float, ...] = (flag, (number >> 16) & 0xFF, (number >> 24) & 0xFF)
     else:
         params = (flag, number)
-    return SetMode(target[0], flag, number), command_long(target, MAV_CMD_DO_SET_MODE, *params)
+    return (command_long(target, MAV_CMD_DO_SET_MODE, *params),)
 
 
 def mode_name(autopilot: Autopilot, custom_mode: int) -> str:

@@ -229,15 +229,18 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     last_att_t = -math.inf
     step_progress = (lambda pos: progress(size + pos)) if progress is not None else None  # noqa: E731
     heard = HeardTraffic(fleet=setup.fleet_separation_m is not None, radius_m=setup.fleet_separation_m or 15.0)
+    by_note = setup.sessions_from_notes
     for t, rec in _of_vehicle(iter_index(index, REPLAY_IDS, stats, step_progress), opts.vehicle):
-        if sessions and t > sessions[0]:
+        if sessions and not by_note and t > sessions[0]:  # a log without flight notes: a silence, then ours again
             while sessions and t > sessions[0]:
                 sessions.pop(0)
             fresh, last_own_ms = True, None
         kind = type(rec)
-        if kind is Statustext:  # our flight note: the session hears traffic from here on (in log order, as it did)
-            if rec.compid == compid and FLIGHT_NOTE.match(rec.text):
-                heard = HeardTraffic(fleet=heard.fleet, radius_m=heard.radius_m)
+        if kind is Statustext:  # our flight note: a session starts here, in log order (a lockstep tlog stamps a
+            if rec.compid == compid and FLIGHT_NOTE.match(rec.text):  # step's telemetry with the marker before)
+                heard = HeardTraffic(fleet=heard.fleet, radius_m=heard.radius_m)  # it hears traffic from here on
+                if own:
+                    fresh, last_own_ms = True, None
             continue
         if kind in TRAFFIC_RECORDS and (kind is AdsbVehicle or rec.sysid != tel.target_system):
             heard.hear(rec)  # what the session heard: ADS-B, and in a fleet the others' positions
