@@ -153,8 +153,11 @@ def _parser() -> argparse.ArgumentParser:
     real.add_argument("--ardupilot", default=None, metavar="PATH",
                       help="fly ArduPlane SITL (the arduplane binary; --model plane) instead of sitl-plant: it takes "
                       "off in TAKEOFF mode, the bridge engages GUIDED above the take-off altitude")  # fmt: skip
+    real.add_argument("--px4", default=None, metavar="PATH",
+                      help="fly PX4 SITL with its SIH airplane (build/px4_sitl_default/bin/px4) instead of sitl-plant: "
+                      "it takes off in AUTO.TAKEOFF, the bridge engages OFFBOARD during the climb")  # fmt: skip
     real.add_argument("--alt-offset", type=float, default=None, metavar="M",
-                      help="with --ardupilot: fly the scenario this much higher (default 100 m)")  # fmt: skip
+                      help="with --ardupilot or --px4: fly the scenario this much higher (default 100 m; PX4 35 m)")
     sitl.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (or built-in name)")
     sitl.add_argument("--plant-airframe", default=None, metavar="FILE",
                       help="the aircraft the bundled plant flies, when the guidance's profile is wrong about it "
@@ -322,8 +325,12 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         raise InputError("--bridges", "is for a fleet file")
     out_dir = args.out if args.out is not None else Path("runs") / f"{sc.name}-sitl"
     warn_feasibility(sc, args.quiet)
+    if args.ardupilot is not None and args.px4 is not None:
+        raise InputError("--px4", "one real firmware at a time: not with --ardupilot")
     if args.ardupilot is not None:
         return _cmd_sitl_ardupilot(args, sc, out_dir)
+    if args.px4 is not None:
+        return _cmd_sitl_px4(args, sc, out_dir)
     if args.alt_offset is not None:
         raise InputError("--alt-offset", "applies to --ardupilot only (the bundled plant starts in the air)")
     lockstep = args.speedup is None
@@ -367,6 +374,28 @@ def _cmd_sitl_ardupilot(args: argparse.Namespace, sc: Any, out_dir: Path) -> int
         _print_summary(result.summary, out_dir)
         alerts = result.summary["ardupilot_failsafes"]
         print(f"  ArduPlane failsafes: {'; '.join(alerts) if alerts else 'none'}")
+    return 0 if result.summary["success"] else 1
+
+
+def _cmd_sitl_px4(args: argparse.Namespace, sc: Any, out_dir: Path) -> int:
+    from .drivers.px4 import ALT_OFFSET_M, run_px4
+
+    for flag in ("lockstep", "speedup", "resume", "signing_key", "plant_airframe", *FAULT_FLAGS):
+        if getattr(args, flag) not in (None, False):
+            raise InputError(f"--{flag.replace('_', '-')}", "is for the bundled plant; not with --px4 (SIH runs in "
+                             "real time)")  # fmt: skip
+    result = run_px4(sc, out_dir, args.px4, alt_offset_m=ALT_OFFSET_M if args.alt_offset is None else args.alt_offset,
+                     status=not args.quiet)  # fmt: skip
+    if args.plot:
+        from .plots import plot_trajectory
+
+        flown = result.scenario
+        plot_trajectory(result.rows, out_dir, airframe=sc.airframe, mission=flown.mission, obstacles=flown.obstacles,
+                        title=f"{sc.name} (PX4 SITL)")  # fmt: skip
+    if not args.quiet:
+        _print_summary(result.summary, out_dir)
+        alerts = result.summary["px4_failsafes"]
+        print(f"  PX4 failsafes: {'; '.join(alerts) if alerts else 'none'}")
     return 0 if result.summary["success"] else 1
 
 

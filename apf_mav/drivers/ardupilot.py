@@ -70,15 +70,15 @@ class ArduPilotResult:
     scenario: Scenario  # the scenario as flown: raised by the altitude offset
 
 
-def check_binary(path: str | Path) -> Path:
-    """The ArduPlane SITL binary, or one InputError line naming ``--ardupilot``."""
+def check_binary(path: str | Path, flag: str = "--ardupilot") -> Path:
+    """The SITL binary, or one InputError line naming ``flag``."""
     p = Path(path).expanduser()
     if not p.exists():
-        raise InputError("--ardupilot", f"no such file: {str(p)!r}")
+        raise InputError(flag, f"no such file: {str(p)!r}")
     if not p.is_file():
-        raise InputError("--ardupilot", f"not a file: {str(p)!r}")
+        raise InputError(flag, f"not a file: {str(p)!r}")
     if not os.access(p, os.X_OK):
-        raise InputError("--ardupilot", f"not executable: {str(p)!r}")
+        raise InputError(flag, f"not executable: {str(p)!r}")
     return p.resolve()
 
 

@@ -23,6 +23,7 @@ from ..mavlink.messages import (
     EKF_NAVIGATING,
     GPS_FIX_TYPE_3D_FIX,
     MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_COMP_ID_AUTOPILOT1,
     MAV_RESULT_ACCEPTED,
@@ -45,6 +46,8 @@ class ArduPlaneTakeoff:
     """Arm and take off in TAKEOFF mode to ``altitude_m`` above home; :attr:`done` once TAKEOFF is shown."""
 
     STAGES = ("waiting for GPS and EKF", "setting parameters", "arming", "selecting TAKEOFF")
+    WHO = "ArduPlane"
+    PLAN = "a 3D GPS fix and the EKF, then arming and TAKEOFF"
 
     def __init__(self, altitude_m: float, *, wait_s: float = 120.0,
                  params: dict[str, float] | None = None) -> None:  # fmt: skip
@@ -80,12 +83,11 @@ class ArduPlaneTakeoff:
             return out
         if self._deadline is None:
             self._deadline = now + self.wait_s
-            self._say(f"take-off: waiting for a 3D GPS fix and the EKF, then arming and TAKEOFF to "
-                      f"{self.altitude_m:.0f} m")  # fmt: skip
+            self._say(f"take-off: waiting for {self.PLAN} to {self.altitude_m:.0f} m")
         stage = self.stage
         self._advance()
         if self.done:
-            self._say(f"take-off: TAKEOFF selected; ArduPlane climbs to {self.altitude_m:.0f} m")
+            self._say(f"take-off: TAKEOFF selected; {self.WHO} climbs to {self.altitude_m:.0f} m")
             return out
         if self.stage != stage:
             self._next = -math.inf  # the next stage's request goes at once
@@ -148,3 +150,54 @@ class ArduPlaneTakeoff:
         else:
             for rec in mode_requests("ardupilot", target, "TAKEOFF"):
                 self._send(rec)
+
+
+class Px4Takeoff(ArduPlaneTakeoff):
+    """PX4's take-off (AUTO.TAKEOFF) to ``altitude_m`` above home: wait for a 3D GPS fix and home, send
+    MAV_CMD_NAV_TAKEOFF to that altitude (PX4 then shows AUTO.TAKEOFF), arm; :attr:`done` once armed.
+
+    Facts (``../shared/reference/px4-sitl.md``, PX4 main 752ecd3 with its SIH airplane): no RC or parameter change
+    is needed to arm; in AUTO.TAKEOFF the airplane leaves the runway in ~1.5 s and climbs; when the take-off hands
+    over to PX4's altitude controller at the take-off altitude, throttle drops to 0 and the SIH airplane dives
+    (upstream issue 27344). So the take-off altitude is set above the mission and the session engages OFFBOARD
+    during the climb, below it (:attr:`apf_mav.core.mission.Mission.takeoff_down_m`). PX4 reports no
+    EKF_STATUS_REPORT: the GPS fix and home stand for the estimator's readiness.
+    """
+
+    STAGES = ("waiting for GPS and home", "setting parameters", "commanding NAV_TAKEOFF", "arming")
+    WHO = "PX4"
+    PLAN = "a 3D GPS fix and home, then NAV_TAKEOFF and arming"
+
+    def __init__(self, altitude_m: float, *, wait_s: float = 120.0,
+                 params: dict[str, float] | None = None) -> None:  # fmt: skip
+        super().__init__(altitude_m, wait_s=wait_s, params=params)
+        self.params = dict(params or {})
+        self._params_left = dict(self.params)
+        self._takeoff_mode = mode_number("px4", "TAKEOFF")
+
+    def _advance(self) -> None:
+        if self.stage == 0 and self._fix >= GPS_FIX_TYPE_3D_FIX and self._tel.home is not None:
+            self.stage = 1
+        if self.stage == 1 and not self._params_left:
+            self.stage = 2
+        if self.stage == 2 and self._tel.custom_mode == self._takeoff_mode:
+            self.stage = 3
+        if self.stage == 3 and self._tel.armed:
+            self.done = True
+
+    def _request(self) -> None:
+        target = (self._tel.target_system or 1, MAV_COMP_ID_AUTOPILOT1)
+        if self.stage == 0:
+            self._send(command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, GpsRawInt.MSG_ID, STATUS_INTERVAL_US))
+        elif self.stage == 1:
+            for name, value in self._params_left.items():
+                self._send(ParamSet(target[0], target[1], name, value))
+        elif self.stage == 2:  # the altitude AMSL; PX4 goes to AUTO.TAKEOFF. (The mode alone, or this command
+            # with a NaN altitude and MIS_TAKEOFF_ALT set, then arming, rolled the SIH airplane down the runway at
+            # 6.6 m/s, throttle ~50 %, for minutes without lifting off; with the altitude it climbs at once.)
+            assert self._tel.home is not None
+            nan = math.nan
+            amsl = self._tel.home[2] + self.altitude_m
+            self._send(command_long(target, MAV_CMD_NAV_TAKEOFF, -1.0, 0.0, 0.0, nan, nan, nan, amsl))
+        else:
+            self._send(command_long(target, MAV_CMD_COMPONENT_ARM_DISARM, 1.0))

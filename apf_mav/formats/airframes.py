@@ -65,7 +65,7 @@ def airframe_from_mapping(data: dict[str, Any], where: str, base: Airframe | Non
     return Airframe(**values)
 
 
-BUILTIN_AIRFRAMES = ("aerosonde", "arduplane-sitl-plane")
+BUILTIN_AIRFRAMES = ("aerosonde", "arduplane-sitl-plane", "px4-sih-airplane")
 
 
 def builtin_airframe(name: str = "aerosonde") -> Airframe:

@@ -42,7 +42,7 @@ from .obstacles import obstacle_from_table
 from .tables import check_keys, mission_from_table, number, table
 
 BUILTIN_SCENARIOS = ("paper-figure8", "paper-figure8-hemisphere", "arduplane-figure8", "traffic-head-on",
-                     "traffic-crossing")
+                     "traffic-crossing", "px4-figure8")
 
 
 @dataclass(frozen=True, slots=True)

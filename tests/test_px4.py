@@ -1,0 +1,62 @@
+"""The real PX4 firmware as SITL with its SIH airplane (issue 16): found through APF_PX4, skipped without it.
+
+Build one (about 4 minutes on 2 cores): ../shared/reference/px4-sitl.md; then
+``APF_PX4=.../build/px4_sitl_default/bin/px4 pytest tests/test_px4.py``. SIH runs in real time: each flight takes
+two to three minutes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from apf_mav.formats.airframes import airframe_to_toml, builtin_airframe
+
+ROOT = Path(__file__).resolve().parent.parent
+PX4 = os.environ.get("APF_PX4")
+needs_px4 = pytest.mark.skipif(not PX4 or not Path(PX4).is_file(), reason="APF_PX4 is not set to a PX4 SITL "
+                               "binary (build: ../shared/reference/px4-sitl.md)")  # fmt: skip
+
+
+def apf(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "apf_mav.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)  # fmt: skip
+
+
+def test_a_missing_px4_binary_is_one_line_exit_2(tmp_path: Path) -> None:
+    p = apf("sitl", "px4-figure8", "--px4", str(tmp_path / "px4"), "--out", str(tmp_path / "o"), timeout=30)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [f"apf-mav: error: --px4: no such file: {str(tmp_path / 'px4')!r}"]
+    fake = tmp_path / "bin" / "px4"
+    fake.parent.mkdir()
+    fake.write_text("#!/bin/sh\nexit 1\n")
+    fake.chmod(0o755)
+    p = apf("sitl", "px4-figure8", "--px4", str(fake), "--out", str(tmp_path / "o"), timeout=30)
+    assert p.returncode == 2 and "no etc/ beside" in p.stderr  # not a PX4 build folder
+    (fake.parent.parent / "etc").mkdir()
+    p = apf("sitl", "px4-figure8", "--px4", str(fake), "--out", str(tmp_path / "o"), "--quiet", timeout=60)
+    assert p.returncode == 3 and "PX4 exited with status 1" in p.stderr  # it starts and exits at once
+
+
+@needs_px4
+@pytest.mark.slow
+def test_px4_flies_the_figure_eight_twice_on_a_profile_folded_at_cruise(tmp_path: Path) -> None:
+    """The profile's drag folded into one coefficient at 12 m/s (k = 0): wrong at every other speed, as a
+    hand-made profile is. The speed loop holds: <= 2 % of the time below FW_AIRSPD_MIN, lap 2 within 5 m."""
+    folded = replace(builtin_airframe("px4-sih-airplane"), name="px4-sih-folded", cd0=0.309,
+                     induced_drag_k_override=0.0)  # fmt: skip
+    f = tmp_path / "folded.toml"
+    f.write_text(airframe_to_toml(folded))
+    p = apf("sitl", "px4-figure8", "--px4", str(PX4), "--airframe", str(f), "--out", str(tmp_path / "out"),
+            "--quiet", timeout=420)
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert p.returncode == 0, p.stderr[-2000:] + str(s["failures"])
+    assert s["below_speed_min_pct"] <= 2.0
+    assert all(w["closest_approach_m"] <= 5.0 for w in s["waypoints"][4:])
+    assert 40.0 <= min(w["alt_m"] for w in s["waypoints"]) and max(w["alt_m"] for w in s["waypoints"]) <= 55.0
