@@ -147,3 +147,16 @@ def test_the_new_keys_round_trip_through_toml(tmp_path: Path):
     back = load_airframe(f)
     assert back == af and back.speed_cruise_mps == 22.0 and back.cl0 == 0.56
     assert back.pitch_limits_rad == pytest.approx((math.radians(-20.0), math.radians(25.0)))
+
+
+def test_the_px4_sih_airplane_profile_matches_sih_level_flight() -> None:
+    """px4-sih-airplane against SIH's own level-flight trim (a port of sih.cpp and aero.hpp, checked against the
+    SITL binary: throttle 0.605 predicted, 0.601-0.610 flown): thrust needed within 8 % from 8 to 13.7 m/s (the
+    fit's error), the top level speed at full thrust within 0.3 m/s, and the stall at SIH's CL max."""
+    af = builtin_airframe("px4-sih-airplane")
+    for v, sih_thrust_n in ((8.0, 2.851), (10.0, 3.818), (12.0, 4.929), (13.73, 6.0)):
+        assert af.drag_n(v, 1.0) == pytest.approx(sih_thrust_n, rel=0.08)
+    top = next(v / 100 for v in range(1000, 2000) if af.drag_n(v / 100, 1.0) > af.thrust_max_n)
+    assert abs(top - 13.73) < 0.3
+    assert af.stall_speed_mps == pytest.approx(4.20, abs=0.05)
+    assert af.speed_cruise_mps is not None and af.speed_cruise_mps < top  # FW_AIRSPD_TRIM (15) is out of reach
