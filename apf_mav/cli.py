@@ -184,6 +184,20 @@ def _parser() -> argparse.ArgumentParser:
     faults.add_argument("--seed", default=None, metavar="N", help="the faults' random seed")
     sitl.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
+    ident = sub.add_parser(
+        "identify",
+        help="fit an airframe profile to a flight log (drag polar, full thrust, roll and flight-path lags)",
+        description="Fit the point-mass model to the guided flight of an apf-mav tlog and write an airframe TOML "
+        "(the base profile with what the log tells) and a report of each value's standard error.",
+    )
+    ident.add_argument("log", type=Path, metavar="LOG", help="an apf-mav tlog (fly, sitl): our commands and the "
+                       "vehicle's LOCAL_POSITION_NED, ATTITUDE and VFR_HUD")  # fmt: skip
+    ident.add_argument("--out", type=Path, required=True, metavar="FILE", help="the airframe TOML to write")
+    ident.add_argument("--base", default="aerosonde", metavar="NAME|FILE",
+                       help="the profile the fit starts from: its mass, wing area, limits and thrust lag (default "
+                       "aerosonde)")  # fmt: skip
+    ident.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
     from .drivers.replay.cli import add_replay_parser  # light: replay imports its heavy modules only when it runs
 
     add_replay_parser(sub)
@@ -399,6 +413,29 @@ def _cmd_sitl_px4(args: argparse.Namespace, sc: Any, out_dir: Path) -> int:
     return 0 if result.summary["success"] else 1
 
 
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from .formats.airframes import airframe_to_toml, load_airframe
+    from .formats.files import write_json
+    from .identify import identify
+
+    if not args.log.is_file():
+        raise InputError(str(args.log), "no such file")
+    r = identify(args.log, load_airframe(args.base))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(airframe_to_toml(r.airframe), encoding="utf-8")
+    report = args.out.with_suffix(".json")
+    write_json(report, r.report())
+    if not args.quiet:
+        print(f"{args.log.name}: {r.duration_s:.0f} s of guided flight, {r.samples} samples")
+        for key, f in r.fits.items():
+            unit = f" {f.unit}" if f.unit else ""
+            print(f"  {key} = {f.value:.4g}{unit} (+- {f.std_error:.2g}, {100 * f.relative_error:.2g} %)")
+        for key, why in r.refused.items():
+            print(f"  {key}: not identified: {why}")
+        print(f"  wrote {args.out} and {report}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -408,6 +445,8 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_fly(args)
         if args.command == "sitl":
             return _cmd_sitl(args)
+        if args.command == "identify":
+            return _cmd_identify(args)
         if args.command == "replay":
             from .drivers.replay.cli import cmd_replay
 
