@@ -430,6 +430,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         for key, f in r.fits.items():
             unit = f" {f.unit}" if f.unit else ""
             print(f"  {key} = {f.value:.4g}{unit} (+- {f.std_error:.2g}, {100 * f.relative_error:.2g} %)")
+        for key, f in r.unapplied.items():
+            print(f"  {key} = {f.value:.4g} {f.unit}: fitted, not applied (biased without the normal acceleration)")
         for key, why in r.refused.items():
             print(f"  {key}: not identified: {why}")
         print(f"  wrote {args.out} and {report}")

@@ -11,8 +11,11 @@ builds a time series of the guided flight and fits, by linear least squares (num
 * **roll time constant** (eq. 10): dphi/dt = (phi_c - phi) / tau_bank;
 * **flight-path time constant** (eq. 11): dgamma/dt = (gamma_c - gamma) / tau_gamma, gamma_c the commanded pitch
   less the base profile's angle of attack;
-* **the lift line** CL = CL0 + CL_alpha (pitch - gamma), where the log's pitch is not the flight path plus a
-  constant (a point-mass plant's pitch is: then it is refused).
+* **the lift line** CL = CL0 + CL_alpha alpha, alpha = (pitch - gamma) / cos(bank) (in a banked turn the angle
+  of attack shows in pitch as alpha cos(bank)), where the log's pitch is not the flight path plus a constant (a
+  point-mass plant's pitch is: then it is refused). It is reported, not put in the profile: the load factor from
+  the bank alone misses pull-ups (the telemetry has no normal acceleration), and on ArduPlane SITL the line came
+  out at CL0 0.27, CL_alpha 1.9 /rad against SIM_Plane's 0.56 and 6.9.
 
 Each value comes with its standard error (from the residuals and (X^T X)^-1) and the fit's residual rms. What
 the log cannot tell is refused with the reason: too short, no throttle variation, too narrow a speed range, no
@@ -67,6 +70,7 @@ class Fit:
 class Identified:
     airframe: Airframe
     fits: dict[str, Fit] = field(default_factory=dict)
+    unapplied: dict[str, Fit] = field(default_factory=dict)  # fitted, but not trusted enough to go in the profile
     refused: dict[str, str] = field(default_factory=dict)
     residual_rms: dict[str, float] = field(default_factory=dict)
     samples: int = 0
@@ -75,6 +79,8 @@ class Identified:
     def report(self) -> dict[str, Any]:
         return {"airframe": self.airframe.to_dict(), "samples": self.samples, "duration_s": self.duration_s,
                 "fits": {k: {"value": f.value, "std_error": f.std_error, "unit": f.unit} for k, f in self.fits.items()},
+                "not_applied": {k: {"value": f.value, "std_error": f.std_error, "unit": f.unit}
+                                for k, f in self.unapplied.items()},
                 "residual_rms": self.residual_rms, "refused": self.refused}  # fmt: skip
 
 
@@ -195,7 +201,7 @@ def identify(log: Path, base: Airframe, *, compid: int = MAV_COMP_ID_ONBOARD_COM
         out.residual_rms[rms_key] = rms
         af = replace(af, **{key: tau})
     # the lift line
-    alpha = theta[mid][ok] - gm
+    alpha = (theta[mid][ok] - gm) / np.cos(pm)  # in a banked turn the angle of attack shows in pitch as alpha cos(phi)
     if float(np.std(alpha)) < math.radians(0.1):
         offset = math.degrees(float(np.mean(alpha)))
         out.refused["lift_curve"] = (f"the pitch is the flight path plus a constant ({offset:.2f} deg): a point-mass "
@@ -203,9 +209,10 @@ def identify(log: Path, base: Airframe, *, compid: int = MAV_COMP_ID_ONBOARD_COM
     else:
         cl = n * w / qs
         coef, se, rms = _lstsq(np.column_stack([np.ones_like(alpha), alpha]), cl)
-        out.fits["cl0"] = Fit("cl0", float(coef[0]), float(se[0]), "")
-        out.fits["cl_alpha_per_rad"] = Fit("cl_alpha_per_rad", float(coef[1]), float(se[1]), "/rad")
+        # reported, not applied: n from the bank alone misses pull-ups (the telemetry has no normal acceleration),
+        # and on ArduPlane SITL this gave CL0 0.27, CL_alpha 1.9 /rad against SIM_Plane's 0.56 and 6.9
+        out.unapplied["cl0"] = Fit("cl0", float(coef[0]), float(se[0]), "")
+        out.unapplied["cl_alpha_per_rad"] = Fit("cl_alpha_per_rad", float(coef[1]), float(se[1]), "/rad")
         out.residual_rms["cl"] = rms
-        af = replace(af, cl0=float(coef[0]), cl_alpha_per_rad=float(coef[1]))
     out.airframe = replace(af, name=f"{base.name}-identified")
     return out

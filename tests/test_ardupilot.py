@@ -277,3 +277,28 @@ def test_mavsdk_set_of_a_read_only_parameter_on_arduplane_fails_fast(tmp_path: P
     finally:
         sdk.destroy()
         stop_process(proc)
+
+
+@needs_arduplane
+@pytest.mark.slow
+def test_identify_on_an_arduplane_flight_gives_sim_planes_values_and_flies_the_next(tmp_path: Path) -> None:
+    """Issue 16: the profile identified from one ArduPlane SITL flight (its own telemetry in our tlog) is within
+    15 % of SIM_Plane.cpp's thrust and drag (thrust_scale m g / 0.7 = 28 N, c_drag_p 0.1, k = 1 / (pi 0.9 7.85)),
+    and flies the next flight with every waypoint within 5 m."""
+    from apf_mav.formats.airframes import load_airframe
+
+    one = cli("sitl", "arduplane-figure8", "--ardupilot", ARDUPLANE, "--speedup", "4", "--out",  # type: ignore[arg-type]
+              str(tmp_path / "one"), "--quiet", timeout=400)  # fmt: skip
+    assert one.returncode == 0, one.stderr[-2000:]
+    p = cli("identify", str(tmp_path / "one" / "flight.tlog"), "--base", "arduplane-sitl-plane", "--out",
+            str(tmp_path / "identified.toml"))  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    af = load_airframe(tmp_path / "identified.toml")
+    assert af.thrust_max_n == pytest.approx(28.0, rel=0.15)
+    assert af.cd0 == pytest.approx(0.1, rel=0.15)
+    assert af.induced_drag_k == pytest.approx(0.045, rel=0.15)
+    two = cli("sitl", "arduplane-figure8", "--ardupilot", ARDUPLANE, "--speedup", "4", "--airframe",  # type: ignore[arg-type]
+              str(tmp_path / "identified.toml"), "--out", str(tmp_path / "two"), "--quiet", timeout=400)  # fmt: skip
+    assert two.returncode == 0, two.stderr[-2000:]
+    s = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert all(w["closest_approach_m"] <= 5.0 for w in s["waypoints"])
