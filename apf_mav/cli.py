@@ -378,16 +378,21 @@ def _cmd_sitl_ardupilot(args: argparse.Namespace, sc: Any, out_dir: Path) -> int
     result = run_ardupilot(sc, out_dir, args.ardupilot,
                            alt_offset_m=ALT_OFFSET_M if args.alt_offset is None else args.alt_offset,
                            speedup=1.0 if args.speedup is None else args.speedup, status=not args.quiet)  # fmt: skip
+    return _firmware_outputs(args, sc, out_dir, result, "ArduPlane", "ardupilot_failsafes")
+
+
+def _firmware_outputs(args: argparse.Namespace, sc: Any, out_dir: Path, result: Any, who: str, key: str) -> int:
+    """A real firmware's flight (ArduPlane, PX4): its figures (``--plot``), summary and failsafes; the exit status."""
     if args.plot:
         from .plots import plot_trajectory
 
         flown = result.scenario
         plot_trajectory(result.rows, out_dir, airframe=sc.airframe, mission=flown.mission, obstacles=flown.obstacles,
-                        title=f"{sc.name} (ArduPlane SITL)")  # fmt: skip
+                        title=f"{sc.name} ({who} SITL)")  # fmt: skip
     if not args.quiet:
         _print_summary(result.summary, out_dir)
-        alerts = result.summary["ardupilot_failsafes"]
-        print(f"  ArduPlane failsafes: {'; '.join(alerts) if alerts else 'none'}")
+        alerts = result.summary[key]
+        print(f"  {who} failsafes: {'; '.join(alerts) if alerts else 'none'}")
     return 0 if result.summary["success"] else 1
 
 
@@ -400,17 +405,7 @@ def _cmd_sitl_px4(args: argparse.Namespace, sc: Any, out_dir: Path) -> int:
                              "real time)")  # fmt: skip
     result = run_px4(sc, out_dir, args.px4, alt_offset_m=ALT_OFFSET_M if args.alt_offset is None else args.alt_offset,
                      status=not args.quiet)  # fmt: skip
-    if args.plot:
-        from .plots import plot_trajectory
-
-        flown = result.scenario
-        plot_trajectory(result.rows, out_dir, airframe=sc.airframe, mission=flown.mission, obstacles=flown.obstacles,
-                        title=f"{sc.name} (PX4 SITL)")  # fmt: skip
-    if not args.quiet:
-        _print_summary(result.summary, out_dir)
-        alerts = result.summary["px4_failsafes"]
-        print(f"  PX4 failsafes: {'; '.join(alerts) if alerts else 'none'}")
-    return 0 if result.summary["success"] else 1
+    return _firmware_outputs(args, sc, out_dir, result, "PX4", "px4_failsafes")
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:

@@ -85,7 +85,7 @@ def test_a_take_off_too_low_is_refused(tmp_path: Path) -> None:
     f = tmp_path / "low.toml"
     f.write_text(TOML.replace("alt_m = 100.0", "alt_m = 5.0").replace(", 100.0]", ", 5.0]"))
     one_line(cli("sitl", str(f), "--ardupilot", sys.executable, "--alt-offset", "0", "--out", str(tmp_path / "o")),
-             2, "the take-off altitude (start alt_m + offset) is 5 m; ArduPlane needs at least 20 m")  # fmt: skip
+             2, "the start altitude plus the offset is 5 m; ArduPlane needs at least 20 m")  # fmt: skip
 
 
 def stand_in(tmp_path: Path, body: str) -> Path:

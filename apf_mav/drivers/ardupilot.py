@@ -82,10 +82,11 @@ def check_binary(path: str | Path, flag: str = "--ardupilot") -> Path:
     return p.resolve()
 
 
-def _port_free(kind: int, port: int) -> bool:
+def port_free(kind: int, port: int) -> bool:
+    """Whether ``port`` is free on every interface (the firmware binds its ports there: so must the probe)."""
     with socket.socket(socket.AF_INET, kind) as s:
         try:
-            s.bind(("0.0.0.0", port))  # ArduPlane binds these on every interface: so must the probe
+            s.bind(("0.0.0.0", port))
         except OSError:
             return False
     return True
@@ -94,8 +95,8 @@ def _port_free(kind: int, port: int) -> bool:
 def free_instance() -> int:
     """An instance number K whose ports (TCP 5760 + 10 K .. 5763 + 10 K, RC-input UDP 5501 + 10 K) are free."""
     for k in range(MAX_INSTANCE):
-        tcp = all(_port_free(socket.SOCK_STREAM, 5760 + 10 * k + j) for j in range(4))
-        if tcp and _port_free(socket.SOCK_DGRAM, 5501 + 10 * k):
+        tcp = all(port_free(socket.SOCK_STREAM, 5760 + 10 * k + j) for j in range(4))
+        if tcp and port_free(socket.SOCK_DGRAM, 5501 + 10 * k):
             return k
     raise LinkFailure(f"no free ArduPilot SITL instance (ports 5760.. and 5501.. taken for -I 0..{MAX_INSTANCE - 1})")
 
@@ -124,6 +125,23 @@ def raised(sc: Scenario, dz_m: float) -> Scenario:
     return dataclasses.replace(sc, mission=mission, obstacles=obstacles, start=start)
 
 
+def checked_flight(sc: Scenario, binary: str | Path, flag: str, who: str,
+                   alt_offset_m: float) -> tuple[Path, Scenario]:  # fmt: skip
+    """A real firmware's run checked before it starts: the binary (``flag``), the offset, the scenario raised by it
+    with its start at least 20 m up (where the take-off hands over). One InputError line each."""
+    if sc.intruders:
+        raise InputError("intruder", f"scripted intruders fly in apf-mav sim and on the bundled plant, not in {who} "
+                         "SITL")  # fmt: skip
+    exe = check_binary(binary, flag)
+    if not (math.isfinite(alt_offset_m) and 0.0 <= alt_offset_m <= 10_000.0):
+        raise InputError("--alt-offset", f"must be within 0..10000 m, got {alt_offset_m!r}")
+    flown = raised(sc, alt_offset_m)
+    if -flown.start.down_m < 20.0:
+        raise InputError("--alt-offset", f"the start altitude plus the offset is {-flown.start.down_m:.0f} m; {who} "
+                         "needs at least 20 m")  # fmt: skip
+    return exe, flown
+
+
 def run_ardupilot(
     sc: Scenario,
     out_dir: Path,
@@ -136,19 +154,10 @@ def run_ardupilot(
 ) -> ArduPilotResult:
     """Fly ``sc`` on ArduPlane SITL (see the module docstring); InputError for bad input (exit 2),
     LinkFailure when ArduPlane does not start, talk or take off (exit 3)."""
-    if sc.intruders:
-        raise InputError("intruder", "scripted intruders fly in apf-mav sim and on the bundled plant (apf-mav sitl "
-                         "without --ardupilot), not in ArduPlane SITL")  # fmt: skip
-    exe = check_binary(binary)
-    if not (math.isfinite(alt_offset_m) and 0.0 <= alt_offset_m <= 10_000.0):
-        raise InputError("--alt-offset", f"must be within 0..10000 m, got {alt_offset_m!r}")
+    exe, flown = checked_flight(sc, binary, "--ardupilot", "ArduPlane", alt_offset_m)
     if not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
         raise InputError("--speedup", f"must be within 0.1..100, got {speedup!r}")
-    flown = raised(sc, alt_offset_m)
     takeoff_alt = -flown.start.down_m
-    if takeoff_alt < 20.0:
-        raise InputError("--alt-offset", f"the take-off altitude (start alt_m + offset) is {takeoff_alt:.0f} m; "
-                         "ArduPlane needs at least 20 m")  # fmt: skip
     out_dir.mkdir(parents=True, exist_ok=True)
     work = out_dir / "ardupilot"
     work.mkdir(exist_ok=True)
@@ -186,43 +195,53 @@ def run_ardupilot(
             bridge.close()
             raise InputError("--ardupilot", f"cannot run {str(exe)!r}: {exc.strerror or exc}") from None
 
-        def abort() -> str | None:
-            if proc.poll() is not None:
-                return f"ArduPlane exited with status {proc.returncode}"
-            return takeoff.failure
+        return fly_firmware("ArduPlane", proc, bridge, session, takeoff, log_path, out_dir, sc, flown, {
+            "driver": f"ardupilot-sitl-speedup-{speedup:g}", "ardupilot": str(exe), "alt_offset_m": alt_offset_m,
+            "takeoff_alt_m": takeoff_alt}, "ardupilot_failsafes", t0)  # fmt: skip
 
-        bridge.abort_if = abort
-        try:
-            (result,) = bridge.run()
-        finally:
-            bridge.close()
-            stop_process(proc)
+
+def fly_firmware(who: str, proc: subprocess.Popen[Any], bridge: Bridge, session: FlightSession, takeoff: Any,
+                 log_path: Path, out_dir: Path, sc: Scenario, flown: Scenario, extra: dict[str, Any],
+                 failsafes_key: str, t0: float, abort_more: Any = None) -> ArduPilotResult:  # fmt: skip
+    """Fly the session against a real firmware's process (ArduPlane, PX4) until it ends, stop the process by its
+    PID whatever happens, and write the outputs from the firmware's own telemetry in the tlog."""
+
+    def abort() -> str | None:
+        if proc.poll() is not None:
+            return f"{who} exited with status {proc.returncode}"
+        why = abort_more() if abort_more is not None else None
+        return why if why is not None else takeoff.failure
+
+    bridge.abort_if = abort
+    try:
+        (result,) = bridge.run()
+    finally:
+        bridge.close()
+        stop_process(proc)
     wall_s = time.monotonic() - t0
     if result.exit_code == EXIT_LINK and not session.history:
         tail = log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()[-2:]
-        raise LinkFailure(f"{result.reason}" + (f" (ArduPlane: {' / '.join(tail)})" if tail else "")
+        raise LinkFailure(f"{result.reason}" + (f" ({who}: {' / '.join(tail)})" if tail else "")
                           + f"; see {log_path}")  # fmt: skip
     tlog = out_dir / "flight.tlog"
     rows: list[Row] = []
+    alerts: list[str] = []
     if session.history:
         index = index_tlog(tlog, LOG_IDS)  # read once for the trajectory and the failsafes
         sysid = session.tel.target_system or 1
         rows = telemetry_rows(index, sc.airframe, session.history, sysid)
+        alerts = failsafe_messages(index, sysid)
     if not rows:
         raise LinkFailure(f"no telemetry of the guided flight in {tlog} ({result.reason})")
-    alerts = failsafe_messages(index, sysid)
     summary = scenario_summary(flown, rows, {
-        "driver": f"ardupilot-sitl-speedup-{speedup:g}",
-        "ardupilot": str(exe),
-        "alt_offset_m": alt_offset_m,
-        "takeoff_alt_m": takeoff_alt,
+        **extra,
         "bridge_exit": result.exit_code,
         "bridge_reason": result.reason,
         "commands_sent": result.commands_sent,
         "fixes_rejected": result.fixes_rejected,
         "packets_rejected": result.packets_rejected,
         "packets_other": result.packets_other,
-        "ardupilot_failsafes": alerts,
+        failsafes_key: alerts,
         "wall_time_s": round(wall_s, 1),
     }, judge_flown_limits=False)  # fmt: skip
     if result.exit_code != 0:

@@ -19,7 +19,6 @@ and reads its ROMFS from the ``etc`` folder beside ``bin``. PX4's own MAVLink so
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import shutil
 import socket
@@ -28,15 +27,13 @@ import time
 from pathlib import Path
 
 from ..errors import InputError, LinkFailure
+from ..formats.files import write_json
 from ..formats.resolve import MissionSpec, ObstacleSpec
 from ..formats.scenario import Scenario
-from ..formats.tlog import index_tlog
 from ..formats.trajectory import Row
-from .ardupilot import LOG_IDS, ArduPilotResult, check_binary, failsafe_messages, raised, telemetry_rows
+from .ardupilot import ArduPilotResult, checked_flight, fly_firmware, port_free
 from .bridge import Bridge
-from .session import EXIT_LINK, FlightSession, SessionConfig
-from .sim import SimResult, scenario_summary, write_outputs
-from .sitl import stop_process
+from .session import FlightSession, SessionConfig
 from .takeoff import Px4Takeoff
 
 ALT_OFFSET_M = 35.0  # the paper's figure-eight at 40-55 m
@@ -48,18 +45,11 @@ WAIT_S = 30.0
 TAKEOFF_WAIT_S = 60.0
 
 
-def _port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("0.0.0.0", port))  # PX4 binds these on every interface: so must the probe
-        except OSError:
-            return False
-    return True
-
-
 def free_instance() -> int:
+    """An instance number K whose UDP ports (PX4's own + K, and the offboard link's 14540 + K) are free."""
+    udp = socket.SOCK_DGRAM
     for k in range(MAX_INSTANCE):
-        if all(_port_free(p + k) for p in PX4_PORTS) and _port_free(OFFBOARD_PORT + k):
+        if all(port_free(udp, p + k) for p in PX4_PORTS) and port_free(udp, OFFBOARD_PORT + k):
             return k
     raise LinkFailure(f"no free PX4 SITL instance (its UDP ports taken for -i 0..{MAX_INSTANCE - 1})")
 
@@ -73,18 +63,10 @@ def run_px4(sc: Scenario, out_dir: Path, binary: str | Path, *, alt_offset_m: fl
             status: bool = True, wait_s: float = WAIT_S) -> ArduPilotResult:  # fmt: skip
     """Fly ``sc`` on PX4 SITL (see the module docstring); InputError for bad input (exit 2), LinkFailure when PX4
     does not start, talk or take off (exit 3)."""
-    if sc.intruders:
-        raise InputError("intruder", "scripted intruders fly in apf-mav sim and on the bundled plant, not in PX4 SITL")
-    exe = check_binary(binary, "--px4")
+    exe, flown = checked_flight(sc, binary, "--px4", "PX4", alt_offset_m)
     if not (exe.parent.parent / "etc").is_dir():
         raise InputError("--px4", f"no etc/ beside {str(exe.parent)!r}: PATH must be build/px4_sitl_default/bin/px4")
-    if not (math.isfinite(alt_offset_m) and 0.0 <= alt_offset_m <= 10_000.0):
-        raise InputError("--alt-offset", f"must be within 0..10000 m, got {alt_offset_m!r}")
-    flown = raised(sc, alt_offset_m)
     engage_alt = -flown.start.down_m
-    if engage_alt < 20.0:
-        raise InputError("--alt-offset", f"the engage altitude (start alt_m + offset) is {engage_alt:.0f} m; PX4's "
-                         "take-off needs at least 20 m")  # fmt: skip
     takeoff_alt = max(engage_alt, max(-d for _, _, d in flown.mission.waypoints_ned)) + TAKEOFF_ABOVE_M
     out_dir.mkdir(parents=True, exist_ok=True)
     work = out_dir / "px4"
@@ -118,9 +100,7 @@ def run_px4(sc: Scenario, out_dir: Path, binary: str | Path, *, alt_offset_m: fl
 
         climbing_since: list[float] = []
 
-        def abort() -> str | None:
-            if proc.poll() is not None:
-                return f"PX4 exited with status {proc.returncode}"
+        def not_climbing() -> str | None:
             if takeoff.done and not session.history:  # armed in TAKEOFF: engaged within the take-off's time?
                 if not climbing_since:
                     climbing_since.append(time.monotonic())
@@ -129,41 +109,14 @@ def run_px4(sc: Scenario, out_dir: Path, binary: str | Path, *, alt_offset_m: fl
                     alt = f", at {-est.down_m:.0f} m" if est is not None else ""
                     return (f"PX4 did not climb above the engage altitude {engage_alt:.0f} m within "
                             f"{TAKEOFF_WAIT_S:g} s{alt}")
-            return takeoff.failure
+            return None
 
-        bridge.abort_if = abort
-        try:
-            (result,) = bridge.run()
-        finally:
-            bridge.close()
-            stop_process(proc)
-    wall_s = time.monotonic() - t0
-    if result.exit_code == EXIT_LINK and not session.history:
-        tail = log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()[-2:]
-        raise LinkFailure(f"{result.reason}" + (f" (PX4: {' / '.join(tail)})" if tail else "") + f"; see {log_path}")
-    tlog = out_dir / "flight.tlog"
-    rows: list[Row] = []
-    alerts: list[str] = []
-    if session.history:
-        index = index_tlog(tlog, LOG_IDS)
-        sysid = session.tel.target_system or 1
-        rows = telemetry_rows(index, sc.airframe, session.history, sysid)
-        alerts = failsafe_messages(index, sysid)
-    if not rows:
-        raise LinkFailure(f"no telemetry of the guided flight in {tlog} ({result.reason})")
-    summary = scenario_summary(flown, rows, {
-        "driver": "px4-sitl-sih", "px4": str(exe), "alt_offset_m": alt_offset_m, "takeoff_alt_m": takeoff_alt,
-        "engage_alt_m": engage_alt, "bridge_exit": result.exit_code, "bridge_reason": result.reason,
-        "commands_sent": result.commands_sent, "fixes_rejected": result.fixes_rejected,
-        "packets_rejected": result.packets_rejected, "packets_other": result.packets_other,
-        "px4_failsafes": alerts, "wall_time_s": round(wall_s, 1),
-    }, judge_flown_limits=False)  # fmt: skip
-    summary["below_speed_min_pct"] = below_pct(rows, sc.airframe.speed_min_mps, rows[0].t_s + 2.0)
-    if result.exit_code != 0:
-        summary["success"] = False
-        summary["failures"].append(f"bridge: {result.reason}")
-    write_outputs(SimResult(flown, rows, summary), out_dir)
-    return ArduPilotResult(result, rows, summary, flown)
+        res = fly_firmware("PX4", proc, bridge, session, takeoff, log_path, out_dir, sc, flown, {
+            "driver": "px4-sitl-sih", "px4": str(exe), "alt_offset_m": alt_offset_m, "takeoff_alt_m": takeoff_alt,
+            "engage_alt_m": engage_alt}, "px4_failsafes", t0, not_climbing)  # fmt: skip
+    res.summary["below_speed_min_pct"] = below_pct(res.rows, sc.airframe.speed_min_mps, res.rows[0].t_s + 2.0)
+    write_json(out_dir / "summary.json", res.summary)
+    return res
 
 
 def below_pct(rows: list[Row], speed_mps: float, after_s: float) -> float:
