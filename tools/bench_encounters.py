@@ -30,22 +30,22 @@ def _kind(s: EncounterScore) -> str:
 
 
 def report(blind: list[EncounterScore], seeing: list[EncounterScore]) -> str:
-    lines = [f"{'':34}{'blind':>14}{'avoiding':>14}"]
+    lines = [f"{'':34}{'blind':>16}{'avoiding':>16}"]
 
     def rate(xs: list[EncounterScore]) -> str:
         ok = sum(s.success for s in xs)
         return f"{ok}/{len(xs)} {100.0 * ok / max(1, len(xs)):.1f}%"
 
-    lines.append(f"{'success':34}{rate(blind):>14}{rate(seeing):>14}")
+    lines.append(f"{'success':34}{rate(blind):>16}{rate(seeing):>16}")
     for kind in sorted({_kind(s) for s in seeing}):
         b = [s for s in blind if _kind(s) == kind]
         a = [s for s in seeing if _kind(s) == kind]
-        lines.append(f"{'  ' + kind:34}{rate(b):>14}{rate(a):>14}")
+        lines.append(f"{'  ' + kind:34}{rate(b):>16}{rate(a):>16}")
     for label, test in (("loss of separation", lambda s: any("separation" in f for f in s.failures)),
                         ("mission not complete", lambda s: not s.completed)):  # fmt: skip
-        lines.append(f"{label:34}{sum(map(test, blind)):>14}{sum(map(test, seeing)):>14}")
+        lines.append(f"{label:34}{sum(map(test, blind)):>16}{sum(map(test, seeing)):>16}")
     closest = min(s.min_separation_m for s in seeing)
-    lines.append(f"{'closest pair, avoiding':34}{'':>14}{closest:>12.2f} m")
+    lines.append(f"{'closest pair, avoiding':34}{'':>16}{closest:>14.2f} m")
     return "\n".join(lines)
 
 
