@@ -1,13 +1,16 @@
 """``apf-mav identify LOG --out airframe.toml``: an airframe profile fitted to a flight (issue 16, first part).
 
-From apf-mav's own tlog (``fly``, ``sitl``: the vehicle's telemetry and the SET_ATTITUDE_TARGETs we sent) it
-builds a time series of the guided flight and fits, by linear least squares (numpy), what the point-mass model
-(eqs. 1-11) says about it:
+From apf-mav's own tlog (``fly``, ``sitl``: the vehicle's telemetry and the SET_ATTITUDE_TARGETs we sent), or a
+PX4 ULog (pyulog; its OFFBOARD flight: vehicle_local_position, vehicle_attitude, airspeed_validated's calibrated
+airspeed, actuator_motors, vehicle_attitude_setpoint) it builds a time series of the guided flight and fits, by
+linear least squares (numpy), what the point-mass model (eqs. 1-11) says about it:
 
 * **drag polar and full thrust**: along the path m dv/dt = T - D - m g sin(gamma) (eq. 1), with T = T_max u (u:
   the throttle fraction commanded, passed through the profile's thrust lag, eq. 9) and D = q S (CD0 + k CL^2),
   CL = n W / (q S) (eq. 6). With m dv/dt + m g sin(gamma) = T_max u - CD0 q S - k (n W)^2 / (q S) the unknowns
   T_max, CD0 and k are linear. Mass and wing area are the base profile's (the kinematics cannot tell mass).
+  Where the joint fit is not physical or less sure than 25 % (too little throttle spread: a flight near one
+  speed), full thrust is the base's and the polar is fitted under it, and the report says so.
 * **roll time constant** (eq. 10): dphi/dt = (phi_c - phi) / tau_bank;
 * **flight-path time constant** (eq. 11): dgamma/dt = (gamma_c - gamma) / tau_gamma, gamma_c the commanded pitch
   less the base profile's angle of attack;
@@ -40,6 +43,7 @@ MIN_DURATION_S = 20.0
 MIN_THROTTLE_STD = 0.02  # of the fraction: below it full thrust and drag cannot be told apart
 MIN_SPEED_RANGE_MPS = 1.0  # CD0 and k need some spread of q (speed) or CL (load factor)
 MIN_ROLL_STD_RAD = math.radians(3.0)
+MAX_RELATIVE_ERROR = 0.25  # a joint fit of full thrust and drag less sure than this is not taken
 
 
 @dataclass
@@ -119,6 +123,72 @@ def series(log: Path, base: Airframe, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
     return out
 
 
+ULOG_MAGIC = b"ULog"
+PX4_NAV_OFFBOARD = 14  # vehicle_status.nav_state NAVIGATION_STATE_OFFBOARD
+ULOG_TOPICS = ("vehicle_local_position", "vehicle_attitude", "airspeed_validated", "actuator_motors",
+               "vehicle_attitude_setpoint", "vehicle_status")  # fmt: skip
+
+
+def series_ulog(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[Sample]:
+    """The OFFBOARD flight of a PX4 ULog (pyulog): one sample per ``1 / rate_hz`` of vehicle_local_position, with
+    the newest attitude, calibrated airspeed (airspeed_validated), motor output (actuator_motors, through the
+    profile's thrust lag) and attitude setpoint (vehicle_attitude_setpoint) at it."""
+    try:
+        from pyulog import ULog
+    except ImportError:
+        raise InputError("identify", "a PX4 ULog needs pyulog: pip install 'apf-mav[ulog]'") from None
+    import numpy as np
+
+    try:
+        ulog = ULog(str(log), list(ULOG_TOPICS))
+    except Exception as exc:  # pyulog raises its own kinds for a broken file
+        raise InputError(str(log), f"not a readable ULog: {exc}") from None
+    topics = {d.name: d.data for d in ulog.data_list if d.multi_id == 0}
+    missing = [t for t in ULOG_TOPICS if t not in topics]
+    if missing:
+        raise InputError(str(log), f"no {', '.join(missing)} in the ULog: identify needs {', '.join(ULOG_TOPICS)}")
+
+    def newest(topic: str, t_us: Any) -> Any:
+        idx = np.searchsorted(topics[topic]["timestamp"], t_us, side="right") - 1
+        return np.clip(idx, 0, None), idx >= 0
+
+    pos = topics["vehicle_local_position"]
+    t_all = pos["timestamp"]
+    keep = [0]
+    for i in range(1, len(t_all)):
+        if t_all[i] - t_all[keep[-1]] >= 1e6 / rate_hz - 500:
+            keep.append(i)
+    t_us = t_all[keep]
+    st, st_ok = newest("vehicle_status", t_us)
+    offboard = st_ok & (topics["vehicle_status"]["nav_state"][st] == PX4_NAV_OFFBOARD)
+    out: list[Sample] = []
+    a_i, _ = newest("vehicle_attitude", t_us)
+    s_i, _ = newest("vehicle_attitude_setpoint", t_us)
+    v_i, _ = newest("airspeed_validated", t_us)
+    m_i, _ = newest("actuator_motors", t_us)
+    att, sp = topics["vehicle_attitude"], topics["vehicle_attitude_setpoint"]
+    u = None
+    tau = base.tau_thrust_s
+    for k, i in enumerate(keep):
+        if not offboard[k]:
+            continue
+        q = tuple(float(att[f"q[{j}]"][a_i[k]]) for j in range(4))
+        qd = tuple(float(sp[f"q_d[{j}]"][s_i[k]]) for j in range(4))
+        roll, pitch, _ = quaternion_to_euler(q)  # type: ignore[arg-type]
+        roll_c, pitch_c, _ = quaternion_to_euler(qd)  # type: ignore[arg-type]
+        motor = float(topics["actuator_motors"]["control[0]"][m_i[k]])
+        t = float(t_us[k]) * 1e-6
+        if u is None or not out:
+            u = motor
+        else:
+            dt = t - out[-1].t
+            u += (motor - u) * (1.0 - math.exp(-dt / tau)) if dt > 0 else 0.0
+        vn, ve, vd = (float(pos[key][i]) for key in ("vx", "vy", "vz"))
+        out.append(Sample(t, float(topics["airspeed_validated"]["calibrated_airspeed_m_s"][v_i[k]]),
+                          flight_path_angle(vn, ve, vd), roll, pitch, u, roll_c, pitch_c))  # fmt: skip
+    return out
+
+
 def _lstsq(x: Any, y: Any) -> tuple[Any, Any, float]:
     import numpy as np
 
@@ -135,10 +205,13 @@ def identify(log: Path, base: Airframe, *, compid: int = MAV_COMP_ID_ONBOARD_COM
     """Fit a profile to the guided flight in ``log`` over ``base`` (see the module docs)."""
     import numpy as np
 
-    s = series(log, base, compid)
+    with open(log, "rb") as fh:
+        ulog = fh.read(4) == ULOG_MAGIC
+    s = series_ulog(log, base) if ulog else series(log, base, compid)
     if len(s) < 10:
-        raise InputError(str(log), "no guided flight: identify needs our SET_ATTITUDE_TARGETs and the vehicle's "
-                         "LOCAL_POSITION_NED, ATTITUDE and VFR_HUD (an apf-mav fly or sitl tlog)")  # fmt: skip
+        raise InputError(str(log), "no guided flight: identify needs OFFBOARD in a PX4 ULog, or in a tlog our "
+                         "SET_ATTITUDE_TARGETs and the vehicle's LOCAL_POSITION_NED, ATTITUDE and VFR_HUD (apf-mav "
+                         "fly, sitl)")  # fmt: skip
     s = [x for x in s if x.t >= s[0].t + settle_s]
     duration = s[-1].t - s[0].t if s else 0.0
     if duration < MIN_DURATION_S:
@@ -170,13 +243,26 @@ def identify(log: Path, base: Airframe, *, compid: int = MAV_COMP_ID_ONBOARD_COM
         out.refused["drag"] = f"speeds within {float(np.ptp(vm)):.2f} m/s and level: CD0 and k cannot be told apart"
     else:
         y = m * dv + m * g * np.sin(gm)
-        x = np.column_stack([um, -qs, -((n * w) ** 2) / qs])
-        coef, se, rms = _lstsq(x, y)
-        out.fits["thrust_max_n"] = Fit("thrust_max_n", float(coef[0]), float(se[0]), "N")
-        out.fits["cd0"] = Fit("cd0", float(coef[1]), float(se[1]), "")
-        out.fits["induced_drag_k"] = Fit("induced_drag_k", float(coef[2]), float(se[2]), "")
-        out.residual_rms["drag_n"] = rms
-        af = replace(af, thrust_max_n=float(coef[0]), cd0=float(coef[1]), induced_drag_k_override=float(coef[2]))
+        induced = -((n * w) ** 2) / qs
+        coef, se, rms = _lstsq(np.column_stack([um, -qs, induced]), y)
+        if all(c > 0.0 for c in coef) and all(e < MAX_RELATIVE_ERROR * c for c, e in zip(coef, se)):
+            out.fits["thrust_max_n"] = Fit("thrust_max_n", float(coef[0]), float(se[0]), "N")
+            t_max = float(coef[0])
+            cd0, k, se_cd0, se_k = float(coef[1]), float(coef[2]), float(se[1]), float(se[2])
+        else:  # the throttle's spread cannot separate full thrust from drag: the base's full thrust, the polar fitted
+            t_max = base.thrust_max_n
+            out.refused["thrust_max_n"] = (f"the throttle's spread ({float(np.std(um)):.3f}) cannot tell full thrust "
+                                           f"from drag: the base's {t_max:g} N kept, the polar fitted under it")
+            c2, se2, rms = _lstsq(np.column_stack([-qs, induced]), y - t_max * um)
+            cd0, k, se_cd0, se_k = float(c2[0]), float(c2[1]), float(se2[0]), float(se2[1])
+        if cd0 <= 0.0 or k < 0.0:
+            out.refused["drag"] = (f"the fit is not a drag polar (CD0 {cd0:.3g}, k {k:.3g}): too little of the polar "
+                                   "flown")  # fmt: skip
+        else:
+            out.fits["cd0"] = Fit("cd0", cd0, se_cd0, "")
+            out.fits["induced_drag_k"] = Fit("induced_drag_k", k, se_k, "")
+            out.residual_rms["drag_n"] = rms
+            af = replace(af, thrust_max_n=t_max, cd0=cd0, induced_drag_k_override=k)
     # the lags (eqs. 10, 11), over each step with the command in force over it (the one sent after the step's
     # telemetry, which the next sample carries): x_{k+1} - x_k = (1 - exp(-dt / tau)) (x_c - x_k), exact for a
     # held command; the commanded flight path is the commanded pitch less the base's angle of attack

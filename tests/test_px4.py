@@ -60,3 +60,13 @@ def test_px4_flies_the_figure_eight_twice_on_a_profile_folded_at_cruise(tmp_path
     assert s["below_speed_min_pct"] <= 2.0
     assert all(w["closest_approach_m"] <= 5.0 for w in s["waypoints"][4:])
     assert 40.0 <= min(w["alt_m"] for w in s["waypoints"]) and max(w["alt_m"] for w in s["waypoints"]) <= 55.0
+    # identify on PX4's own ULog of that flight: the polar within 15 % of SIH's (px4-sih-airplane's fit of its
+    # flat-plate, linear and slipstream drag), the roll lag of the profile
+    (ulg,) = (tmp_path / "out" / "px4" / "log").rglob("*.ulg")
+    q = apf("identify", str(ulg), "--base", "px4-sih-airplane", "--out", str(tmp_path / "id.toml"), timeout=120)
+    assert q.returncode == 0, q.stderr
+    rep = json.loads((tmp_path / "id.json").read_text())
+    fits = {k: v["value"] for k, v in rep["fits"].items()}
+    assert fits["cd0"] == pytest.approx(0.282, rel=0.15)
+    assert fits["tau_bank_s"] == pytest.approx(0.5, rel=0.15)
+    assert "thrust_max_n" in fits or "base's 6 N kept" in rep["refused"]["thrust_max_n"]
