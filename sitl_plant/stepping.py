@@ -286,19 +286,29 @@ class Lockstep:
                 return
             now = time.monotonic()
             if now >= deadline:  # the marker or the reply was lost, or nobody is there yet: repeat the marker
-                marker = b""
-                if now >= self._next_heartbeat_resend:  # with it, so a ground station can find the vehicle
-                    marker = self.outbox.pack(self.heartbeat())
-                    self._next_heartbeat_resend = now + HEARTBEAT_RESEND_S
-                # packed after the heartbeat it follows: signing timestamps must rise in the order sent
-                marker += self.outbox.pack(self.marker())
-                for link in self.wire.links:  # a new input window, so a flood cannot starve the reply for good
-                    link.new_window()
-                self.wire.flush(marker=marker)
-                self.marker_repeats += 1
+                self.repeat_marker(now)
                 repeated = True
                 deadline = now + interval
             poll(deadline - now)
+
+    @property
+    def resend_s(self) -> float:
+        """The wall time after which an unanswered marker is repeated (this step's)."""
+        return self._resend_s
+
+    def repeat_marker(self, now: float) -> None:
+        """Send the step's marker again (with a HEARTBEAT at most every ``HEARTBEAT_RESEND_S``, so a ground station
+        can find the vehicle), in a fresh input window so a flood cannot starve the reply for good."""
+        marker = b""
+        if now >= self._next_heartbeat_resend:
+            marker = self.outbox.pack(self.heartbeat())
+            self._next_heartbeat_resend = now + HEARTBEAT_RESEND_S
+        # packed after the heartbeat it follows: signing timestamps must rise in the order sent
+        marker += self.outbox.pack(self.marker())
+        for link in self.wire.links:
+            link.new_window()
+        self.wire.flush(marker=marker)
+        self.marker_repeats += 1
 
     def _adapt_resend(self, reply_s: float | None) -> None:
         """With --loss: the marker repeat interval of the next step (``reply_s`` None: this step needed a repeat)."""
