@@ -63,9 +63,8 @@ def target_systems(text: str | None) -> list[int]:
 
 def fleet_configs(args: argparse.Namespace, targets: list[int]) -> list[Any]:
     """``fly --mission FLEET --target-system 1,2,3``: one session per vehicle, each its [[vehicle]] entry."""
-    from .drivers.session import SessionConfig
+    from .drivers.fleet_sitl import vehicle_session_config
     from .formats.fleet import is_fleet, resolve_fleet
-    from .formats.resolve import MissionSpec, ObstacleSpec
 
     if not is_fleet(args.mission):
         raise InputError("--target-system", "several vehicles fly a fleet --mission (a [[vehicle]] per system id)")
@@ -80,16 +79,15 @@ def fleet_configs(args: argparse.Namespace, targets: list[int]) -> list[Any]:
     for k in targets:
         if k not in by_id:
             raise InputError("--target-system", f"the fleet {fleet.name} has no vehicle with system id {k}")
-        sc = by_id[k].scenario
-        cfgs.append(SessionConfig(
-            airframe=sc.airframe, mission=MissionSpec(f"{fleet.name} {sc.name}", "local", mission=sc.mission,
-                                                      scenario=sc),
-            gains=sc.gains, obstacles=ObstacleSpec("scenario", sc.obstacles), upload=args.upload,
-            autopilot=args.autopilot, engage=args.engage, resume=args.resume, rate_hz=args.rate, on_exit=args.on_exit,
-            compid=args.compid, wait_s=args.wait_s, max_flight_s=args.max_flight_s, estimator=args.estimator,
-            target_system=k, telemetry_timeout_s=args.telemetry_timeout, heartbeat_timeout_s=args.heartbeat_timeout,
-            link_name=args.connect, fleet=True,
-            separation_m=fleet.separation_m if args.separation is None else args.separation))  # fmt: skip
+        how: dict[str, Any] = dict(
+            upload=args.upload, autopilot=args.autopilot, engage=args.engage, resume=args.resume, rate_hz=args.rate,
+            on_exit=args.on_exit, compid=args.compid, wait_s=args.wait_s, max_flight_s=args.max_flight_s,
+            estimator=args.estimator, telemetry_timeout_s=args.telemetry_timeout,
+            heartbeat_timeout_s=args.heartbeat_timeout,
+        )  # fmt: skip
+        if args.separation is not None:
+            how["separation_m"] = args.separation
+        cfgs.append(vehicle_session_config(fleet, by_id[k], args.connect, **how))
     return cfgs
 
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..core.frames import course_speed
 from ..core.types import Command
 from ..errors import InputError
 from ..formats.airframes import airframe_to_toml
@@ -96,8 +97,8 @@ def fleet_plant_command(fleet: Fleet, port: int, out_dir: Path, *, per_vehicle: 
         cmd.append(f"--start={s.north_m!r},{s.east_m!r},{-s.down_m!r},{math.degrees(s.heading_rad)!r},"
                    f"{s.airspeed_mps!r}")  # fmt: skip
     for tr in fleet.intruders:
-        speed = math.hypot(tr.vn_mps, tr.ve_mps)
-        hdg = math.degrees(math.atan2(tr.ve_mps, tr.vn_mps))
+        course, speed = course_speed(tr.vn_mps, tr.ve_mps)
+        hdg = math.degrees(course)
         cmd.append(f"--intruder={tr.north_m!r},{tr.east_m!r},{-tr.down_m!r},{hdg!r},{speed!r},{-tr.vd_mps!r},"
                    f"{math.degrees(tr.turn_rate_rps)!r}")  # fmt: skip
     wind = first.wind_ned_mps
@@ -108,16 +109,24 @@ def fleet_plant_command(fleet: Fleet, port: int, out_dir: Path, *, per_vehicle: 
     return cmd
 
 
-def session_config(fleet: Fleet, v: FleetVehicle, url: str) -> SessionConfig:
-    """The one session configuration of vehicle ``v``, in either bridge layout (the same flight)."""
+def vehicle_session_config(fleet: Fleet, v: FleetVehicle, url: str, **how: Any) -> SessionConfig:
+    """A session flying vehicle ``v`` of ``fleet``: its airframe, mission, gains and obstacles, following its system
+    id, hearing the fleet as traffic at the fleet's separation; ``how`` the rest (``fly``'s options, ``sitl``'s)."""
     sc = v.scenario
-    return SessionConfig(
-        airframe=sc.airframe, mission=MissionSpec(f"scenario {sc.name}", "local", mission=sc.mission, scenario=sc),
-        gains=sc.gains, obstacles=ObstacleSpec("scenario", sc.obstacles), autopilot="ardupilot",
-        rate_hz=sc.control_rate_hz, wait_s=20.0, max_flight_s=sc.duration_s, lockstep=True, upload=True,
-        engage=True, target_system=v.system_id, fleet=True, separation_m=fleet.separation_m, linger=True,
-        link_name=url,
+    base: dict[str, Any] = dict(
+        airframe=sc.airframe, mission=MissionSpec(f"{fleet.name} {sc.name}", "local", mission=sc.mission, scenario=sc),
+        gains=sc.gains, obstacles=ObstacleSpec("scenario", sc.obstacles), target_system=v.system_id, fleet=True,
+        separation_m=fleet.separation_m, link_name=url,
     )  # fmt: skip
+    return SessionConfig(**{**base, **how})
+
+
+def session_config(fleet: Fleet, v: FleetVehicle, url: str) -> SessionConfig:
+    """The one session configuration of vehicle ``v`` in ``apf-mav sitl FLEET``, in either bridge layout."""
+    sc = v.scenario
+    return vehicle_session_config(fleet, v, url, autopilot="ardupilot", rate_hz=sc.control_rate_hz, wait_s=20.0,
+                                  max_flight_s=sc.duration_s, lockstep=True, upload=True, engage=True,
+                                  linger=True)  # fmt: skip
 
 
 @dataclass
