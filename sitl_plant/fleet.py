@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from apf_mav.core.airframe import Airframe
-from apf_mav.core.frames import velocity_ned
+from apf_mav.core.frames import course_speed, velocity_ned
 from apf_mav.core.geo import ned_to_geodetic
 from apf_mav.core.traffic import Track
 from apf_mav.errors import InputError
@@ -191,8 +191,8 @@ class FleetPlant:
 
     def _adsb(self, v: Vehicle, i: int, tr: Track) -> object:
         lat, lon, alt = ned_to_geodetic(tr.north_m, tr.east_m, tr.down_m, self.cfg.home)
-        hdg = math.degrees(math.atan2(tr.ve_mps, tr.vn_mps)) % 360.0
-        speed = math.hypot(tr.vn_mps, tr.ve_mps)
+        course, speed = course_speed(tr.vn_mps, tr.ve_mps)
+        hdg = math.degrees(course) % 360.0
         return v.outbox.mav.adsb_vehicle_encode(
             ADSB_ICAO_BASE + i, round(lat * 1e7), round(lon * 1e7), M.ADSB_ALTITUDE_TYPE_GEOMETRIC,
             round(alt * 1000), round(hdg * 100) % 36000, round(speed * 100), round(-tr.vd_mps * 100),
@@ -201,7 +201,7 @@ class FleetPlant:
     def _wait_for_replies(self) -> None:
         """Until every vehicle's controller has answered its marker; repeat the markers of the others."""
         vs = self.vehicles
-        interval = vs[0].lockstep._resend_s
+        interval = vs[0].lockstep.resend_s
         deadline = time.monotonic() + interval
         while True:
             for v in vs:
@@ -214,11 +214,7 @@ class FleetPlant:
             now = time.monotonic()
             if now >= deadline:
                 for v in waiting:
-                    marker = v.outbox.pack(v.telemetry.build_heartbeat()) + v.outbox.pack(v.lockstep.marker())
-                    for link in v.links:
-                        link.new_window()
-                    v.wire.flush(marker=marker)
-                    v.lockstep.marker_repeats += 1
+                    v.lockstep.repeat_marker(now)
                 deadline = now + interval
             self._poll(deadline - now)
 

@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 
 from apf_mav.core.frames import (
     alt_from_down,
+    course_speed,
     down_from_alt,
     euler_to_quaternion,
     flight_path_angle,
@@ -82,3 +83,11 @@ def test_mode_tables():
     assert mode_name("px4", mode_number("px4", "RTL")) == "RTL"
     assert mode_name("ardupilot", 15) == "GUIDED"
     assert mode_name("ardupilot", 99) == "UNKNOWN(99)"
+
+
+@pytest.mark.parametrize("heading_deg", [0.0, 45.0, 90.0, 179.0, -179.0, -90.0, -30.0])
+def test_course_speed_inverts_velocity_ned(heading_deg: float) -> None:
+    vn, ve, _ = velocity_ned(17.0, math.radians(heading_deg), 0.0)
+    course, speed = course_speed(vn, ve)
+    assert math.degrees(course) == pytest.approx(heading_deg) and speed == pytest.approx(17.0)
+    assert course_speed(0.0, 0.0) == (0.0, 0.0)

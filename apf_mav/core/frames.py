@@ -39,6 +39,12 @@ def velocity_ned(speed_mps: float, heading_rad: float, gamma_rad: float) -> tupl
     return (horizontal * math.cos(heading_rad), horizontal * math.sin(heading_rad), -speed_mps * math.sin(gamma_rad))
 
 
+def course_speed(vn_mps: float, ve_mps: float) -> tuple[float, float]:
+    """The horizontal course (rad from north, in (-pi, pi]) and ground speed of a NED velocity: the inverse of
+    :func:`velocity_ned`'s horizontal part at gamma = 0 (a track's heading and speed, as ADSB_VEHICLE carries)."""
+    return math.atan2(ve_mps, vn_mps), math.hypot(vn_mps, ve_mps)
+
+
 def flight_path_angle(vn_mps: float, ve_mps: float, vd_mps: float) -> float:
     """The flight-path angle (climb positive) of a NED velocity: the inverse of :func:`velocity_ned`'s gamma."""
     return math.atan2(-vd_mps, math.hypot(vn_mps, ve_mps))
