@@ -81,11 +81,20 @@ class Identified:
     duration_s: float = 0.0
 
     def report(self) -> dict[str, Any]:
+        def values(fits: dict[str, Fit]) -> dict[str, dict[str, Any]]:
+            return {k: {"value": f.value, "std_error": f.std_error, "unit": f.unit} for k, f in fits.items()}
+
         return {"airframe": self.airframe.to_dict(), "samples": self.samples, "duration_s": self.duration_s,
-                "fits": {k: {"value": f.value, "std_error": f.std_error, "unit": f.unit} for k, f in self.fits.items()},
-                "not_applied": {k: {"value": f.value, "std_error": f.std_error, "unit": f.unit}
-                                for k, f in self.unapplied.items()},
-                "residual_rms": self.residual_rms, "refused": self.refused}  # fmt: skip
+                "fits": values(self.fits), "not_applied": values(self.unapplied), "residual_rms": self.residual_rms,
+                "refused": self.refused}  # fmt: skip
+
+
+def _lagged(u: float | None, target: float, dt: float, tau: float) -> float:
+    """Eq. (9) over ``dt`` with the profile's thrust lag ``tau``: the thrust fraction after a step toward ``target``
+    (``u`` None: the first sample, taken as settled)."""
+    if u is None:
+        return target
+    return u + (target - u) * (1.0 - math.exp(-dt / tau)) if dt > 0 else u
 
 
 def series(log: Path, base: Airframe, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER) -> list[Sample]:
@@ -94,7 +103,7 @@ def series(log: Path, base: Airframe, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
     ids = (LocalPositionNed.MSG_ID, Attitude.MSG_ID, VfrHud.MSG_ID, SetAttitudeTarget.MSG_ID)
     att = hud = None
     cmd: tuple[float, float, float, float] | None = None  # time, roll, pitch, thrust
-    u = None
+    u = 0.0
     out: list[Sample] = []
     sysid = None
     tau = base.tau_thrust_s
@@ -114,11 +123,7 @@ def series(log: Path, base: Airframe, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
             hud = rec
         elif att is not None and hud is not None and cmd is not None:
             gamma = flight_path_angle(rec.vn_mps, rec.ve_mps, rec.vd_mps)
-            if u is None or not out:
-                u = cmd[3]
-            else:
-                dt = rec.t_s - out[-1].t
-                u += (cmd[3] - u) * (1.0 - math.exp(-dt / tau)) if dt > 0 else 0.0  # eq. (9), the profile's lag
+            u = _lagged(u if out else None, cmd[3], rec.t_s - out[-1].t if out else 0.0, tau)
             out.append(Sample(rec.t_s, hud.airspeed_mps, gamma, att.roll_rad, att.pitch_rad, u, cmd[1], cmd[2]))
     return out
 
@@ -167,7 +172,7 @@ def series_ulog(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[Sample
     v_i, _ = newest("airspeed_validated", t_us)
     m_i, _ = newest("actuator_motors", t_us)
     att, sp = topics["vehicle_attitude"], topics["vehicle_attitude_setpoint"]
-    u = None
+    u = 0.0
     tau = base.tau_thrust_s
     for k, i in enumerate(keep):
         if not offboard[k]:
@@ -178,11 +183,7 @@ def series_ulog(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[Sample
         roll_c, pitch_c, _ = quaternion_to_euler(qd)  # type: ignore[arg-type]
         motor = float(topics["actuator_motors"]["control[0]"][m_i[k]])
         t = float(t_us[k]) * 1e-6
-        if u is None or not out:
-            u = motor
-        else:
-            dt = t - out[-1].t
-            u += (motor - u) * (1.0 - math.exp(-dt / tau)) if dt > 0 else 0.0
+        u = _lagged(u if out else None, motor, t - out[-1].t if out else 0.0, tau)
         vn, ve, vd = (float(pos[key][i]) for key in ("vx", "vy", "vz"))
         out.append(Sample(t, float(topics["airspeed_validated"]["calibrated_airspeed_m_s"][v_i[k]]),
                           flight_path_angle(vn, ve, vd), roll, pitch, u, roll_c, pitch_c))  # fmt: skip
