@@ -40,6 +40,7 @@ from .session_types import Action, Received, Say, Send
 
 RETRY_S = 1.0
 STATUS_INTERVAL_US = 500_000  # GPS_RAW_INT and EKF_STATUS_REPORT at 2 Hz
+PX4_TAKEOFF_MODE = mode_number("px4", "TAKEOFF")  # AUTO.TAKEOFF, as PX4's heartbeat shows it
 
 
 class ArduPlaneTakeoff:
@@ -55,7 +56,7 @@ class ArduPlaneTakeoff:
             raise ValueError(f"take-off altitude must be positive, got {altitude_m!r}")
         self.altitude_m = altitude_m
         self.wait_s = wait_s
-        self.params = {"ARMING_CHECK": 0.0, "TKOFF_ALT": float(altitude_m), **(params or {})}
+        self.params = {**self.own_params(altitude_m), **(params or {})}
         self.stage = 0
         self.done = False
         self.failure: str | None = None
@@ -67,6 +68,10 @@ class ArduPlaneTakeoff:
         self._next = -math.inf
         self._deadline: float | None = None
         self._out: list[Action] = []
+
+    def own_params(self, altitude_m: float) -> dict[str, float]:
+        """The parameters this autopilot's take-off sets: ArduPlane's arming checks off (simulation) and TKOFF_ALT."""
+        return {"ARMING_CHECK": 0.0, "TKOFF_ALT": float(altitude_m)}
 
     @property
     def stage_name(self) -> str:
@@ -168,19 +173,15 @@ class Px4Takeoff(ArduPlaneTakeoff):
     WHO = "PX4"
     PLAN = "a 3D GPS fix and home, then NAV_TAKEOFF and arming"
 
-    def __init__(self, altitude_m: float, *, wait_s: float = 120.0,
-                 params: dict[str, float] | None = None) -> None:  # fmt: skip
-        super().__init__(altitude_m, wait_s=wait_s, params=params)
-        self.params = dict(params or {})
-        self._params_left = dict(self.params)
-        self._takeoff_mode = mode_number("px4", "TAKEOFF")
+    def own_params(self, altitude_m: float) -> dict[str, float]:
+        return {}  # PX4 arms as it is; NAV_TAKEOFF carries the altitude
 
     def _advance(self) -> None:
         if self.stage == 0 and self._fix >= GPS_FIX_TYPE_3D_FIX and self._tel.home is not None:
             self.stage = 1
         if self.stage == 1 and not self._params_left:
             self.stage = 2
-        if self.stage == 2 and self._tel.custom_mode == self._takeoff_mode:
+        if self.stage == 2 and self._tel.custom_mode == PX4_TAKEOFF_MODE:
             self.stage = 3
         if self.stage == 3 and self._tel.armed:
             self.done = True
