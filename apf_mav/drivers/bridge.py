@@ -192,9 +192,7 @@ class Bridge:
         session still looking for its vehicle gets everything."""
         if len(self.sessions) == 1:
             return lambda s: received
-        by_system: dict[int, list[Received]] = {}
-        for item in received:
-            by_system.setdefault(getattr(item[1], "sysid", 0), []).append(item)
+        by_system: dict[int, list[Received]] = {}  # built for the first session that is not a fleet's
         gpi = GlobalPositionInt
 
         def share(s: FlightSession) -> list[Received]:
@@ -202,6 +200,9 @@ class Bridge:
             if target is None:
                 return received
             if not s.cfg.fleet:
+                if not by_system:
+                    for item in received:
+                        by_system.setdefault(getattr(item[1], "sysid", 0), []).append(item)
                 return by_system.get(target, [])
             return [item for item in received if item[1].sysid == target or type(item[1]) is gpi]  # type: ignore[attr-defined]
 
