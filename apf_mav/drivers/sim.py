@@ -16,6 +16,7 @@ from typing import Any
 from sitl_plant.dynamics import Dynamics, PlantState
 
 from ..core.airframe import Airframe
+from ..core.frames import thrust_fraction, thrust_newtons
 from ..core.guidance import Guidance
 from ..core.types import VehicleEstimate
 from ..formats.files import write_json
@@ -48,7 +49,7 @@ def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
     guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
     gs = guidance.initial_state()
     s = initial_plant_state(sc, dyn)
-    throttle = (plant_airframe.thrust_max_n / sc.airframe.thrust_max_n) if plant_airframe is not None else 1.0
+    profile_max, plant_max = sc.airframe.thrust_max_n, dyn.airframe.thrust_max_n
     dt = 1.0 / sc.control_rate_hz
     sub = sc.plant_substeps
     h = dt / sub
@@ -70,7 +71,8 @@ def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
                          cmd.thrust_n, gs.wp_index, cmd.heading_rad, cmd.speed_mps, cmd.load_factor)))  # fmt: skip
         if gs.wp_index >= n_wp:
             break
-        thrust = cmd.thrust_n * throttle if throttle != 1.0 else cmd.thrust_n
+        thrust = (cmd.thrust_n if plant_airframe is None
+                  else thrust_newtons(thrust_fraction(cmd.thrust_n, profile_max), plant_max))  # as over MAVLink
         for _ in range(sub):
             s = step(s, thrust, cmd.bank_rad, cmd.gamma_rad, h)
     return rows
