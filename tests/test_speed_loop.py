@@ -128,3 +128,12 @@ def test_sitl_with_a_plant_airframe_the_profile_gets_wrong(tmp_path: Path) -> No
     assert s["speed_mps"]["min_after_check"] >= 12.0
     assert all(w["closest_approach_m"] <= 5.0 for w in s["waypoints"])
     assert math.isfinite(s["flight_time_s"])
+
+
+def test_a_plant_airframe_that_is_not_a_file_is_one_line(tmp_path: Path) -> None:
+    p = subprocess.run([sys.executable, "-m", "apf_mav.cli", "sitl", "paper-figure8", "--plant-airframe",
+                        str(tmp_path / "nope.toml"), "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                       timeout=60, cwd=ROOT)  # fmt: skip
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "nope.toml" in lines[0], p.stderr
