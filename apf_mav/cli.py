@@ -122,6 +122,14 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--separation", type=float, default=None, metavar="M",
                      help="the protected radius kept from other aircraft (default 15 m; a fleet's own)")  # fmt: skip
     fly.add_argument(
+        "--atmosphere",
+        choices=("isa", "constant"),
+        default="isa",
+        help="isa (default): VFR_HUD's airspeed is equivalent, as ArduPilot and PX4 report it, and the true airspeed "
+        "comes from the ISA's density at the altitude; constant: it is the true airspeed (sitl-plant --atmosphere "
+        "constant, the paper's density)",
+    )
+    fly.add_argument(
         "--no-estimator",
         dest="estimator",
         action="store_false",
@@ -308,7 +316,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                         max_flight_s=args.max_flight_s, estimator=args.estimator,
                         target_system=targets[0] if targets else None, telemetry_timeout_s=args.telemetry_timeout,
                         heartbeat_timeout_s=args.heartbeat_timeout, link_name=args.connect, fleet=args.fleet,
-                        separation_m=15.0 if args.separation is None else args.separation)  # fmt: skip
+                        separation_m=15.0 if args.separation is None else args.separation,
+                        atmosphere=args.atmosphere)  # fmt: skip
     return fly(args.connect, cfg, tlog_path=tlog, signing_key=signing_key, status=not args.quiet).exit_code
 
 

@@ -83,7 +83,7 @@ def fleet_configs(args: argparse.Namespace, targets: list[int]) -> list[Any]:
             upload=args.upload, autopilot=args.autopilot, engage=args.engage, resume=args.resume, rate_hz=args.rate,
             on_exit=args.on_exit, compid=args.compid, wait_s=args.wait_s, max_flight_s=args.max_flight_s,
             estimator=args.estimator, telemetry_timeout_s=args.telemetry_timeout,
-            heartbeat_timeout_s=args.heartbeat_timeout,
+            heartbeat_timeout_s=args.heartbeat_timeout, atmosphere=args.atmosphere,
         )  # fmt: skip
         if args.separation is not None:
             how["separation_m"] = args.separation

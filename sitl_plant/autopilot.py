@@ -166,9 +166,11 @@ class Autopilot:
     """Mode state machine and the controllers that fly when nothing commands the aircraft."""
 
     def __init__(self, airframe: Airframe, config: AutopilotConfig, state: PlantState, *, airborne: bool,
-                 wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:  # fmt: skip
+                 wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 origin_alt_m: float | None = None) -> None:  # fmt: skip
+        """``origin_alt_m``: home's altitude AMSL for the ISA's density (None: the paper's constant density)."""
         self.airframe = airframe
-        self.dynamics = Dynamics(airframe, wind_ned_mps)  # wind acts in flight, not on the take-off run
+        self.dynamics = Dynamics(airframe, wind_ned_mps, origin_alt_m)  # wind acts in flight, not on the take-off run
         self.config = config
         self.armed = airborne
         self.airborne = airborne
@@ -404,8 +406,8 @@ class Autopilot:
             self._forced_active = False
             self.events.append(f"{mode_name(cfg.flavour, Mode.GUIDED)}: attitude timeout, loitering")
         bank = base.bank_rad if roll is None else roll
-        gamma = base.gamma_rad if pitch is None else gamma_from_pitch(self.airframe, pitch, s.airspeed_mps,
-                                                                      s.load_factor())
+        gamma = base.gamma_rad if pitch is None else gamma_from_pitch(self.airframe, pitch, self.dynamics.eas_mps(s),
+                                                                      s.load_factor())  # fmt: skip
         if thrust is None:
             thrust = (
                 base.thrust_n if roll is None and pitch is None else self._thrust_for(s, base.speed_mps, gamma, bank)

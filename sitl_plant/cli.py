@@ -91,6 +91,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--airframe", default="aerosonde", metavar="NAME|FILE", help="airframe (default aerosonde)")
     p.add_argument("--cruise-speed", type=float, default=15.0, metavar="MPS", help="built-in autopilot airspeed")
     p.add_argument("--loiter-radius", type=float, default=60.0, metavar="M", help="LOITER/RTL circle radius")
+    p.add_argument(
+        "--atmosphere",
+        choices=("isa", "constant"),
+        default="isa",
+        help="isa (default): the air thins with altitude above --home's (ISA), VFR_HUD reports the equivalent "
+        "airspeed, as ArduPilot SITL and PX4 SIH do; constant: the paper's density at every altitude (true = "
+        "equivalent airspeed)",
+    )
     p.add_argument("--rtl-alt", type=float, default=100.0, metavar="M", help="RTL altitude above home")
     p.add_argument("--takeoff-alt", type=float, default=30.0, metavar="M", help="take-off altitude above home")
     p.add_argument(
@@ -307,6 +315,7 @@ def main(argv: list[str] | None = None) -> int:
             start=start,
             start_mode=args.start_mode,
             home=_home(args.home),
+            atmosphere=args.atmosphere,
             system_id=args.sysid,
             bind_host=args.bind,
             tlog=args.tlog,

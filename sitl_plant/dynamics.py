@@ -14,6 +14,10 @@ Modelling decisions (the paper leaves these open; the README's "Decisions where 
 * **Command lags.** Eqs. (9)-(11) are three first-order lags toward the commanded
   thrust, bank and flight-path angle. Commands are saturated to the airframe's
   limits before they enter, so the lagged states stay within Table 1's limits.
+* **Atmosphere.** The paper's constant density (Table 1's), or with an origin altitude (``origin_alt_m``, AMSL)
+  the ISA's at the aircraft's altitude (:mod:`apf_mav.core.atmosphere`), the airframe's density taken as the
+  sea-level one. ``airspeed_mps`` is then the true airspeed, and the airspeed an autopilot would report is
+  :meth:`Dynamics.eas_mps` (equivalent: ``v sqrt(rho / rho_0)``), as ArduPilot SITL and PX4 SIH do.
 * **Wind.** A constant NED wind vector adds to the air-relative velocity of eqs.
   (3)-(5); v is airspeed, the ground velocity differs from it by the wind.
 * **Low speed.** Eq. (2) and the induced drag divide by v. Below ``MIN_MODEL_SPEED_MPS``
@@ -29,6 +33,7 @@ import math
 from typing import NamedTuple
 
 from apf_mav.core.airframe import Airframe
+from apf_mav.core.atmosphere import density_ratio
 
 MIN_MODEL_SPEED_MPS = 1.0
 _TWO_PI = 2.0 * math.pi
@@ -66,8 +71,13 @@ class Dynamics:
     RK4 step with the commands held constant over it (zero-order hold).
     """
 
-    def __init__(self, airframe: Airframe, wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+    def __init__(self, airframe: Airframe, wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 origin_alt_m: float | None = None) -> None:  # fmt: skip
+        """``origin_alt_m``: the local origin's altitude AMSL for the ISA's density (None: constant density)."""
         self.airframe = airframe
+        if origin_alt_m is not None and not math.isfinite(origin_alt_m):
+            raise ValueError(f"origin altitude must be finite, got {origin_alt_m!r}")
+        self.origin_alt_m = origin_alt_m
         self.wind_ned_mps = tuple(float(w) for w in wind_ned_mps)
         if len(self.wind_ned_mps) != 3 or not all(math.isfinite(w) for w in self.wind_ned_mps):
             raise ValueError(f"wind must be three finite numbers, got {wind_ned_mps!r}")
@@ -95,7 +105,8 @@ class Dynamics:
         sg = math.sin(gam)
         cphi = math.cos(phi)
         n = cg / cphi  # coordinated-flight load factor
-        q_s = 0.5 * a.air_density_kgpm3 * v_div * v_div * a.wing_area_m2
+        rho = a.air_density_kgpm3 if self.origin_alt_m is None else a.air_density_kgpm3 * self.sigma(s[2])
+        q_s = 0.5 * rho * v_div * v_div * a.wing_area_m2
         drag = q_s * a.cd0 + a.induced_drag_k * (n * a.weight_n) ** 2 / q_s  # eq. (6)
         wn, we, wd = self.wind_ned_mps
         vh = v * cg
@@ -128,8 +139,20 @@ class Dynamics:
         new[3] = (new[3] + math.pi) % _TWO_PI - math.pi  # heading kept in [-pi, pi), as MAVLink's yaw
         return PlantState(*new)
 
-    def trim_thrust_n(self, airspeed_mps: float, gamma_rad: float = 0.0, bank_rad: float = 0.0) -> float:
-        """Thrust for steady flight: drag (eq. 6) plus the weight component along the path (eq. 1 = 0)."""
+    def sigma(self, down_m: float) -> float:
+        """The density over the airframe's at ``down_m`` (1: constant density)."""
+        return 1.0 if self.origin_alt_m is None else density_ratio(self.origin_alt_m - down_m)
+
+    def eas_mps(self, s: PlantState) -> float:
+        """The equivalent airspeed of ``s``: what ArduPilot and PX4 report in VFR_HUD (the true one at constant
+        density)."""
+        return s.airspeed_mps if self.origin_alt_m is None else s.airspeed_mps * math.sqrt(self.sigma(s.down_m))
+
+    def trim_thrust_n(self, airspeed_mps: float, gamma_rad: float = 0.0, bank_rad: float = 0.0,
+                      down_m: float = 0.0) -> float:  # fmt: skip
+        """Thrust for steady flight at true airspeed ``airspeed_mps`` and ``down_m``: drag (eq. 6) plus the weight
+        component along the path (eq. 1 = 0)."""
         a = self.airframe
         n = math.cos(gamma_rad) / math.cos(bank_rad)
-        return a.drag_n(airspeed_mps, n) + a.weight_n * math.sin(gamma_rad)
+        eas = airspeed_mps * math.sqrt(self.sigma(down_m))
+        return a.drag_n(eas, n) + a.weight_n * math.sin(gamma_rad)

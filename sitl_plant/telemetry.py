@@ -229,7 +229,7 @@ class Telemetry:
     def _attitude(self) -> tuple[float, float, float, float, float, float]:
         s = self.sim.state
         roll, yaw = s.bank_rad, s.heading_rad
-        pitch = pitch_from_gamma(self.airframe, s.gamma_rad, s.airspeed_mps, s.load_factor())
+        pitch = pitch_from_gamma(self.airframe, s.gamma_rad, self.ap.dynamics.eas_mps(s), s.load_factor())
         droll, dpitch, dyaw = self._euler_rates()
         sr, cr, sp, cp = math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch)
         p = droll - dyaw * sp
@@ -294,7 +294,8 @@ class Telemetry:
         heading = round(math.degrees(s.heading_rad)) % 360
         throttle = round(100 * s.thrust_n / self.airframe.thrust_max_n)
         alt = self.home.alt_m - s.down_m
-        return self.mav.vfr_hud_encode(s.airspeed_mps, math.hypot(vn, ve), heading, throttle, alt, -vd)
+        eas = self.ap.dynamics.eas_mps(s)  # what ArduPilot and PX4 report (apf_mav.core.atmosphere)
+        return self.mav.vfr_hud_encode(eas, math.hypot(vn, ve), heading, throttle, alt, -vd)
 
     def _build_attitude(self) -> Any:
         roll, pitch, yaw, p, q, r = self._attitude()

@@ -62,6 +62,7 @@ class VehicleConfig:
     start: tuple[float, float, float, float, float] | None = None  # north, east, alt, heading_rad, speed (airborne)
     start_mode: str | None = None  # the mode of an airborne start (default LOITER)
     home: GeoOrigin = DEFAULT_HOME
+    atmosphere: str = "isa"  # "isa": the density at home's altitude AMSL and above; "constant": the paper's
     system_id: int = 1
     component_id: int = 1
     bind_host: str | None = None
@@ -92,18 +93,24 @@ class Vehicle:
         self.cfg = config
         self.airframe = airframe
         self.flavour = autopilot.flavour
+        if config.atmosphere not in ("isa", "constant"):
+            raise InputError("--atmosphere", f"must be isa or constant, got {config.atmosphere!r}")
+        origin_alt = config.home.alt_m if config.atmosphere == "isa" else None
         alt = config.airborne_alt_m
+        trim = Dynamics(airframe, origin_alt_m=origin_alt).trim_thrust_n
         if config.start is not None:  # airborne at a given state, level, with level-flight thrust
-            n, e, a, psi, v = config.start
-            state = PlantState(n, e, -a, psi, v, 0.0, 0.0, Dynamics(airframe).trim_thrust_n(v))
+            n, e, a, psi, v = config.start  # v: the equivalent airspeed, as reported
+            v /= math.sqrt(Dynamics(airframe, origin_alt_m=origin_alt).sigma(-a))
+            state = PlantState(n, e, -a, psi, v, 0.0, 0.0, trim(v, down_m=-a))
         elif alt is None:
             state = PlantState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         else:
             v = autopilot.cruise_speed_mps
-            state = PlantState(0.0, 0.0, -alt, 0.0, v, 0.0, 0.0, Dynamics(airframe).trim_thrust_n(v))
+            state = PlantState(0.0, 0.0, -alt, 0.0, v, 0.0, 0.0, trim(v, down_m=-alt))
         airborne = alt is not None or config.start is not None
         self.faults = config.faults
-        self.ap = Autopilot(airframe, autopilot, state, airborne=airborne, wind_ned_mps=self.faults.wind_ned_mps)
+        self.ap = Autopilot(airframe, autopilot, state, airborne=airborne, wind_ned_mps=self.faults.wind_ned_mps,
+                            origin_alt_m=origin_alt)  # fmt: skip
         if airborne and config.start_mode is not None:
             refused = self.ap.set_mode(Mode[config.start_mode], state, 0.0)
             if refused:
@@ -199,8 +206,9 @@ class Vehicle:
         if self._truth is not None:
             s = sim.state
             wp = self.mission.wp_index()
-            row = (t_s, s.north_m, s.east_m, -s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad,
-                   s.thrust_n, s.load_factor(), d.gamma_rad, d.bank_rad, d.thrust_n)  # fmt: skip
+            eas = self.ap.dynamics.eas_mps(s)  # the airspeed as reported and judged: equivalent
+            row = (t_s, s.north_m, s.east_m, -s.down_m, s.heading_rad, eas, s.gamma_rad, s.bank_rad, s.thrust_n,
+                   s.load_factor(), d.gamma_rad, d.bank_rad, d.thrust_n)  # fmt: skip
             tail = (d.heading_rad, d.speed_mps, d.load_factor)
             self._truth.write(",".join(map(repr, row)) + f",{wp}," + ",".join(map(repr, tail)) + "\n")
         sim.state = self.ap.step_plant(sim.state, d, sim.dt_s)

@@ -154,8 +154,9 @@ def test_wind_shifts_ground_velocity_and_drifts_the_truth(tmp_path: Path) -> Non
         ctl.reply_attitude(step, 0.0, 0.02, 0.3)  # GUIDED from the start: every axis forced, no position feedback
 
     start = ("--start", "0,0,100,0,15", "--start-mode", "GUIDED")
-    calm = fly(tmp_path, "calm", straight, steps=150, start=start)
-    windy = fly(tmp_path, "windy", straight, "--wind", "3,-2,0.5", steps=150, start=start)
+    still = ("--atmosphere", "constant")  # the wind's sink would change the ISA's density, and so the airspeed reported
+    calm = fly(tmp_path, "calm", straight, *still, steps=150, start=start)
+    windy = fly(tmp_path, "windy", straight, *still, "--wind", "3,-2,0.5", steps=150, start=start)
     for rc, rw in zip(calm.rows(), windy.rows()):
         t = rc[0]
         assert rw[INDEX["north_m"]] - rc[INDEX["north_m"]] == pytest.approx(3.0 * t, abs=1e-6)

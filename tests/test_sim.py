@@ -146,4 +146,5 @@ def test_the_plant_state_is_the_estimate_field_for_field() -> None:
     from apf_mav.core.types import VehicleEstimate
     from sitl_plant.dynamics import PlantState
 
-    assert PlantState._fields[:7] == VehicleEstimate._fields[1:]
+    assert PlantState._fields[:7] == VehicleEstimate._fields[1:8]
+    assert VehicleEstimate._fields[8:] == ("eas2tas",)  # given by the loop: 1, or the ISA's at the altitude

@@ -8,7 +8,8 @@ style of fixed-wing collision avoidance (predict, then pick the best manoeuvre):
   closed form: each first-order lag of the plant (eqs. 10-11, time constants ``tau_bank_s``, ``tau_gamma_s``)
   as its equivalent delay (the current bank held for tau, then the commanded one: the same heading change
   once the lag has settled), the heading turning at g tan(phi) / v, at the airspeed averaged over the horizon
-  (eq. 1's acceleration at the start: a descent at idle gains speed), in still air. The path is sampled every
+  (eq. 1's acceleration at the start: a descent at idle gains speed; worked out in equivalent airspeed, flown
+  in true airspeed), in still air. The path is sampled every
   ``Gains.guard_step_s`` (0.25 s). Against RK4 of the plant over 3 s (``tests/test_guard.py``) it stays within
   ``guard_margin_m`` (4 m: 3.9 m measured, a full descent at idle; 2.5 m a bank reversal in a climb).
 * **Conflict.** A sample nearer a surface than ``guard_margin_m + v * guard_step_s / 2`` is a conflict: the
@@ -49,7 +50,7 @@ from .airframe import Airframe
 from .field import Params, surface_distance
 from .frames import wrap_pi
 from .gains import Gains
-from .law import clamp, speed_protection, thrust_cmd_n
+from .law import clamp, eas_to_tas, speed_protection, thrust_cmd_n
 from .types import Command, GuardState, VehicleEstimate
 
 ESCAPES = ("command", "right", "left", "climb", "descend", "level")
@@ -111,6 +112,7 @@ class Guard:
         n = self.n if n is None else n
         if v_c is not None:
             v = self.mean_speed(v, v_c, bank, gamma)
+        v *= eas_to_tas(est)  # the path: true airspeed
         step = v * dt
         thr = self.threshold_m(v)
         path = _Path(self.af, est, v, bank, gamma)
@@ -140,8 +142,8 @@ class Guard:
         wait = self.g.guard_wait_s
         if wait <= 0.0:
             return False
-        later = _Path(self.af, est, self.mean_speed(v, cmd.speed_mps, cmd.bank_rad, cmd.gamma_rad), cmd.bank_rad,
-                      cmd.gamma_rad).state(wait)  # fmt: skip
+        v_bar = self.mean_speed(v, cmd.speed_mps, cmd.bank_rad, cmd.gamma_rad) * eas_to_tas(est)
+        later = _Path(self.af, est, v_bar, cmd.bank_rad, cmd.gamma_rad).state(wait)
         f0 = [surface_distance(p, later.north_m, later.east_m, later.down_m) for p in self.params]
         return self.has_escape(later, f0, cmd)
 
@@ -149,11 +151,12 @@ class Guard:
               f0: list[float]) -> tuple[Command, GuardState | None]:  # fmt: skip
         """The command to fly: the APF's ``cmd`` or an escape, and the guard's new state (None: no escape)."""
         v = self.speed(est)
-        if not f0 or min(f0) >= self.reach_m(v):
+        vt = v * eas_to_tas(est)
+        if not f0 or min(f0) >= self.reach_m(vt):
             return cmd, None
         own = self.predict(est, v, cmd.bank_rad, cmd.gamma_rad, f0, cmd.speed_mps)
         clear = own.conflict_k > self.n
-        if clear and (state is None or own.clearance_m >= self.threshold_m(v) + self.g.guard_release_m):
+        if clear and (state is None or own.clearance_m >= self.threshold_m(vt) + self.g.guard_release_m):
             return cmd, None
         held = None
         if state is not None:  # a bank escape holds the flight-path angle it engaged with, within today's limits
@@ -214,11 +217,12 @@ class Guard:
         v_end = 2.0 * self.mean_speed(v, self._speed_cmd(cmd), 0.0, climb) - v
         climb = af.gamma_max_rad * min(w, speed_protection(af, g, v_end))
         gam = cmd.gamma_rad if gamma is None else min(gamma, climb)
+        vt = v * eas_to_tas(est)
         if g.ground_floor_m > 0.0:
             sink = max(-est.down_m - g.ground_floor_m, 0.0) / g.ground_tau_s
-            gam = max(gam, -math.asin(min(sink / v, 1.0)))
+            gam = max(gam, -math.asin(min(sink / vt, 1.0)))
         descend: tuple[float, float] | None = (0.0, af.gamma_min_rad)
-        alt_end = -est.down_m + v * self.n * self.dt * math.sin(af.gamma_min_rad)
+        alt_end = -est.down_m + vt * self.n * self.dt * math.sin(af.gamma_min_rad)
         if alt_end < max(g.ground_floor_m, 0.0) + g.guard_margin_m:
             descend = None
         level = (clamp(cmd.bank_rad if bank is None else bank, af.bank_min_rad * lim, af.bank_max_rad * lim), 0.0)
@@ -235,7 +239,8 @@ class Guard:
         n_c = min(math.cos(gamma) / math.cos(bank), self.af.load_factor_max)
         gam = est.gamma_rad if math.isfinite(est.gamma_rad) else 0.0
         psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
-        heading = psi + self.af.gravity_mps2 * math.tan(bank) / v * self.n * self.dt  # where the escape heads
+        vt = v * eas_to_tas(est)
+        heading = psi + self.af.gravity_mps2 * math.tan(bank) / vt * self.n * self.dt  # where the escape heads
         return Command(thrust_cmd_n(self.af, self.g, v, v_c, n_c, gam), bank, gamma, wrap_pi(heading), v_c, n_c)
 
 
@@ -246,15 +251,16 @@ class _Path:
     commanded one. The path is a chain of up to three constant-turn, constant-climb pieces split at those times.
     """
 
-    __slots__ = ("pieces", "pn", "pe", "pd", "psi0", "phi0", "gam0", "bank", "gamma", "t0", "v", "tb", "tg")
+    __slots__ = ("pieces", "pn", "pe", "pd", "psi0", "phi0", "gam0", "bank", "gamma", "t0", "v", "tb", "tg", "r")
 
     def __init__(self, af: Airframe, est: VehicleEstimate, v: float, bank: float, gamma: float) -> None:
+        """``v``: the true airspeed flown."""
         grav = af.gravity_mps2
         self.tb, self.tg = af.tau_bank_s, af.tau_gamma_s
         self.psi0 = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
         self.phi0 = est.bank_rad if math.isfinite(est.bank_rad) else 0.0
         self.gam0 = est.gamma_rad if math.isfinite(est.gamma_rad) else 0.0
-        self.bank, self.gamma, self.t0, self.v = bank, gamma, est.t_s, v
+        self.bank, self.gamma, self.t0, self.v, self.r = bank, gamma, est.t_s, v, eas_to_tas(est)
         self.pn, self.pe, self.pd = est.north_m, est.east_m, est.down_m
         w0, w1 = grav * math.tan(self.phi0) / v, grav * math.tan(bank) / v
         c0, c1 = (v * math.cos(self.gam0), v * math.sin(self.gam0)), (v * math.cos(gamma), v * math.sin(gamma))
@@ -291,7 +297,7 @@ class _Path:
         psi += w * (t - t0)
         bank = self.bank + (self.phi0 - self.bank) * math.exp(-t / self.tb)
         gamma = self.gamma + (self.gam0 - self.gamma) * math.exp(-t / self.tg)
-        return VehicleEstimate(self.t0 + t, n, e, d, wrap_pi(psi), self.v, gamma, bank)
+        return VehicleEstimate(self.t0 + t, n, e, d, wrap_pi(psi), self.v / self.r, gamma, bank, self.r)
 
 
 def _arc(psi: float, w: float, vh: float, t: float) -> tuple[float, float]:

@@ -74,6 +74,12 @@ def command_law(
     return cmd
 
 
+def eas_to_tas(est: VehicleEstimate) -> float:
+    """The estimate's true-over-equivalent airspeed factor, 1 where it is not a finite number in 0.5..5."""
+    r = est.eas2tas
+    return r if 0.5 <= r <= 5.0 else 1.0  # also catches NaN
+
+
 def _speed(af: Airframe, est: VehicleEstimate) -> float:
     v = est.airspeed_mps
     if not v > _MIN_LAW_SPEED_MPS:  # also catches NaN
@@ -94,14 +100,15 @@ def _law(
 ) -> Command:
     un, ue, ud = u_ned
     grav = af.gravity_mps2
-    v = _speed(af, est)
+    v = _speed(af, est)  # equivalent: the speed limits and the thrust (dynamic pressure)
+    vt = v * eas_to_tas(est)  # true: the rates of eq. (23) and the turn circle (the motion)
     gam = est.gamma_rad
     psi = est.heading_rad
     u_h = math.hypot(un, ue)
     gamma_c = clamp(math.atan2(-ud, u_h), af.gamma_min_rad, af.gamma_max_rad)  # eq. (17)
     psi_c = math.atan2(ue, un) if u_h > 0.0 else psi  # eq. (18)
     e_psi = wrap_pi(psi_c - psi)
-    if goal_ned is not None and e_psi != 0.0 and goal_inside_turn_circle(af, est, v, e_psi, goal_ned,
+    if goal_ned is not None and e_psi != 0.0 and goal_inside_turn_circle(af, est, vt, e_psi, goal_ned,
                                                                                hold_margin_m):
         e_psi = 0.0
         psi_c = psi
@@ -113,10 +120,10 @@ def _law(
         v_c = speed_cmd_mps
     v_c = clamp(v_c, af.speed_min_mps + g.speed_margin_mps, af.speed_max_mps)
     cg = math.cos(gam)
-    a = g.omega_gamma_per_s * v * (gamma_c - gam) / grav + cg  # eq. (23)
-    b = g.omega_psi_per_s * v * e_psi / grav * cg
+    a = g.omega_gamma_per_s * vt * (gamma_c - gam) / grav + cg  # eq. (23)
+    b = g.omega_psi_per_s * vt * e_psi / grav * cg
     if turn_rate_rps:
-        b += v * turn_rate_rps / grav * cg
+        b += vt * turn_rate_rps / grav * cg
     n_c = min(math.hypot(a, b), af.load_factor_max)
     phi_c = math.atan2(b, a if a > 1e-3 else 1e-3)  # eq. (24), upright
     phi_c = clamp(phi_c, af.bank_min_rad, af.bank_max_rad)

@@ -25,9 +25,15 @@ class VehicleEstimate(NamedTuple):
     east_m: float
     down_m: float
     heading_rad: float  # psi: MAVLink's yaw, from north toward east
-    airspeed_mps: float
+    airspeed_mps: float  # equivalent airspeed, as autopilots report it (VFR_HUD): stall, limits, drag, thrust
     gamma_rad: float  # flight-path angle, climb positive
     bank_rad: float
+    eas2tas: float = 1.0  # true over equivalent airspeed (apf_mav.core.atmosphere); 1: sea level, or not known
+
+    @property
+    def true_airspeed_mps(self) -> float:
+        """The true airspeed: turn radius and rate, distance flown (the kinematics of eqs. 2-5)."""
+        return self.airspeed_mps * self.eas2tas
 
 
 class Command(NamedTuple):

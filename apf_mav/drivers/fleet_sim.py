@@ -82,7 +82,7 @@ def fly_fleet(fleet: Fleet, *, see_traffic: bool = True) -> dict[str, list[Row]]
         tracks = [vehicle_track(f.name, t, f.s, wind, radius) for f in active] if others else []
         for i, f in enumerate(active):
             traffic = [tr for j, tr in enumerate(tracks) if j != i] + scripted
-            cmd, f.gs = f.guidance.step(f.gs, new(VehicleEstimate, (t, *f.s[:7])), traffic)
+            cmd, f.gs = f.guidance.step(f.gs, new(VehicleEstimate, (t, *f.s[:7], 1.0)), traffic)
             n, e, d, psi, v, gam, phi, thr = f.s
             f.rows.append(new(Row, (t, n, e, -d, psi, v, gam, phi, thr, cos(gam) / cos(phi), cmd.gamma_rad,
                                     cmd.bank_rad, cmd.thrust_n, f.gs.wp_index, cmd.heading_rad, cmd.speed_mps,

@@ -43,7 +43,7 @@ from .bridge import Bridge
 from .fleet_sim import FleetResult, write_fleet_outputs
 from .session import FlightSession, SessionConfig
 from .sim import scenario_summary
-from .sitl import SITL_HOME, _flown_rows, free_udp_port, stop_process
+from .sitl import _flown_rows, atmosphere_of, free_udp_port, plant_atmosphere_args, stop_process
 
 BRIDGES = ("one", "process")
 
@@ -87,8 +87,7 @@ def fleet_plant_command(fleet: Fleet, port: int, out_dir: Path, *, per_vehicle: 
     airframe_file.write_text(airframe_to_toml(first.airframe), encoding="utf-8")
     cmd = [
         sys.executable, "-m", "sitl_plant.cli", "--vehicles", str(len(fleet.vehicles)),
-        "--master", f"udpout:127.0.0.1:{port}",
-        f"--home={SITL_HOME.lat_deg!r},{SITL_HOME.lon_deg!r},{SITL_HOME.alt_m!r}",
+        "--master", f"udpout:127.0.0.1:{port}", *plant_atmosphere_args(first),
         "--start-mode", "GUIDED", "--airframe", str(airframe_file), "--rate", repr(fleet.control_rate_hz),
         "--truth", str(out_dir / "truth.csv"), "--duration", repr(fleet.duration_s + 30.0), "--lockstep",
     ]  # fmt: skip
@@ -126,7 +125,7 @@ def session_config(fleet: Fleet, v: FleetVehicle, url: str) -> SessionConfig:
     sc = v.scenario
     return vehicle_session_config(fleet, v, url, autopilot="ardupilot", rate_hz=sc.control_rate_hz, wait_s=20.0,
                                   max_flight_s=sc.duration_s, lockstep=True, upload=True, engage=True,
-                                  linger=True)  # fmt: skip
+                                  linger=True, atmosphere=atmosphere_of(sc))  # fmt: skip
 
 
 @dataclass

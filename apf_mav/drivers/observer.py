@@ -17,6 +17,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+from ..core.atmosphere import eas_to_tas
 from ..core.frames import flight_path_angle
 from ..core.geo import GeoOrigin, geodetic_to_ned
 from ..core.types import VehicleEstimate
@@ -58,6 +59,7 @@ class Telemetry:
     airspeed_mps: float | None = None
     origin: LatLonAlt | None = None  # EKF origin (GPS_GLOBAL_ORIGIN)
     home: LatLonAlt | None = None
+    isa: bool = True  # VFR_HUD's airspeed is equivalent (ArduPilot, PX4): the true one from the ISA at the altitude
 
     def update(self, rec: Record, now_s: float) -> None:
         """Take one record received at ``now_s`` (local monotonic time)."""
@@ -132,7 +134,25 @@ class Telemetry:
             return None
         t, (x, y, z), (vx, vy, vz) = fix
         gamma = flight_path_angle(vx, vy, vz)
-        return VehicleEstimate(t, x, y, z, self.attitude.yaw_rad, self.airspeed_mps, gamma, self.attitude.roll_rad)
+        eas2tas = 1.0
+        if self.isa:
+            alt = self.altitude_amsl_m(origin, z)
+            eas2tas = eas_to_tas(alt) if alt is not None else 1.0
+        return VehicleEstimate(t, x, y, z, self.attitude.yaw_rad, self.airspeed_mps, gamma, self.attitude.roll_rad,
+                               eas2tas)  # fmt: skip
+
+    def altitude_amsl_m(self, origin: GeoOrigin | None, down_m: float) -> float | None:
+        """The altitude above mean sea level the air density is taken at: the origin's (given, or GPS_GLOBAL_ORIGIN's)
+        less the fix's ``down_m``, else GLOBAL_POSITION_INT's; None when neither is known (then sea level is
+        assumed). The origin first: its altitude goes with the fix the command is made on, where the newest
+        GLOBAL_POSITION_INT may be a step older than a LOCAL_POSITION_NED fix."""
+        if origin is not None:
+            return origin.alt_m - down_m
+        if self.origin is not None:
+            return self.origin[2] - down_m
+        if self.global_pos is not None:
+            return self.global_pos.alt_m
+        return None
 
 
 VIEWS = 8  # fixes remembered for predicted_as_of_fixes
@@ -174,8 +194,10 @@ class Observer:
     """
 
     def __init__(self, *, geodetic: bool, use_filter: bool = True, filter_config: Any = None,
-                 keep_views: bool = False) -> None:  # fmt: skip
-        self.tel = Telemetry()
+                 keep_views: bool = False, isa: bool = True) -> None:  # fmt: skip
+        """``isa``: the airspeed reported is equivalent, the true one from the ISA at the altitude (False: the
+        same, a constant-density atmosphere such as the paper's)."""
+        self.tel = Telemetry(isa=isa)
         self.geodetic = geodetic
         self.use_filter = use_filter
         self.filter_config = filter_config

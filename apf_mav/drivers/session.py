@@ -91,7 +91,8 @@ class FlightSession:
 
     def __init__(self, cfg: SessionConfig) -> None:
         self.cfg = cfg
-        self.obs = Observer(geodetic=not cfg.mission.local_frame, use_filter=cfg.estimator)
+        self.obs = Observer(geodetic=not cfg.mission.local_frame, use_filter=cfg.estimator,
+                            isa=cfg.atmosphere == "isa")  # fmt: skip
         if cfg.target_system is not None:
             self.obs.tel.target_system = cfg.target_system
         self.clock = CommandClock(cfg.rate_hz)
@@ -253,7 +254,8 @@ class FlightSession:
         self.gstate = self.guidance.initial_state()
         self._say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
         self._send(flight_note(mission, obstacles, self.cfg.mission.local_frame, self.setup.filter_from_ms,
-                               self.cfg.separation_m if self.cfg.fleet else None))  # fmt: skip
+                               self.cfg.separation_m if self.cfg.fleet else None,
+                               self.cfg.atmosphere == "isa"))  # fmt: skip
         for finding in check(self.cfg.airframe, self.cfg.gains, mission, obstacles):
             self._say(f"warning: {finding}")
         self.phase = Phase.FLYING

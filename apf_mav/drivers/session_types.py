@@ -74,6 +74,7 @@ class SessionConfig:
     fleet: bool = False  # every other system's GLOBAL_POSITION_INT on the link is traffic (ADS-B always is)
     separation_m: float = 15.0  # the protected radius of the traffic heard
     linger: bool = False  # lockstep fleets: after the end, go on answering step markers (idle) for the others
+    atmosphere: str = "isa"  # isa: VFR_HUD's airspeed is equivalent (ArduPilot, PX4); constant: it is the true one
 
     def __post_init__(self) -> None:
         if not (0.5 <= self.rate_hz <= 200.0):
@@ -81,6 +82,8 @@ class SessionConfig:
         self.on_exit = self.on_exit.upper()
         if self.on_exit not in ("LOITER", "RTL"):
             raise InputError("--on-exit", f"must be LOITER or RTL, got {self.on_exit!r}")
+        if self.atmosphere not in ("isa", "constant"):
+            raise InputError("--atmosphere", f"must be isa or constant, got {self.atmosphere!r}")
         if not (self.separation_m > 0.0 and self.separation_m < 10_000.0):
             raise InputError("--separation", f"must be a positive number of metres, got {self.separation_m!r}")
         if self.upload and (self.mission.kind == "vehicle" or self.obstacles.from_vehicle):

@@ -34,9 +34,10 @@ class SimResult:
 def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
     s = sc.start
     af = dyn.airframe
-    thrust = s.thrust_n if s.thrust_n is not None else dyn.trim_thrust_n(s.airspeed_mps, s.gamma_rad, s.bank_rad)
+    v = s.airspeed_mps / math.sqrt(dyn.sigma(s.down_m))  # the start's speed is equivalent (as reported); v true
+    thrust = s.thrust_n if s.thrust_n is not None else dyn.trim_thrust_n(v, s.gamma_rad, s.bank_rad, s.down_m)
     thrust = min(max(thrust, af.thrust_min_n), af.thrust_max_n)
-    return PlantState(s.north_m, s.east_m, s.down_m, s.heading_rad, s.airspeed_mps, s.gamma_rad, s.bank_rad, thrust)
+    return PlantState(s.north_m, s.east_m, s.down_m, s.heading_rad, v, s.gamma_rad, s.bank_rad, thrust)
 
 
 def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
@@ -45,7 +46,8 @@ def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
     ``plant_airframe``: the aircraft as it really is, when the guidance's profile (``sc.airframe``) is wrong
     about it: its dynamics fly, and a thrust command is the throttle fraction of the profile's maximum thrust,
     which makes that fraction of the plant's (as over MAVLink)."""
-    dyn = Dynamics(plant_airframe or sc.airframe, sc.wind_ned_mps)
+    dyn = Dynamics(plant_airframe or sc.airframe, sc.wind_ned_mps, sc.origin_alt_m)
+    isa = sc.origin_alt_m is not None
     guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
     gs = guidance.initial_state()
     s = initial_plant_state(sc, dyn)
@@ -65,8 +67,14 @@ def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
         t = k * dt
         # the true state as the estimate: PlantState's first seven fields are the estimate's (tests/test_sim.py)
         traffic = [tr.moved_to(t) for tr in intruders] if intruders else ()  # scripted intruders, known exactly
-        cmd, gs = guidance.step(gs, new(VehicleEstimate, (t, *s[:7])), traffic)
-        n, e, d, psi, v, gam, phi, thr = s
+        if isa:  # the airspeed as an autopilot reports it (equivalent), and its factor to the true one
+            root = math.sqrt(dyn.sigma(s[2]))
+            est = new(VehicleEstimate, (t, *s[:4], s[4] * root, s[5], s[6], 1.0 / root))
+        else:
+            est = new(VehicleEstimate, (t, *s[:7], 1.0))
+        cmd, gs = guidance.step(gs, est, traffic)
+        n, e, d, psi, _, gam, phi, thr = s
+        v = est[5]  # the airspeed judged against the limits: equivalent
         append(new(Row, (t, n, e, -d, psi, v, gam, phi, thr, cos(gam) / cos(phi), cmd.gamma_rad, cmd.bank_rad,
                          cmd.thrust_n, gs.wp_index, cmd.heading_rad, cmd.speed_mps, cmd.load_factor)))  # fmt: skip
         if gs.wp_index >= n_wp:

@@ -75,7 +75,7 @@ def plant_command(
     cmd = [
         sys.executable, "-m", "sitl_plant.cli",
         "--master", f"udpout:127.0.0.1:{port}",
-        f"--home={SITL_HOME.lat_deg!r},{SITL_HOME.lon_deg!r},{SITL_HOME.alt_m!r}",
+        *plant_atmosphere_args(sc),
         f"--start={start}", "--start-mode", "LOITER" if autopilot == "px4" else "GUIDED",
         "--airframe", str(airframe_file),
         "--rate", repr(sc.control_rate_hz),
@@ -87,6 +87,22 @@ def plant_command(
         cmd.append("--wind={!r},{!r},{!r}".format(*sc.wind_ned_mps))
     cmd += ["--lockstep"] if lockstep else ["--speedup", repr(speedup)]
     return cmd + list(plant_args)
+
+
+def atmosphere_of(sc: Scenario) -> str:
+    """The scenario's atmosphere as the plant and the bridge name it: ``isa`` or ``constant`` (the paper's)."""
+    return "constant" if sc.origin_alt_m is None else "isa"
+
+
+def sitl_home(sc: Scenario) -> GeoOrigin:
+    """The plant's home and origin for ``sc``: :data:`SITL_HOME`, at the scenario's origin altitude under the ISA."""
+    return SITL_HOME if sc.origin_alt_m is None else GeoOrigin(SITL_HOME.lat_deg, SITL_HOME.lon_deg, sc.origin_alt_m)
+
+
+def plant_atmosphere_args(sc: Scenario) -> list[str]:
+    """The plant's home (:func:`sitl_home`) and atmosphere, for ``sc``."""
+    home = sitl_home(sc)
+    return [f"--home={home.lat_deg!r},{home.lon_deg!r},{home.alt_m!r}", "--atmosphere", atmosphere_of(sc)]
 
 
 def run_sitl(
@@ -131,6 +147,7 @@ def run_sitl(
         resume=resume,
         telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
         link_name=f"udpin:127.0.0.1:{port}",
+        atmosphere=atmosphere_of(sc),
     )
     signing_key = None
     if signing_key_file is not None:
@@ -188,7 +205,7 @@ def run_sitl(
     return SitlResult(result, rows, summary)
 
 
-def held_scenario(sc: Scenario, origin: GeoOrigin = SITL_HOME) -> Scenario:
+def held_scenario(sc: Scenario, origin: GeoOrigin | None = None) -> Scenario:
     """``sc`` with its mission and obstacles as the plant holds them after ``apf-mav sitl`` uploaded them:
     through the same items (positions to degE7, about 1 cm; altitudes, radii and heights to float32) and
     back, which is what the bridge flies. ``apf-mav sim`` of this scenario is the SITL flight to float32
@@ -197,6 +214,7 @@ def held_scenario(sc: Scenario, origin: GeoOrigin = SITL_HOME) -> Scenario:
     def sent(it: MissionItem) -> MissionItem:
         return it._replace(z=f32(it.z), params=tuple(f32(p) for p in it.params))  # type: ignore[arg-type]
 
+    origin = origin or sitl_home(sc)
     items = [sent(it) for it in mission_items(sc.mission, origin)]
     mission = geo_mission_from_items(items, first_is_home=True).to_mission(origin, sc.mission.acceptance_radius_m)
     fence = fence_items(Fence("upload", obstacle_zones(sc.obstacles, origin)))

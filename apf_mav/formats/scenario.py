@@ -17,6 +17,8 @@ names the field and the value. The file format::
                                   # radius_m (the separation to keep, 15)
     [gains]                       # any field of apf_mav.core.gains.Gains
     [wind]                        # north_mps, east_mps, down_mps (constant)
+    [atmosphere]                  # model = "constant" (the paper's density, default) | "isa" (the density at the
+                                  # altitude: apf_mav.core.atmosphere), origin_alt_m (the local origin AMSL, 584)
     [success]                     # min_clearance_m (default 5), min_speed_mps (default V_min), speed_check_after_s
 """
 
@@ -64,6 +66,9 @@ class SuccessCriteria:
     speed_check_after_s: float = 2.0
 
 
+ISA_ORIGIN_ALT_M = 584.0  # the bundled plant's home (ArduPilot's test field, CMAC), AMSL
+
+
 @dataclass(frozen=True, slots=True)
 class Scenario:
     name: str
@@ -79,6 +84,7 @@ class Scenario:
     success: SuccessCriteria = field(default_factory=SuccessCriteria)
     description: str = ""
     intruders: tuple[Track, ...] = ()  # scripted traffic, their state at t = 0
+    origin_alt_m: float | None = None  # [atmosphere] model = "isa": the local origin's altitude AMSL; None: constant
 
 
 def _airframe(spec: Any, base_dir: Path | None, override: str | Path | None) -> Airframe:
@@ -117,6 +123,7 @@ def scenario_from_mapping(
             "intruder",
             "gains",
             "wind",
+            "atmosphere",
             "success",
             "control_rate_hz",
         },
@@ -159,6 +166,14 @@ def scenario_from_mapping(
     wind_t = table(data, "wind", "scenario")
     check_keys(wind_t, {"north_mps", "east_mps", "down_mps"}, "wind")
     wind = tuple(number(wind_t, k, "wind", 0.0) for k in ("north_mps", "east_mps", "down_mps"))
+    atm_t = table(data, "atmosphere", "scenario")
+    check_keys(atm_t, {"model", "origin_alt_m"}, "atmosphere")
+    model = atm_t.get("model", "constant")
+    if model not in ("constant", "isa"):
+        raise InputError("atmosphere.model", f"must be \"constant\" or \"isa\", got {model!r}")
+    origin_alt = number(atm_t, "origin_alt_m", "atmosphere", ISA_ORIGIN_ALT_M)
+    if not -500.0 <= origin_alt <= 10000.0:
+        raise InputError("atmosphere.origin_alt_m", f"must be within -500..10000 m AMSL, got {origin_alt!r}")
     succ_t = table(data, "success", "scenario")
     check_keys(succ_t, {"min_clearance_m", "min_speed_mps", "speed_check_after_s"}, "success")
     success = SuccessCriteria(
@@ -189,6 +204,7 @@ def scenario_from_mapping(
         success=success,
         description=description,
         intruders=intruders,
+        origin_alt_m=origin_alt if model == "isa" else None,
     )
 
 

@@ -2,8 +2,9 @@
 
 Position from POS about the EKF origin (ORGN, else home, else the first POS), NED velocity from
 NKF1/XKF1 (else GPS speed, course and VZ), attitude from ATT, airspeed from CTUN.As, ARSP or ASPD
-(else GPS ground speed, noted), the log's command from CTUN (NavRoll, NavPitch, ThrOut/ThO); a step
-on each POS, at most ``--rate`` per second (the bridge's :class:`~apf_mav.drivers.observer.CommandClock`).
+(else GPS ground speed, noted; equivalent airspeed, the true one from the ISA at POS's altitude), the log's
+command from CTUN (NavRoll, NavPitch, ThrOut/ThO); a step on each POS, at most ``--rate`` per second (the bridge's
+:class:`~apf_mav.drivers.observer.CommandClock`).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 import time
 from typing import Any
 
+from ...core.atmosphere import eas_to_tas
 from ...core.frames import flight_path_angle, wrap_pi
 from ...core.geo import GeoOrigin, geodetic_to_ned
 from ...core.types import VehicleEstimate
@@ -127,7 +129,7 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
                 gamma = 0.0
                 if vel is not None:
                     gamma = flight_path_angle(vel[1], vel[2], vel[3])
-                est = VehicleEstimate(t, north, east, down, att[3], speed, gamma, att[1])
+                est = VehicleEstimate(t, north, east, down, att[3], speed, gamma, att[1], eas_to_tas(m.Alt))
                 if not clock.due(est):
                     continue
                 clock.fired(est)

@@ -62,6 +62,7 @@ class LogSetup:
     sessions_from_notes: bool = False  # own_sessions are the flight notes (else: own packets after a silence)
     filter_restarts_s: list[float] = field(default_factory=list)  # the vehicle times the flight notes name
     fleet_separation_m: float | None = None  # the flight note's "fleet R": the others' positions were traffic
+    isa: bool = True  # the airspeed equivalent (the ISA's density at the altitude); the flight note's "-C": true
 
     def choose_first(self, first_command_t: float | None) -> None:
         """``mission_items`` and ``fence_items``: those in force at our first command (else at the first mission)."""

@@ -76,7 +76,7 @@ SETUP_IDS = frozenset({r.MSG_ID for r in (Heartbeat, GpsGlobalOrigin, HomePositi
 # (COMMAND_LONG: a bridge's first packet a router sees is its stream request -- the heartbeat before it went to no
 # one, a udpin port knowing no peer yet -- so it marks where the session began, before the origin it asks for)
 SESSION_GAP_S = 3.0  # own packets resuming after this long of silence: another bridge session (its heartbeat is 1 Hz)
-FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obst, (LOCAL|GLOBAL), t=(\d+)(?: fleet ([0-9.e+]+))?")  # setup.py
+FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obst, (LOCAL|GLOBAL)(-C)?, t=(\d+)(?: fleet ([0-9.e+]+))?")  # setup.py
 POSITION_IDS = (LocalPositionNed.MSG_ID, GlobalPositionInt.MSG_ID)
 
 
@@ -116,10 +116,11 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
             note = FLIGHT_NOTE.match(rec.text) if rec.compid == opts.compid else None
             if note is not None:
                 notes.append(t)
-                setup.filter_restarts_s.append(int(note.group(2)) / 1000.0)
-                setup.positions = setup.positions or note.group(1)
-                if note.group(3) is not None and setup.fleet_separation_m is None:
-                    setup.fleet_separation_m = float(note.group(3))
+                setup.filter_restarts_s.append(int(note.group(3)) / 1000.0)
+                if setup.positions is None:
+                    setup.positions, setup.isa = note.group(1), note.group(2) is None
+                if note.group(4) is not None and setup.fleet_separation_m is None:
+                    setup.fleet_separation_m = float(note.group(4))
             continue
         if kind is CommandLong:
             continue  # (counted above, for the sessions)
@@ -207,7 +208,7 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     timeline = Timeline(opts, setup, gsetup)
 
     # the bridge's own path from messages to estimates (Telemetry + Kalman filter), fed in log order
-    obs = Observer(geodetic=not gsetup.local_mission, use_filter=opts.estimator, keep_views=own)
+    obs = Observer(geodetic=not gsetup.local_mission, use_filter=opts.estimator, keep_views=own, isa=setup.isa)
     if origin is not None and setup.origin_source != "GPS_GLOBAL_ORIGIN":
         obs.set_origin(origin)  # the bridge fell back to HOME_POSITION; it set it before flying
     tel = obs.tel
