@@ -1,6 +1,7 @@
 """``apf-mav identify LOG --out airframe.toml``: an airframe profile fitted to a flight (issue 16, first part).
 
-From apf-mav's own tlog (``fly``, ``sitl``: the vehicle's telemetry and the SET_ATTITUDE_TARGETs we sent), or a
+From apf-mav's own tlog (``fly``, ``sitl``: the vehicle's telemetry and the SET_ATTITUDE_TARGETs we sent), an
+ArduPilot DataFlash log (its GUIDED flight: XKF1, ATT, CTUN's airspeed, demanded attitude and throttle), or a
 PX4 ULog (pyulog; its OFFBOARD flight: vehicle_local_position, vehicle_attitude, airspeed_validated's calibrated
 airspeed, actuator_motors, vehicle_attitude_setpoint) it builds a time series of the guided flight and fits, by
 linear least squares (numpy), what the point-mass model (eqs. 1-11) says about it:
@@ -36,7 +37,7 @@ from typing import Any
 from .core.airframe import Airframe, gamma_from_pitch
 from .core.frames import flight_path_angle, quaternion_to_euler
 from .errors import InputError
-from .formats.tlog import index_tlog, iter_index
+from .formats.tlog import index_tlog, iter_index, log_format
 from .mavlink.messages import MAV_COMP_ID_ONBOARD_COMPUTER, Attitude, LocalPositionNed, SetAttitudeTarget, VfrHud
 
 MIN_DURATION_S = 20.0
@@ -128,6 +129,45 @@ def series(log: Path, base: Airframe, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
     return out
 
 
+ARDUPLANE_GUIDED = 15  # ArduPlane's mode number of GUIDED (DataFlash MODE.ModeNum)
+DF_TYPES = ("XKF1", "NKF1", "ATT", "CTUN", "MODE")
+
+
+def series_dataflash(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[Sample]:
+    """The GUIDED flight of an ArduPilot DataFlash log: one sample per ``1 / rate_hz`` of the EKF's velocity (XKF1,
+    NKF1 on older logs, core 0), with the newest attitude (ATT) and CTUN at it: the airspeed (As, equivalent), the
+    attitude demanded (NavRoll, NavPitch: in GUIDED the SET_ATTITUDE_TARGET flown) and the throttle out (ThO, older
+    ThrOut; through the profile's thrust lag)."""
+    from .formats.dataflash import read_dataflash
+
+    att = ctun = None
+    guided = False
+    u = 0.0
+    out: list[Sample] = []
+    tau = base.tau_thrust_s
+    for m in read_dataflash(log, DF_TYPES):
+        kind = m.get_type()
+        if kind == "MODE":
+            guided = m.ModeNum == ARDUPLANE_GUIDED
+        elif kind == "ATT":
+            att = m
+        elif kind == "CTUN":
+            ctun = m
+        elif getattr(m, "C", 0) == 0 and guided and att is not None and ctun is not None:
+            t = m.TimeUS * 1e-6
+            if out and t - out[-1].t < 1.0 / rate_hz - 5e-4:
+                continue
+            thr = getattr(ctun, "ThO", getattr(ctun, "ThrOut", None))
+            speed = getattr(ctun, "As", None)
+            if thr is None or speed is None:
+                continue
+            u = _lagged(u if out else None, thr / 100.0, t - out[-1].t if out else 0.0, tau)
+            gamma = flight_path_angle(m.VN, m.VE, m.VD)
+            out.append(Sample(t, float(speed), gamma, math.radians(att.Roll), math.radians(att.Pitch), u,
+                              math.radians(ctun.NavRoll), math.radians(ctun.NavPitch)))  # fmt: skip
+    return out
+
+
 ULOG_MAGIC = b"ULog"
 PX4_NAV_OFFBOARD = 14  # vehicle_status.nav_state NAVIGATION_STATE_OFFBOARD
 ULOG_TOPICS = ("vehicle_local_position", "vehicle_attitude", "airspeed_validated", "actuator_motors",
@@ -206,13 +246,21 @@ def identify(log: Path, base: Airframe, *, compid: int = MAV_COMP_ID_ONBOARD_COM
     """Fit a profile to the guided flight in ``log`` over ``base`` (see the module docs)."""
     import numpy as np
 
-    with open(log, "rb") as fh:
-        ulog = fh.read(4) == ULOG_MAGIC
-    s = series_ulog(log, base) if ulog else series(log, base, compid)
+    try:
+        with open(log, "rb") as fh:
+            ulog = fh.read(4) == ULOG_MAGIC
+    except OSError:
+        raise InputError(str(log), "no such file") from None
+    if ulog:
+        s = series_ulog(log, base)
+    elif log_format(log) == "dataflash":
+        s = series_dataflash(log, base)
+    else:
+        s = series(log, base, compid)
     if len(s) < 10:
-        raise InputError(str(log), "no guided flight: identify needs OFFBOARD in a PX4 ULog, or in a tlog our "
-                         "SET_ATTITUDE_TARGETs and the vehicle's LOCAL_POSITION_NED, ATTITUDE and VFR_HUD (apf-mav "
-                         "fly, sitl)")  # fmt: skip
+        raise InputError(str(log), "no guided flight: identify needs OFFBOARD in a PX4 ULog, GUIDED with XKF1, ATT "
+                         "and CTUN in a DataFlash log, or in a tlog our SET_ATTITUDE_TARGETs and the vehicle's "
+                         "LOCAL_POSITION_NED, ATTITUDE and VFR_HUD (apf-mav fly, sitl)")  # fmt: skip
     s = [x for x in s if x.t >= s[0].t + settle_s]
     duration = s[-1].t - s[0].t if s else 0.0
     if duration < MIN_DURATION_S:

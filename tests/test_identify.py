@@ -80,3 +80,18 @@ def test_what_a_log_cannot_tell_is_refused_in_one_line(tmp_path: Path) -> None:
     assert p.returncode == 2 and "identify needs at least 20 s" in p.stderr
     p = apf("identify", str(tmp_path / "nothing.tlog"), "--out", str(tmp_path / "c.toml"))
     assert p.returncode == 2 and "no such file" in p.stderr
+
+
+def test_a_dataflash_or_ulog_without_a_guided_flight_is_one_line(tmp_path: Path) -> None:
+    """A real ArduPlane DataFlash log of an AUTO flight (no GUIDED), and a file that only starts like a ULog."""
+    bin_log = ROOT / "tests" / "fixtures" / "logs" / "arduplane-reupload.BIN"
+    p = apf("identify", str(bin_log), "--out", str(tmp_path / "a.toml"))
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "no guided flight" in p.stderr and "GUIDED with XKF1, ATT and CTUN" in p.stderr
+    bad = tmp_path / "broken.ulg"
+    bad.write_bytes(b"ULog\x01\x12\x35" + bytes(200))
+    for cmd in (("identify", str(bad), "--out", str(tmp_path / "b.toml")), ("replay", str(bad), "--out",
+                                                                              str(tmp_path / "r"))):  # fmt: skip
+        p = apf(*cmd)
+        assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert "ULog" in p.stderr and "Traceback" not in p.stderr

@@ -70,3 +70,11 @@ def test_px4_flies_the_figure_eight_twice_on_a_profile_folded_at_cruise(tmp_path
     assert fits["cd0"] == pytest.approx(0.282, rel=0.15)
     assert fits["tau_bank_s"] == pytest.approx(0.5, rel=0.15)
     assert "thrust_max_n" in fits or "base's 6 N kept" in rep["refused"]["thrust_max_n"]
+    # replay reads PX4's ULog too: the same scenario, raised as flown, rebuilds the flight's commands
+    r = apf("replay", str(ulg), "--mission", "px4-figure8", "--alt-offset", "35", "--airframe", str(f), "--out",
+            str(tmp_path / "replay"), timeout=120)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    rs = json.loads((tmp_path / "replay" / "summary.json").read_text())
+    assert rs["format"] == "ulog" and rs["mission"]["waypoints_reached_in_replay"] == 8
+    assert rs["commands"]["bank_rad"]["compared"] > 1000 and rs["commands"]["bank_rad"]["rms_diff"] < 0.06
+    assert rs["commands"]["thrust"]["rms_diff"] < 0.06

@@ -267,11 +267,13 @@ def _resync(buf: bytes, start: int, last_us: int | None) -> int:
 
 
 def log_format(path: str | Path) -> str:
-    """``"tlog"`` or ``"dataflash"``, from the file's first bytes (not its name)."""
+    """``"tlog"``, ``"dataflash"`` or ``"ulog"`` (PX4), from the file's first bytes (not its name)."""
     path = Path(path)
     head = read_bytes(path, limit=16)
     if head.startswith(DATAFLASH_HEAD):
         return "dataflash"
+    if head.startswith(b"ULog"):
+        return "ulog"
     if head.startswith(b"FMT,") or head.startswith(b"FMT, "):
         raise InputError(str(path), "a DataFlash text log (.log): convert it to .bin, or replay the .bin")
     return "tlog"

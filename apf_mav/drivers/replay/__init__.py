@@ -6,6 +6,7 @@ Replay reconstructs the state series the guidance core consumes from a log and r
 * :mod:`.tlog`: MAVLink telemetry logs (ours from ``fly``/``sitl``, a ground station's, ArduPilot's
   or PX4's tools'), through the bridge's own :class:`~apf_mav.drivers.observer.Observer`;
 * :mod:`.dataflash`: ArduPilot DataFlash ``.bin`` logs;
+* :mod:`.ulog`: PX4 ULogs (``.ulg``, through pyulog);
 * :mod:`.setup`: options, the first look at a log, the guidance it runs; :mod:`.outputs`:
   ``replay.csv`` (:data:`COLUMNS`), ``summary.json``, the figures; :mod:`.cli`: the command.
 
@@ -29,13 +30,18 @@ __all__ = ["COLUMNS", "ReplayOptions", "ReplayResult", "ReplayRow", "read_csv", 
 
 
 def replay(opts: ReplayOptions) -> ReplayResult:
-    """Replay a tlog or a DataFlash log (told apart by their first bytes)."""
+    """Replay a tlog, a DataFlash log or a PX4 ULog (told apart by their first bytes)."""
     if not (0.5 <= opts.rate_hz <= 200.0):
         raise InputError("--rate", f"must be within 0.5..200 Hz, got {opts.rate_hz!r}")
-    if log_format(opts.log) == "dataflash":
+    fmt = log_format(opts.log)
+    if fmt == "dataflash":
         from .dataflash import replay_dataflash
 
         return replay_dataflash(opts)
+    if fmt == "ulog":
+        from .ulog import replay_ulog
+
+        return replay_ulog(opts)
     from .tlog import replay_tlog
 
     return replay_tlog(opts)

@@ -25,7 +25,8 @@ def add_replay_parser(subparsers: Any) -> None:
         description="Rebuild the vehicle state from a flight log, run the guidance over it and write "
         "replay.csv (state, apf-mav's command, the log's command) and summary.json.",
     )
-    p.add_argument("log", type=Path, metavar="LOG", help="a MAVLink telemetry log (.tlog) or ArduPilot DataFlash .bin")
+    p.add_argument("log", type=Path, metavar="LOG",
+                   help="a MAVLink telemetry log (.tlog), an ArduPilot DataFlash .bin or a PX4 ULog .ulg")
     p.add_argument("--mission", default=None, metavar="FILE|log",
                    help="'log' (the mission in the log), a .plan / .waypoints file, a scenario TOML or built-in "
                    "scenario name (default: the log's mission if it has one)")  # fmt: skip
@@ -57,6 +58,8 @@ def add_replay_parser(subparsers: Any) -> None:
                    help="replay vehicle N of a fleet's log (default: each vehicle our bridge commanded, into "
                    "DIR/vehicle-N, when there are several)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--alt-offset", type=float, default=0.0, metavar="M",
+                   help="raise a scenario --mission by M metres, as apf-mav sitl --ardupilot/--px4 flew it (35)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -70,7 +73,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     opts = ReplayOptions(log=args.log, mission=args.mission, obstacles=args.obstacles, airframe=args.airframe,
                          gains=args.gains, acceptance_radius_m=args.acceptance_radius, compid=args.compid,
                          rate_hz=args.rate, steps=args.steps, estimator=args.estimator,
-                         progress=False if args.no_progress or args.quiet else None, vehicle=args.vehicle)  # fmt: skip
+                         progress=False if args.no_progress or args.quiet else None, vehicle=args.vehicle,
+                         alt_offset_m=args.alt_offset)  # fmt: skip
     out_dir = args.out if args.out is not None else Path("runs") / f"replay-{args.log.stem}"
     if args.vehicle is None and log_format(args.log) == "tlog":
         from .tlog import own_systems

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,7 @@ class ReplayOptions:
     estimator: bool = True  # the bridge's Kalman filter between telemetry and guidance (as flown)
     progress: bool | None = None  # None: on a terminal, for logs of a few MB and more
     vehicle: int | None = None  # replay this system id's flight (a fleet's log); None: the first vehicle heard
+    alt_offset_m: float = 0.0  # a scenario --mission raised by this (apf-mav sitl --ardupilot/--px4 fly it raised)
 
 
 @dataclass
@@ -183,7 +184,13 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
         notes.extend(spec.notes)
         source, local = spec.source, spec.local_frame
         if spec.scenario is not None:
-            obstacles, gains, airframe = spec.scenario.obstacles, spec.scenario.gains, spec.scenario.airframe
+            sc = spec.scenario
+            if opts.alt_offset_m:
+                from ..ardupilot import raised
+
+                sc = raised(sc, opts.alt_offset_m)
+                spec = replace(spec, mission=sc.mission, scenario=sc)
+            obstacles, gains, airframe = sc.obstacles, sc.gains, sc.airframe
         if spec.geo is not None and origin is None and spec.geo.home is None:
             raise InputError(text, "the log has no GPS_GLOBAL_ORIGIN or HOME_POSITION to place the mission")
         mission = spec.place(origin)
