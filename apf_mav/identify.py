@@ -178,20 +178,11 @@ def series_ulog(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[Sample
     """The OFFBOARD flight of a PX4 ULog (pyulog): one sample per ``1 / rate_hz`` of vehicle_local_position, with
     the newest attitude, calibrated airspeed (airspeed_validated), motor output (actuator_motors, through the
     profile's thrust lag) and attitude setpoint (vehicle_attitude_setpoint) at it."""
-    try:
-        from pyulog import ULog
-    except ImportError:
-        raise InputError("identify", "a PX4 ULog needs pyulog: pip install 'apf-mav[ulog]'") from None
     import numpy as np
 
-    try:
-        ulog = ULog(str(log), list(ULOG_TOPICS))
-    except Exception as exc:  # pyulog raises its own kinds for a broken file
-        raise InputError(str(log), f"not a readable ULog: {exc}") from None
-    topics = {d.name: d.data for d in ulog.data_list if d.multi_id == 0}
-    missing = [t for t in ULOG_TOPICS if t not in topics]
-    if missing:
-        raise InputError(str(log), f"no {', '.join(missing)} in the ULog: identify needs {', '.join(ULOG_TOPICS)}")
+    from .formats.ulog import read_ulog
+
+    topics = read_ulog(log, ULOG_TOPICS, ULOG_TOPICS, "identify")
 
     def newest(topic: str, t_us: Any) -> Any:
         idx = np.searchsorted(topics[topic]["timestamp"], t_us, side="right") - 1

@@ -19,6 +19,7 @@ from ...core.frames import flight_path_angle, quaternion_to_euler
 from ...core.types import VehicleEstimate
 from ...errors import InputError
 from ...formats.tlog import ReadStats
+from ...formats.ulog import read_ulog
 from ..observer import CommandClock
 from .outputs import NO_LOG_COMMAND, Diffs, LogCommand, ReplayRow, make_row, origin_report, summarize
 from .setup import LogSetup, ReplayOptions, ReplayResult, build_guidance
@@ -32,28 +33,11 @@ NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO.MISSION", 4: "AUTO
               14: "OFFBOARD", 15: "STAB", 17: "AUTO.TAKEOFF", 18: "AUTO.LAND"}  # fmt: skip
 
 
-def read_ulog(path: Any) -> dict[str, Any]:
-    """The first instance of each of :data:`TOPICS` in the ULog at ``path``: topic -> {field: array}."""
-    try:
-        from pyulog import ULog
-    except ImportError:
-        raise InputError(str(path), "a PX4 ULog needs pyulog: pip install 'apf-mav[ulog]'") from None
-    try:
-        ulog = ULog(str(path), list(TOPICS))
-    except Exception as exc:  # pyulog raises its own kinds for a broken file
-        raise InputError(str(path), f"not a readable ULog: {exc}") from None
-    topics = {d.name: d.data for d in ulog.data_list if d.multi_id == 0}
-    missing = [t for t in NEEDED if t not in topics]
-    if missing:
-        raise InputError(str(path), f"no {', '.join(missing)} in the ULog: replay needs {', '.join(NEEDED)}")
-    return topics
-
-
 def replay_ulog(opts: ReplayOptions) -> ReplayResult:
     import numpy as np
 
     wall0 = time.perf_counter()
-    topics = read_ulog(opts.log)
+    topics = read_ulog(opts.log, TOPICS, NEEDED, "replay")
     pos = topics["vehicle_local_position"]
     setup = LogSetup(autopilot="px4")
     ref = [i for i in range(len(pos["timestamp"])) if pos["xy_global"][i] and pos["z_global"][i]] if (
