@@ -297,6 +297,15 @@ def test_identify_on_an_arduplane_flight_gives_sim_planes_values_and_flies_the_n
     assert af.thrust_max_n == pytest.approx(28.0, rel=0.15)
     assert af.cd0 == pytest.approx(0.1, rel=0.15)
     assert af.induced_drag_k == pytest.approx(0.045, rel=0.15)
+    # ArduPlane's own DataFlash log of the same flight (its GUIDED part: XKF1, ATT, CTUN) tells the same
+    bins = sorted((tmp_path / "one" / "ardupilot" / "logs").glob("*.BIN"))
+    assert bins, "ArduPlane wrote no DataFlash log"
+    q = cli("identify", str(bins[-1]), "--base", "arduplane-sitl-plane", "--out", str(tmp_path / "df.toml"))
+    assert q.returncode == 0, q.stderr
+    df = load_airframe(tmp_path / "df.toml")
+    assert df.thrust_max_n == pytest.approx(28.0, rel=0.15)
+    assert df.cd0 == pytest.approx(0.1, rel=0.15)
+    assert df.induced_drag_k == pytest.approx(0.045, rel=0.15)
     two = cli("sitl", "arduplane-figure8", "--ardupilot", ARDUPLANE, "--speedup", "4", "--airframe",  # type: ignore[arg-type]
               str(tmp_path / "identified.toml"), "--out", str(tmp_path / "two"), "--quiet", timeout=400)  # fmt: skip
     assert two.returncode == 0, two.stderr[-2000:]
