@@ -15,6 +15,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from apf_mav.drivers.sitl import free_udp_port  # one helper for a free loopback port
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -111,3 +113,11 @@ def gcs_upload(link: Any, count: int, send_item: Callable[[int], None], mission_
         else:
             send_item(msg.seq)
     return None
+
+
+def mavproxy_script() -> Path:
+    """MAVProxy's script beside this Python, or the test is skipped saying why."""
+    tool = Path(sys.executable).parent / "mavproxy.py"
+    if not tool.exists():
+        pytest.skip(f"MAVProxy is not installed beside {sys.executable} (pip install MAVProxy: a test extra)")
+    return tool

@@ -8,10 +8,7 @@ tlog is covered in test_plant_mavlink.py.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -36,14 +33,6 @@ def _first_position(sdk: Any, port: int) -> tuple[Any, Any, Any]:
         time.sleep(0.1)
         pos = tel.position()
     return system, tel, pos
-
-
-def _mavproxy() -> Path:
-    """MAVProxy's script beside this Python, or the test is skipped saying why."""
-    tool = Path(sys.executable).parent / "mavproxy.py"
-    if not tool.exists():
-        pytest.skip(f"MAVProxy is not installed beside {sys.executable} (pip install MAVProxy: a test extra)")
-    return tool
 
 
 @pytest.mark.parametrize(("flavour", "autopilot"), [("ardupilot", "ARDUPILOT"), ("px4", "PX4")])
@@ -86,102 +75,6 @@ def test_mavsdk_goto_location_puts_the_plant_in_guided_on_its_way_to_the_point()
             assert 30.0 < math.hypot(north, east) < 90.0, (north, east)
         finally:
             sdk.destroy()
-
-
-def test_behind_mavproxy_the_command_rate_survives_its_stream_resets(tmp_path) -> None:
-    """Issue 13: MAVProxy (a real process, default settings) sends REQUEST_DATA_STREAM(all, 4 Hz) every 15 s
-    and the vehicle resets every stream to 4 Hz; the bridge behind it notices, asks again, and keeps >= 90 % of
-    --rate. The plant runs at 1x: MAVProxy's timer is wall time. About 30 s."""
-    from pymavlink import mavutil
-
-    tool = _mavproxy()
-    master, out = free_udp_port(), free_udp_port()
-    tlog = tmp_path / "bridge.tlog"
-    with plant("--start=0,0,60,0,15", "--start-mode", "GUIDED", "--duration", "120", port=master):
-        proxy = subprocess.Popen([sys.executable, str(tool), f"--master=udpin:127.0.0.1:{master}",
-                                  f"--out=udp:127.0.0.1:{out}", "--non-interactive", "--daemon"],
-                                 cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-        try:
-            p = subprocess.run([sys.executable, "-m", "apf_mav.cli", "fly", "--connect", f"udpin:127.0.0.1:{out}",
-                                "--mission", "paper-figure8", "--tlog", str(tlog), "--max-flight-s", "24"],
-                               capture_output=True, text=True, timeout=60)  # fmt: skip
-        finally:
-            proxy.terminate()
-            proxy.wait(timeout=10)
-    assert "asking again" in p.stdout + p.stderr, p.stderr[-2000:]  # MAVProxy's reset came, and was seen
-    m = mavutil.mavlink_connection(str(tlog))
-    sent = []
-    while (msg := m.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
-        sent.append(msg._timestamp)
-    span = sent[-1] - sent[0]
-    assert span > 20.0 and len(sent) >= 0.9 * 25.0 * span, (len(sent), span)
-    last5 = [t for t in sent if t > sent[-1] - 5.0]
-    assert len(last5) >= 0.9 * 25.0 * 5.0, len(last5)
-
-
-def test_mavproxy_sees_no_fence_breach_on_connect(tmp_path) -> None:
-    """Issue 13: SYS_STATUS lacked the geofence health bit that ArduPilot sets for a vehicle without a fence, and
-    MAVProxy's fence module announced "fence breach" on connect."""
-    tool = _mavproxy()
-    port = free_udp_port()
-    with plant("--airborne", "50", "--speedup", "2", port=port):
-        try:
-            p = subprocess.run([sys.executable, str(tool), f"--master=udpin:127.0.0.1:{port}", "--non-interactive"],
-                               cwd=tmp_path, capture_output=True, text=True, timeout=6)  # fmt: skip
-            out = p.stdout
-        except subprocess.TimeoutExpired as exc:  # MAVProxy runs until stopped: 6 s of its console
-            out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
-    assert "online system 1" in out, out[-2000:]
-    assert "fence breach" not in out, out[-2000:]
-
-
-def test_a_router_tlog_of_three_bridge_sessions_replays_every_command(tmp_path) -> None:
-    """Issue 13: MAVProxy as the router, logging everything; three `apf-mav fly --upload` sessions one after the
-    other (a .plan with a fence, one without, the first again), each engaging GUIDED from LOITER. Replay of
-    MAVProxy's tlog starts each session afresh with the mission and fence in force then: every command of
-    every session rebuilt bit for bit (it was 745 of 3081)."""
-    import json
-
-    tool = _mavproxy()
-    fixtures = Path(__file__).parent / "fixtures"
-    plans = []
-    for k, (src, reverse) in enumerate(((fixtures / "fences" / "figure8-fence.plan", False),
-                                        (fixtures / "missions" / "figure8.plan", True))):  # fmt: skip
-        data = json.loads(src.read_text())
-        items = [it for it in data["mission"]["items"] if it["command"] != 22]  # engage at once: no NAV_TAKEOFF
-        data["mission"]["items"] = items[::-1] if reverse else items
-        plans.append(tmp_path / f"plan{k}.plan")
-        plans[-1].write_text(json.dumps(data))
-    plans.append(plans[0])
-    master, out = free_udp_port(), free_udp_port()
-    sent = []
-    with plant("--airborne", "60", "--speedup", "4", "--duration", "600", port=master):
-        proxy = subprocess.Popen([sys.executable, str(tool), f"--master=udpin:127.0.0.1:{master}",
-                                  f"--out=udp:127.0.0.1:{out}", "--non-interactive", "--daemon",
-                                  "--logfile", str(tmp_path / "router.tlog")],
-                                 cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-        try:
-            for k, plan in enumerate(plans):
-                time.sleep(4.0)  # a pause between sessions longer than replay's 3 s session gap
-                p = subprocess.run([sys.executable, "-m", "apf_mav.cli", "fly", "--connect", f"udpin:127.0.0.1:{out}",
-                                    "--mission", str(plan), "--upload", "--engage", "--max-flight-s", "10",
-                                    "--tlog", str(tmp_path / f"bridge{k}.tlog")],
-                                   capture_output=True, text=True, timeout=90)  # fmt: skip
-                assert "GUIDED: flying the mission" in p.stderr, p.stderr[-2000:]
-                sent.append(int(p.stderr.split(" commands sent")[0].rsplit(" ", 1)[1]))
-        finally:
-            proxy.terminate()
-            proxy.wait(timeout=10)
-    r = subprocess.run([sys.executable, "-m", "apf_mav.cli", "replay", str(tmp_path / "router.tlog"), "--out",
-                        str(tmp_path / "replay"), "--quiet"], capture_output=True, text=True, timeout=120)  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    s = json.loads((tmp_path / "replay" / "summary.json").read_text())
-    assert s["bridge_sessions"] == 3
-    c = s["commands"]
-    assert c["own_set_attitude_target"] == sum(sent), (sent, c)
-    assert c["exact_float32"] == {"matches": sum(sent), "of": sum(sent)}, (sent, c)
-    flown = s["mission"]["uploads_flown"]
-    assert [u["obstacles"] for u in flown] == [3, 0, 3], flown
 
 
 def test_mavsdk_set_of_a_read_only_parameter_fails_fast_as_on_arduplane() -> None:
