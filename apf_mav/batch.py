@@ -1,0 +1,334 @@
+"""The batch engine (issue 15, first part): many independent ``apf-mav sim`` flights advanced together as numpy arrays.
+
+:func:`fly_batch` flies N scenarios at once, one array element per flight: the plant's eqs. (1)-(11) in RK4, the
+waypoint sequencing, the attraction of eq. (13) (capped), the command law of eqs. (17)-(24) with the turn-circle
+hold, the pursuit arc, the altitude floor, the speed protection and the speed loop's integral: the scalar core
+(:class:`apf_mav.core.guidance.Guidance` flown by :func:`apf_mav.drivers.sim.fly`), written again over arrays and
+checked against it (``tests/test_batch.py``: every step of every flight within 1e-6 m). Each flight has its own
+airframe, gains, mission (padded to the longest), start, wind and duration; a flight stops, as ``sim`` does, at
+the step its last waypoint is reached.
+
+What it does not fly yet it refuses with :class:`BatchUnsupported`, naming the scenario and the setting, rather
+than fly something else: obstacles and intruders (the repulsion, the safety layer, the traffic field), an airframe
+with a cruise speed (fly-by turns, leg speeds), the escape and capture modes, the velocity filter of eq. (16) and
+the ISA atmosphere. Those fly in the scalar engine.
+
+numpy only, imported with this module (``apf-mav sim`` and the bridge do not import it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .formats.scenario import Scenario
+
+TWO_PI = 2.0 * math.pi
+MIN_MODEL_SPEED_MPS = 1.0  # sitl_plant.dynamics
+
+
+class BatchUnsupported(InputError):
+    """A scenario uses a feature the batch engine does not fly (one line: the scenario and the setting)."""
+
+
+def unsupported(sc: Scenario) -> str | None:
+    """Why ``sc`` cannot fly in the batch engine, or None."""
+    g = sc.gains
+    checks = (
+        (bool(sc.obstacles), "obstacles"),
+        (bool(sc.intruders), "intruders"),
+        (sc.airframe.speed_cruise_mps is not None, "an airframe with a cruise speed (fly-by turns, leg speeds)"),
+        (g.escape_after_s > 0.0, "gains.escape_after_s > 0"),
+        (g.capture_pass_radii > 0.0, "gains.capture_pass_radii > 0"),
+        (g.velocity_tau_s > 0.0, "gains.velocity_tau_s > 0 (eq. 16's filter)"),
+        (sc.origin_alt_m is not None, "[atmosphere] model = \"isa\""),
+    )
+    for bad, what in checks:
+        if bad:
+            return what
+    return None
+
+
+@dataclass
+class BatchResult:
+    """Per flight (index i of the scenarios): the steps flown, the waypoints reached, when each was reached and
+    its closest approach, the path flown, the airspeed and altitude extremes; ``rows`` (with ``record``): the
+    trajectory rows of :data:`apf_mav.formats.trajectory.COLUMNS`, one (steps, 17) array per flight."""
+
+    steps: Any  # int array (N,): rows flown
+    waypoints_reached: Any
+    reached_t_s: Any  # (N, W): NaN where not reached
+    closest_m: Any  # (N, W)
+    path_length_m: Any
+    min_speed_after_check_mps: Any
+    min_alt_m: Any
+    rows: list[Any] | None = None
+
+
+class _Params:
+    """Every scenario's numbers as arrays of shape (N,) (waypoints (N, W, 3))."""
+
+    def __init__(self, scs: list[Scenario]) -> None:
+        def arr(f: Any) -> Any:
+            return np.array([float(f(sc)) for sc in scs])
+
+        self.n = len(scs)
+        w = max(len(sc.mission) for sc in scs)
+        self.n_wp = np.array([len(sc.mission) for sc in scs])
+        self.wps = np.zeros((self.n, w, 3))
+        self.radii = np.ones((self.n, w))
+        for i, sc in enumerate(scs):
+            k = len(sc.mission)
+            self.wps[i, :k] = np.array(sc.mission.waypoints_ned)
+            self.radii[i, :k] = [sc.mission.radius_m(j) for j in range(k)]
+        af = lambda name: arr(lambda sc: getattr(sc.airframe, name))  # noqa: E731
+        gn = lambda name: arr(lambda sc: getattr(sc.gains, name))  # noqa: E731
+        self.mass, self.weight, self.grav = af("mass_kg"), af("weight_n"), af("gravity_mps2")
+        self.rho, self.area, self.cd0, self.k_ind = af("air_density_kgpm3"), af("wing_area_m2"), af("cd0"), \
+            af("induced_drag_k")  # fmt: skip
+        self.gmin, self.gmax, self.bmin, self.bmax = af("gamma_min_rad"), af("gamma_max_rad"), af("bank_min_rad"), \
+            af("bank_max_rad")  # fmt: skip
+        self.vmin, self.vmax, self.tmin, self.tmax = af("speed_min_mps"), af("speed_max_mps"), af("thrust_min_n"), \
+            af("thrust_max_n")  # fmt: skip
+        self.nmax = af("load_factor_max")
+        self.tau_t, self.tau_b, self.tau_g = af("tau_thrust_s"), af("tau_bank_s"), af("tau_gamma_s")
+        self.tan_bank = np.tan(np.minimum(np.abs(self.bmin), self.bmax))
+        self.k_att, self.cap = gn("attraction_n_per_m"), gn("attraction_cap_m")
+        self.damping = gn("damping_n_s_per_m")
+        self.hold = np.array([sc.gains.turn_circle_hold for sc in scs])
+        self.arc = np.array([sc.gains.pursuit_arc for sc in scs]) & self.hold
+        self.om_v, self.om_g, self.om_p = gn("omega_v_per_s"), gn("omega_gamma_per_s"), gn("omega_psi_per_s")
+        self.margin, self.protect = gn("speed_margin_mps"), gn("speed_protect_mps")
+        self.floor, self.floor_tau = gn("ground_floor_m"), gn("ground_tau_s")
+        self.ki, self.i_max = gn("speed_integral_per_s2"), gn("speed_integral_max")
+        self.wind = np.array([sc.wind_ned_mps for sc in scs], dtype=float)
+
+
+def _wrap(a: Any) -> Any:
+    return np.remainder(a + math.pi, TWO_PI) - math.pi
+
+
+def _drag(p: _Params, v: Any, n: Any) -> Any:
+    """Eq. (6) at airspeed ``v`` and load factor ``n`` (Airframe.drag_n)."""
+    q_s = 0.5 * p.rho * v * v * p.area
+    return q_s * p.cd0 + p.k_ind * (n * p.weight) ** 2 / q_s
+
+
+def _protection(p: _Params, v: Any) -> Any:
+    w = np.where(p.protect > 0.0, (v - p.vmin) / np.where(p.protect > 0.0, p.protect, 1.0), 1.0)
+    return np.where(w >= 1.0, 1.0, np.where(w > 0.0, w, 0.0))
+
+
+def _inside_turn_circle(p: _Params, n: Any, e: Any, psi: Any, gam: Any, v: Any, e_psi: Any, gn: Any, ge: Any,
+                        margin: Any) -> Any:  # fmt: skip
+    """law.goal_inside_turn_circle over arrays."""
+    vh = v * np.cos(gam)
+    r = vh * vh / (p.grav * p.tan_bank)
+    dn, de = gn - n, ge - e
+    near = dn * dn + de * de <= 4.0 * r * r
+    side = np.where(e_psi > 0.0, 1.0, -1.0)
+    cn, ce = -side * r * np.sin(psi), side * r * np.cos(psi)
+    inner = r - margin
+    return near & (inner > 0.0) & ((dn - cn) ** 2 + (de - ce) ** 2 < inner * inner)
+
+
+def _derivatives(p: _Params, s: Any, tc: Any, bc: Any, gc: Any) -> Any:
+    """sitl_plant.dynamics.Dynamics.derivatives over arrays: s is (8, N)."""
+    _, _, _, psi, v, gam, phi, thr = s
+    v_div = np.where(v > MIN_MODEL_SPEED_MPS, v, MIN_MODEL_SPEED_MPS)
+    cg, sg, cphi = np.cos(gam), np.sin(gam), np.cos(phi)
+    n = cg / cphi
+    q_s = 0.5 * p.rho * v_div * v_div * p.area
+    drag = q_s * p.cd0 + p.k_ind * (n * p.weight) ** 2 / q_s
+    vh = v * cg
+    return np.array([
+        vh * np.cos(psi) + p.wind[:, 0], vh * np.sin(psi) + p.wind[:, 1], -v * sg + p.wind[:, 2],
+        p.grav * n * np.sin(phi) / (v_div * cg), (thr - drag) / p.mass - p.grav * sg,
+        (gc - gam) / p.tau_g, (bc - phi) / p.tau_b, (tc - thr) / p.tau_t,
+    ])  # fmt: skip
+
+
+def _rk4(p: _Params, s: Any, thrust: Any, bank: Any, gamma: Any, h: Any) -> Any:
+    tc = np.clip(thrust, p.tmin, p.tmax)
+    bc = np.clip(bank, p.bmin, p.bmax)
+    gc = np.clip(gamma, p.gmin, p.gmax)
+    k1 = _derivatives(p, s, tc, bc, gc)
+    h2 = 0.5 * h
+    k2 = _derivatives(p, s + h2 * k1, tc, bc, gc)
+    k3 = _derivatives(p, s + h2 * k2, tc, bc, gc)
+    k4 = _derivatives(p, s + h * k3, tc, bc, gc)
+    new = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    new[4] = np.where(new[4] < 0.0, 0.0, new[4])
+    new[3] = np.remainder(new[3] + math.pi, TWO_PI) - math.pi
+    return new
+
+
+def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2) -> BatchResult:
+    """:func:`fly_batch` over ``jobs`` processes (a contiguous share of the scenarios each), the results joined in
+    the scenarios' order."""
+    if jobs <= 1 or len(scenarios) < 2 * jobs:
+        return fly_batch(scenarios)
+    from multiprocessing import get_context
+
+    cut = [len(scenarios) * k // jobs for k in range(jobs + 1)]
+    with get_context("spawn").Pool(jobs) as pool:
+        parts = pool.map(fly_batch, [scenarios[a:b] for a, b in zip(cut, cut[1:])])
+    w = max(r.reached_t_s.shape[1] for r in parts)
+
+    def pad(x: Any) -> Any:
+        return np.pad(x, ((0, 0), (0, w - x.shape[1])), constant_values=np.nan)
+
+    return BatchResult(np.concatenate([r.steps for r in parts]), np.concatenate([r.waypoints_reached for r in parts]),
+                       np.concatenate([pad(r.reached_t_s) for r in parts]), np.concatenate([pad(r.closest_m)
+                       for r in parts]), np.concatenate([r.path_length_m for r in parts]),
+                       np.concatenate([r.min_speed_after_check_mps for r in parts]),
+                       np.concatenate([r.min_alt_m for r in parts]))  # fmt: skip
+
+
+def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult:
+    """Fly every scenario, all at once (see the module docs); :class:`BatchUnsupported` for one the engine does
+    not fly. The control rates and plant sub-steps may differ; each flight keeps its own duration."""
+    from sitl_plant.dynamics import Dynamics
+
+    from .drivers.sim import initial_plant_state
+
+    if not scenarios:
+        raise InputError("batch", "no scenarios to fly")
+    for sc in scenarios:
+        why = unsupported(sc)
+        if why is not None:
+            raise BatchUnsupported(f"scenario {sc.name}", f"the batch engine does not fly {why} (apf-mav sim does)")
+    p = _Params(scenarios)
+    N = p.n
+    s = np.array([list(initial_plant_state(sc, Dynamics(sc.airframe, sc.wind_ned_mps))) for sc in scenarios]).T
+    dt = np.array([1.0 / sc.control_rate_hz for sc in scenarios])
+    sub = np.array([sc.plant_substeps for sc in scenarios])
+    steps_max = np.array([int(math.floor(sc.duration_s * sc.control_rate_hz + 1e-9)) for sc in scenarios])
+    idx = np.zeros(N, dtype=int)
+    best = np.full(N, math.inf)
+    speed_i = np.zeros(N)
+    t_prev = np.full(N, np.nan)  # NaN: the first step
+    active = np.ones(N, dtype=bool)
+    steps = np.zeros(N, dtype=int)
+    W = p.wps.shape[1]
+    reached_t = np.full((N, W), np.nan)
+    closest = np.full((N, W), math.inf)
+    path = np.zeros(N)
+    min_v = np.full(N, math.inf)
+    min_alt = np.full(N, math.inf)
+    check_after = np.array([sc.success.speed_check_after_s for sc in scenarios])
+    rows: list[list[Any]] = [[] for _ in range(N)] if record else []
+    rng = np.arange(N)
+    k = 0
+    while active.any():
+        t = k * dt
+        n, e, d, psi, v, gam, phi, thr = s
+        # waypoint sequencing: reached once inside the acceptance radius and no longer closing in
+        for _ in range(W + 1):  # at most W advances: the last pass always breaks
+            live = active & (idx < p.n_wp)
+            j = np.minimum(idx, W - 1)
+            wp = p.wps[rng, j]
+            dist = np.sqrt((n - wp[:, 0]) ** 2 + (e - wp[:, 1]) ** 2 + (d - wp[:, 2]) ** 2)
+            hit = live & (dist <= p.radii[rng, j]) & (dist > best)
+            closest[rng[live], j[live]] = np.minimum(closest[rng[live], j[live]], dist[live])
+            if not hit.any():
+                best = np.where(live, np.minimum(best, dist), best)
+                break
+            reached_t[rng[hit], j[hit]] = t[hit]
+            idx = np.where(hit, idx + 1, idx)
+            best = np.where(hit, math.inf, best)
+        done = active & (idx >= p.n_wp)
+        j = np.minimum(idx, W - 1)
+        goal = p.wps[rng, j]
+        radius = p.radii[rng, j]
+        gn, ge, gd = goal[:, 0], goal[:, 1], goal[:, 2]
+        # eq. (13), capped
+        an, ae, ad = gn - n, ge - e, gd - d
+        dist = np.sqrt(an * an + ae * ae + ad * ad)
+        k_att = np.where((p.cap > 0.0) & (dist > p.cap), p.k_att * (p.cap / np.where(dist > 0, dist, 1.0)), p.k_att)
+        scale = 1.0 / p.damping
+        un, ue, ud = k_att * an * scale, k_att * ae * scale, k_att * ad * scale
+        # the pursuit arc (Guidance._arc_rate)
+        dh = np.hypot(an, ae)
+        eta = _wrap(np.arctan2(ae, an) - psi)
+        arc_ok = p.arc & (v > 1.0) & (dh >= radius) & (dh >= 1e-6) & (eta != 0.0)
+        arc_ok &= ~_inside_turn_circle(p, n, e, psi, gam, v, eta, gn, ge, 0.0)
+        need = 2.0 * v * np.cos(gam) * np.sin(eta) / np.where(dh > 0, dh, 1.0)
+        have = p.om_p * eta
+        turn_rate = np.where(arc_ok & (np.abs(need) > np.abs(have)), need - have, 0.0)
+        # the altitude floor
+        max_down = (-d - p.floor) / p.floor_tau
+        ud = np.where((p.floor > 0.0) & (ud > max_down), max_down, ud)
+        # the command law, eqs. (17)-(24) (law._law)
+        vl = np.where(v > 1.0, np.where(v < 1000.0, v, 1000.0), 1.0)
+        u_h = np.hypot(un, ue)
+        gamma_c = np.clip(np.arctan2(-ud, u_h), p.gmin, p.gmax)
+        psi_c = np.where(u_h > 0.0, np.arctan2(ue, un), psi)
+        e_psi = _wrap(psi_c - psi)
+        held = p.hold & (e_psi != 0.0) & _inside_turn_circle(p, n, e, psi, gam, vl, e_psi, gn, ge, radius)
+        e_psi = np.where(held, 0.0, e_psi)
+        psi_c = np.where(held, psi, psi_c)
+        cth = np.cos(gam)
+        v_c = un * cth * np.cos(psi) + ue * cth * np.sin(psi) - ud * np.sin(gam)
+        v_c = np.clip(v_c, p.vmin + p.margin, p.vmax)
+        a = p.om_g * vl * (gamma_c - gam) / p.grav + cth
+        b = p.om_p * vl * e_psi / p.grav * cth + vl * turn_rate / p.grav * cth
+        n_c = np.minimum(np.hypot(a, b), p.nmax)
+        phi_c = np.clip(np.arctan2(b, np.where(a > 1e-3, a, 1e-3)), p.bmin, p.bmax)
+        w = _protection(p, vl)
+        prot = w < 1.0
+        gamma_c = np.where(prot, np.minimum(gamma_c, p.gmax * w), gamma_c)
+        lim = 0.5 + 0.5 * w
+        phi_c = np.where(prot, np.clip(phi_c, p.bmin * lim, p.bmax * lim), phi_c)
+        inv = np.where(np.abs(phi_c) > 1e-9, 1.0 / np.cos(phi_c), n_c)
+        n_c = np.where(prot, np.minimum(n_c, inv), n_c)
+        thrust = _drag(p, vl, n_c) + p.om_v * p.mass * (v_c - vl) + p.weight * np.sin(gam) + speed_i
+        thrust = np.where(prot & (thrust < p.tmax), thrust + (p.tmax - thrust) * (1.0 - w), thrust)
+        thrust = np.clip(thrust, p.tmin, p.tmax)
+        heading_c = _wrap(psi_c)
+        # a finished flight's last row carries the safe command (law.safe_command), as in sim
+        v_safe = p.vmin + p.margin
+        safe_thrust = np.clip(_drag(p, v_safe, 1.0), p.tmin, p.tmax)
+        thrust = np.where(done, safe_thrust, thrust)
+        phi_c = np.where(done, 0.0, phi_c)
+        gamma_c = np.where(done, 0.0, gamma_c)
+        heading_c = np.where(done, _wrap(psi), heading_c)
+        v_c = np.where(done, v_safe, v_c)
+        n_c = np.where(done, 1.0, n_c)
+        # the speed loop's integral (Guidance._speed_integral)
+        step_dt = t - t_prev
+        err = v_c - v
+        integ = ~np.isnan(t_prev) & (step_dt > 0.0) & (step_dt <= 0.5) & (p.ki > 0.0) & ~done
+        integ &= ~(((err > 0.0) & (thrust >= p.tmax)) | ((err < 0.0) & (thrust <= p.tmin)))
+        i_lim = p.i_max * (p.tmax - p.tmin)
+        speed_i = np.where(integ, np.clip(speed_i + p.mass * p.ki * err * np.where(integ, step_dt, 0.0), -i_lim,
+                                          i_lim), speed_i)  # fmt: skip
+        # this step's row, and the summary's running values
+        alt = -d
+        min_alt = np.where(active, np.minimum(min_alt, alt), min_alt)
+        min_v = np.where(active & (t >= check_after), np.minimum(min_v, v), min_v)
+        if record:
+            load = np.cos(gam) / np.cos(phi)
+            for i in rng[active]:
+                rows[i].append((t[i], n[i], e[i], alt[i], psi[i], v[i], gam[i], phi[i], thr[i], load[i], gamma_c[i],
+                                phi_c[i], thrust[i], idx[i], heading_c[i], v_c[i], n_c[i]))  # fmt: skip
+        steps = np.where(active, steps + 1, steps)
+        t_prev = np.where(active, t, t_prev)
+        active = active & ~done & (k < steps_max)
+        if not active.any():
+            break
+        # the plant, the commands held over the step (flights that ended are frozen)
+        before = s[:3].copy()
+        for m in range(int(sub.max())):
+            go = active & (m < sub)
+            h = np.where(go, dt / sub, 0.0)
+            s = np.where(go, _rk4(p, s, thrust, phi_c, gamma_c, h), s)
+        path += np.where(active, np.sqrt(((s[:3] - before) ** 2).sum(axis=0)), 0.0)
+        k += 1
+    reached = (~np.isnan(reached_t)).sum(axis=1)
+    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt,
+                       [np.array(r) for r in rows] if record else None)  # fmt: skip
