@@ -66,6 +66,8 @@ class BatchResult:
     path_length_m: Any
     min_speed_after_check_mps: Any
     min_alt_m: Any
+    success: Any  # bool (N,): the summary's verdict (trajectory.summarize: no obstacles, no intruders)
+    within_limits: Any
     rows: list[Any] | None = None
 
 
@@ -186,7 +188,8 @@ def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2) -> BatchResult:
                        np.concatenate([pad(r.reached_t_s) for r in parts]), np.concatenate([pad(r.closest_m)
                        for r in parts]), np.concatenate([r.path_length_m for r in parts]),
                        np.concatenate([r.min_speed_after_check_mps for r in parts]),
-                       np.concatenate([r.min_alt_m for r in parts]))  # fmt: skip
+                       np.concatenate([r.min_alt_m for r in parts]), np.concatenate([r.success for r in parts]),
+                       np.concatenate([r.within_limits for r in parts]))  # fmt: skip
 
 
 def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult:
@@ -220,6 +223,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
     path = np.zeros(N)
     min_v = np.full(N, math.inf)
     min_alt = np.full(N, math.inf)
+    outside = np.zeros(N, dtype=bool)
     check_after = np.array([sc.success.speed_check_after_s for sc in scenarios])
     rows: list[list[Any]] = [[] for _ in range(N)] if record else []
     rng = np.arange(N)
@@ -234,7 +238,6 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
             wp = p.wps[rng, j]
             dist = np.sqrt((n - wp[:, 0]) ** 2 + (e - wp[:, 1]) ** 2 + (d - wp[:, 2]) ** 2)
             hit = live & (dist <= p.radii[rng, j]) & (dist > best)
-            closest[rng[live], j[live]] = np.minimum(closest[rng[live], j[live]], dist[live])
             if not hit.any():
                 best = np.where(live, np.minimum(best, dist), best)
                 break
@@ -244,6 +247,9 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         done = active & (idx >= p.n_wp)
         j = np.minimum(idx, W - 1)
         goal = p.wps[rng, j]
+        flying = active & ~done  # the closest approach to the waypoint this row flies to, as the summary counts it
+        d_goal = np.sqrt((n - goal[:, 0]) ** 2 + (e - goal[:, 1]) ** 2 + (d - goal[:, 2]) ** 2)
+        closest[rng[flying], j[flying]] = np.minimum(closest[rng[flying], j[flying]], d_goal[flying])
         radius = p.radii[rng, j]
         gn, ge, gd = goal[:, 0], goal[:, 1], goal[:, 2]
         # eq. (13), capped
@@ -311,6 +317,11 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         alt = -d
         min_alt = np.where(active, np.minimum(min_alt, alt), min_alt)
         min_v = np.where(active & (t >= check_after), np.minimum(min_v, v), min_v)
+        tol = 1e-9  # trajectory.summarize's: the flown state and the commands within the airframe's limits
+        out = ((phi < p.bmin - tol) | (phi > p.bmax + tol) | (phi_c < p.bmin - tol) | (phi_c > p.bmax + tol)
+               | (gam < p.gmin - tol) | (gam > p.gmax + tol) | (gamma_c < p.gmin - tol) | (gamma_c > p.gmax + tol)
+               | (thr < p.tmin - tol) | (thr > p.tmax + tol) | (thrust < p.tmin - tol) | (thrust > p.tmax + tol))
+        outside |= active & out
         if record:
             load = np.cos(gam) / np.cos(phi)
             for i in rng[active]:
@@ -330,5 +341,8 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         path += np.where(active, np.sqrt(((s[:3] - before) ** 2).sum(axis=0)), 0.0)
         k += 1
     reached = (~np.isnan(reached_t)).sum(axis=1)
-    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt,
+    min_speed = np.array([sc.success.min_speed_mps if sc.success.min_speed_mps is not None else
+                          sc.airframe.speed_min_mps for sc in scenarios])  # fmt: skip
+    success = (reached == p.n_wp) & ~(min_v < min_speed) & (min_alt >= -1e-6) & ~outside
+    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt, success, ~outside,
                        [np.array(r) for r in rows] if record else None)  # fmt: skip

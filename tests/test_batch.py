@@ -67,8 +67,15 @@ def test_the_summary_is_the_scalar_cores(flown) -> None:
         ref = scenario_summary(sc, fly(sc), {})
         assert mine["success"] == ref["success"] and mine["failures"] == ref["failures"], sc.name
         assert mine["waypoints_reached"] == ref["waypoints_reached"] == res.waypoints_reached[i]
-        for a, b in zip(mine["waypoints"], ref["waypoints"]):
+        assert res.success[i] == ref["success"] and res.within_limits[i] == ref["within_limits"], sc.name
+        assert res.min_alt_m[i] == pytest.approx(ref["min_alt_m"], abs=1e-6)
+        late = ref["speed_mps"]["min_after_check"]
+        assert res.min_speed_after_check_mps[i] == pytest.approx(late if late is not None else math.inf, abs=1e-6)
+        for w, (a, b) in enumerate(zip(mine["waypoints"], ref["waypoints"])):
             assert a["closest_approach_m"] == pytest.approx(b["closest_approach_m"], abs=1e-6)
+            closest = res.closest_m[i, w]
+            assert (closest if math.isfinite(closest) else None) == pytest.approx(b["closest_approach_m"], abs=1e-6)
+            assert (None if math.isnan(res.reached_t_s[i, w]) else res.reached_t_s[i, w]) == b["time_s"]
         assert mine["path_length_m"] == pytest.approx(ref["path_length_m"], abs=1e-6)
         assert res.path_length_m[i] == pytest.approx(ref["path_length_m"], abs=1e-6)
         assert res.steps[i] == ref["steps"]
