@@ -1,6 +1,6 @@
 """Shared test set-up.
 
-* ``tools/`` on the path: the benchmark-only random-field generator (``tools/random_fields.py``) lives there.
+* ``tools/`` on the path: the encounter generator (``tools/encounters.py``) lives there.
 * The ``slow`` marker (registered in ``pyproject.toml``): tests that take minutes, such as the full
   300-field benchmark, are left out of the default run (``addopts = -m 'not slow'``); ``pytest -m slow``
   runs them. Everything else bounds its own time.

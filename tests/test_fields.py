@@ -7,7 +7,11 @@ import math
 from pathlib import Path
 
 import pytest
-from random_fields import (
+
+from apf_mav.core.field import Obstacle
+from apf_mav.core.gains import Gains, paper_form
+from apf_mav.drivers.sim import fly
+from apf_mav.fields import (
     ALT_MAX_M,
     ALT_MIN_M,
     CLEARANCE_M,
@@ -24,10 +28,6 @@ from random_fields import (
     score,
     straight_path_m,
 )
-
-from apf_mav.core.field import Obstacle
-from apf_mav.core.gains import Gains, paper_form
-from apf_mav.drivers.sim import fly
 from apf_mav.formats.scenario import Scenario, check_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

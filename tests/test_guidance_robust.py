@@ -6,11 +6,11 @@ import math
 from dataclasses import replace
 
 import pytest
-from random_fields import fly_and_score, straight_path_m, time_limit_s
 
 from apf_mav.core.field import Obstacle
 from apf_mav.core.gains import Gains, paper_form
 from apf_mav.core.mission import Mission
+from apf_mav.fields import fly_and_score, straight_path_m, time_limit_s
 from apf_mav.formats.airframes import builtin_airframe
 from apf_mav.formats.scenario import Scenario, StartState, SuccessCriteria, check_scenario
 

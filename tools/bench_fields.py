@@ -3,8 +3,8 @@
 
     python tools/bench_fields.py [--fields 300] [--seed 7] [--jobs 2] [--set key=value ...] [--ablate]
 
-Draws ``--fields`` fields from :func:`random_fields.random_field`, flies each with the
-``apf-mav sim`` engine under every gain set and scores it with :func:`random_fields.score`.
+Draws ``--fields`` fields from :func:`apf_mav.fields.random_field`, flies each with the
+``apf-mav sim`` engine under every gain set and scores it with :func:`apf_mav.fields.score`.
 Prints, side by side per gain set: the success rate on all fields and per geometry class of the
 mix (issue 12: on-leg, beside-wp-tower, start-tower, wp-sphere, grazing-tower, plain); the
 success rate on the *flyable* fields, those the feasibility check
@@ -32,9 +32,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from random_fields import FAILURE_CLASSES, GEOMETRIES, FieldScore, random_field, run_sets  # noqa: E402
-
 from apf_mav.core.gains import Gains, paper_form  # noqa: E402
+from apf_mav.fields import FAILURE_CLASSES, GEOMETRIES, FieldScore, random_field, run_sets  # noqa: E402
 from apf_mav.formats.scenario import check_scenario  # noqa: E402
 
 # one fix off at a time: (label, overrides of the default)

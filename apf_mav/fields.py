@@ -1,4 +1,5 @@
-"""Seeded random obstacle fields and their per-field score, shared by the tests and ``tools/bench_fields.py``.
+"""Seeded random obstacle fields and their per-field score: the benchmark's fields (`tools/bench_fields.py`, the tests,
+`apf-mav sweep`'s `generator = "random-fields"`).
 
 A field (issue 7) is a :class:`~apf_mav.formats.scenario.Scenario` drawn from a seeded
 :class:`random.Random` (stdlib, so the same ``(seed, index)`` gives the same field on
