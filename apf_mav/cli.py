@@ -195,11 +195,11 @@ def _parser() -> argparse.ArgumentParser:
     ident = sub.add_parser(
         "identify",
         help="fit an airframe profile to a flight log (drag polar, full thrust, roll and flight-path lags)",
-        description="Fit the point-mass model to the guided flight of an apf-mav tlog and write an airframe TOML "
+        description="Fit the point-mass model to the guided flight of a log and write an airframe TOML "
         "(the base profile with what the log tells) and a report of each value's standard error.",
     )
-    ident.add_argument("log", type=Path, metavar="LOG", help="an apf-mav tlog (fly, sitl): our commands and the "
-                       "vehicle's LOCAL_POSITION_NED, ATTITUDE and VFR_HUD")  # fmt: skip
+    ident.add_argument("log", type=Path, metavar="LOG", help="an apf-mav tlog (fly, sitl: our commands and the "
+                       "vehicle's telemetry), a DataFlash .bin (GUIDED) or a PX4 ULog (OFFBOARD)")  # fmt: skip
     ident.add_argument("--out", type=Path, required=True, metavar="FILE", help="the airframe TOML to write")
     ident.add_argument("--base", default="aerosonde", metavar="NAME|FILE",
                        help="the profile the fit starts from: its mass, wing area, limits and thrust lag (default "
@@ -209,6 +209,9 @@ def _parser() -> argparse.ArgumentParser:
     from .drivers.replay.cli import add_replay_parser  # light: replay imports its heavy modules only when it runs
 
     add_replay_parser(sub)
+    from .sweep import add_sweep_parser
+
+    add_sweep_parser(sub)
     return p
 
 
@@ -457,6 +460,10 @@ def main(argv: list[str] | None = None) -> int:
             from .drivers.replay.cli import cmd_replay
 
             return cmd_replay(args)
+        if args.command == "sweep":
+            from .sweep import cmd_sweep
+
+            return cmd_sweep(args)
     except InputError as exc:
         print(f"apf-mav: error: {exc}", file=sys.stderr)
         return 2
