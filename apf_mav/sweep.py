@@ -379,8 +379,15 @@ def plot_success(spec: Spec, report: dict[str, Any], out: Path) -> Path | None:
         for r in rates:  # several winds or airframes: their mean
             i, j = ys.index(r[spec.names[1]]), xs.index(r[spec.names[0]])
             grid[i][j] = r["success_rate"] if math.isnan(grid[i][j]) else (grid[i][j] + r["success_rate"]) / 2
-        im = ax.imshow(grid, origin="lower", aspect="auto", vmin=0.0, vmax=1.0, cmap="viridis",
-                       extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5))  # fmt: skip
+        known = [v for row in grid for v in row if not math.isnan(v)]
+        lo, hi = min(known), max(known)
+        im = ax.imshow(grid, origin="lower", aspect="auto", vmin=lo, vmax=hi if hi > lo else lo + 1e-3,
+                       cmap="viridis", extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5))  # fmt: skip
+        for i, row in enumerate(grid):  # each cell's rate written in it: the colours span only the rates seen
+            for j, v in enumerate(row):
+                if not math.isnan(v):
+                    ax.text(j, i, f"{100 * v:.1f} %", ha="center", va="center", fontsize="small",
+                            color="white" if v < (lo + hi) / 2 else "black")  # fmt: skip
         ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs])
         ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys])
         ax.set_xlabel(spec.names[0])
