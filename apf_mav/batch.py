@@ -181,12 +181,13 @@ def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2) -> BatchResult:
         parts = pool.map(fly_batch, [scenarios[a:b] for a, b in zip(cut, cut[1:])])
     w = max(r.reached_t_s.shape[1] for r in parts)
 
-    def pad(x: Any) -> Any:
-        return np.pad(x, ((0, 0), (0, w - x.shape[1])), constant_values=np.nan)
+    def pad(x: Any, fill: float) -> Any:  # as fly_batch pads: NaN (never reached), inf (never approached)
+        return np.pad(x, ((0, 0), (0, w - x.shape[1])), constant_values=fill)
 
     return BatchResult(np.concatenate([r.steps for r in parts]), np.concatenate([r.waypoints_reached for r in parts]),
-                       np.concatenate([pad(r.reached_t_s) for r in parts]), np.concatenate([pad(r.closest_m)
-                       for r in parts]), np.concatenate([r.path_length_m for r in parts]),
+                       np.concatenate([pad(r.reached_t_s, np.nan) for r in parts]),
+                       np.concatenate([pad(r.closest_m, math.inf) for r in parts]),
+                       np.concatenate([r.path_length_m for r in parts]),
                        np.concatenate([r.min_speed_after_check_mps for r in parts]),
                        np.concatenate([r.min_alt_m for r in parts]), np.concatenate([r.success for r in parts]),
                        np.concatenate([r.within_limits for r in parts]))  # fmt: skip

@@ -63,6 +63,7 @@ class Spec:
     settings: tuple[tuple[Any, ...], ...]  # each: the values of ``names``, then the wind, then the airframe
     batch: int
     digest: str
+    mode: str = "grid"  # "grid" or "random": how the settings were drawn
 
     @property
     def n_fields(self) -> int:
@@ -70,7 +71,23 @@ class Spec:
 
 
 def _number_fields(cls: type) -> set[str]:
-    return {f.name for f in fields(cls) if f.type in ("float", "int", float, int)}
+    """The numbers a setting may vary: the dataclass's own (not derived) number fields, optional ones too."""
+    return {f.name for f in fields(cls) if f.init and f.type in ("float", "int", "float | None", float, int)}
+
+
+def _checked(name: str, value: float, where: str) -> None:
+    """One value of setting ``name`` on the defaults, through the same checks as a scenario's: one line if wrong."""
+    from .core.gains import gains_from_mapping
+    from .formats.airframes import builtin_airframe
+
+    kind, _, field = name.partition(".")
+    if kind == "gains":
+        gains_from_mapping({field: value}, f"{where}.{name}")
+        return
+    try:
+        replace(builtin_airframe(), **{field: value})
+    except (InputError, ValueError, TypeError, ZeroDivisionError) as exc:
+        raise InputError(f"{where}.{name}", f"{value!r} is not a valid value: {exc}") from None
 
 
 def _values(name: str, spec: Any) -> list[float]:
@@ -130,7 +147,11 @@ def load_spec(path: Path) -> Spec:
         names = list(grid)
         for n in names:
             _check_name(n, "grid")
-        points = list(itertools.product(*[_values(n, grid[n]) for n in names]))
+        axes = [_values(n, grid[n]) for n in names]
+        for n, vs in zip(names, axes):
+            for v in vs:
+                _checked(n, v, "grid")
+        points = list(itertools.product(*axes))
     elif "random" in data:
         rnd = dict(data["random"])
         samples, seed = rnd.pop("samples", None), rnd.pop("seed", 0)
@@ -143,6 +164,8 @@ def load_spec(path: Path) -> Spec:
             if not (isinstance(lo_hi, list) and len(lo_hi) == 2 and all(isinstance(x, (int, float)) for x in lo_hi)
                     and lo_hi[0] < lo_hi[1]):  # fmt: skip
                 raise InputError(f"random.{n}", f"expected [lo, hi] with lo < hi, got {lo_hi!r}")
+            for v in lo_hi:  # the checks are intervals: both ends valid, every draw is
+                _checked(n, float(v), "random")
         rng = random.Random(seed)
         points = [tuple(rng.uniform(*rnd[n]) for n in names) for _ in range(samples)]
     winds = data.get("winds", [[0.0, 0.0, 0.0]])
@@ -156,10 +179,14 @@ def load_spec(path: Path) -> Spec:
     if not isinstance(batch, int) or batch < 1:
         raise InputError("batch", f"must be a whole number >= 1, got {batch!r}")
     settings = tuple((*p, tuple(float(x) for x in w), a) for p in points for w in winds for a in airframes)
-    digest = hashlib.sha256(json.dumps([data, str(path.resolve().parent)], sort_keys=True, default=str)
-                            .encode()).hexdigest()[:16]  # fmt: skip
+    h = hashlib.sha256(json.dumps([data, str(path.resolve().parent)], sort_keys=True, default=str).encode())
+    for ref in (*scenarios, *airframes):  # a referenced file that changed is another sweep (resume must not mix)
+        f = path.resolve().parent / ref
+        if ref and f.is_file():
+            h.update(f.read_bytes())
+    digest = h.hexdigest()[:16]
     return Spec(str(data.get("name", path.stem)), path.resolve().parent, tuple(scenarios), generator, tuple(names),
-                settings, batch, digest)  # fmt: skip
+                settings, batch, digest, "random" if "random" in data else "grid")  # fmt: skip
 
 
 def _apply(sc: Any, names: tuple[str, ...], values: tuple[Any, ...], base_dir: Path) -> Any:
@@ -170,13 +197,13 @@ def _apply(sc: Any, names: tuple[str, ...], values: tuple[Any, ...], base_dir: P
     af = sc.airframe
     if airframe:
         af = builtin_airframe(airframe) if airframe in BUILTIN_AIRFRAMES else load_airframe(base_dir / airframe)
-    g = sc.gains
+    from .core.gains import gains_from_mapping
+
+    varied = {n.partition(".")[2]: v for n, v in zip(names, vals) if n.startswith("gains.")}
+    g = gains_from_mapping(varied, "sweep", base=sc.gains) if varied else sc.gains  # a scenario's own checks
     for n, v in zip(names, vals):
-        kind, _, field = n.partition(".")
-        if kind == "gains":
-            g = replace(g, **{field: v})
-        else:
-            af = replace(af, **{field: v})
+        if n.startswith("airframe."):
+            af = replace(af, **{n.partition(".")[2]: v})
     return replace(sc, airframe=af, gains=g, wind_ned_mps=tuple(wind))
 
 
@@ -372,13 +399,23 @@ def plot_success(spec: Spec, report: dict[str, Any], out: Path) -> Path | None:
         return None
     rates = report["success_by_setting"]
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
-    if len(spec.names) == 2:
+    if len(spec.names) == 2 and spec.mode == "random":  # samples: a scatter coloured by the rate
+        sc = ax.scatter([r[spec.names[0]] for r in rates], [r[spec.names[1]] for r in rates],
+                        c=[r["success_rate"] for r in rates], cmap="viridis", s=18)  # fmt: skip
+        ax.set_xlabel(spec.names[0])
+        ax.set_ylabel(spec.names[1])
+        fig.colorbar(sc, ax=ax, label="success rate")
+    elif len(spec.names) == 2:
         xs = sorted({r[spec.names[0]] for r in rates})
         ys = sorted({r[spec.names[1]] for r in rates})
-        grid = [[math.nan] * len(xs) for _ in ys]
-        for r in rates:  # several winds or airframes: their mean
+        sums = [[0.0] * len(xs) for _ in ys]
+        counts = [[0] * len(xs) for _ in ys]
+        for r in rates:  # several winds or airframes: the cell is their mean
             i, j = ys.index(r[spec.names[1]]), xs.index(r[spec.names[0]])
-            grid[i][j] = r["success_rate"] if math.isnan(grid[i][j]) else (grid[i][j] + r["success_rate"]) / 2
+            sums[i][j] += r["success_rate"]
+            counts[i][j] += 1
+        grid = [[sums[i][j] / counts[i][j] if counts[i][j] else math.nan for j in range(len(xs))]
+                for i in range(len(ys))]  # fmt: skip
         known = [v for row in grid for v in row if not math.isnan(v)]
         lo, hi = min(known), max(known)
         im = ax.imshow(grid, origin="lower", aspect="auto", vmin=lo, vmax=hi if hi > lo else lo + 1e-3,

@@ -104,8 +104,8 @@ class Vehicle:
             state = PlantState(n, e, -a, psi, v, 0.0, 0.0, trim(v, down_m=-a))
         elif alt is None:
             state = PlantState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        else:
-            v = autopilot.cruise_speed_mps
+        else:  # at the cruise airspeed: equivalent, as reported
+            v = autopilot.cruise_speed_mps / math.sqrt(Dynamics(airframe, origin_alt_m=origin_alt).sigma(-alt))
             state = PlantState(0.0, 0.0, -alt, 0.0, v, 0.0, 0.0, trim(v, down_m=-alt))
         airborne = alt is not None or config.start is not None
         self.faults = config.faults

@@ -97,6 +97,8 @@ def test_a_resumed_sweep_flies_only_the_missing_tasks(grid, tmp_path: Path) -> N
     ('[grid]\n"gains.swirl" = [0.1]\n', "no fields"),
     ('scenarios = ["paper-figure8"]\nspeed = 3\n', "unknown key(s) ['speed']"),
     ('scenarios = ["paper-figure8"]\nwinds = [[1, 2]]\n', "winds"),
+    ('scenarios = ["paper-figure8"]\n[grid]\n"gains.damping_n_s_per_m" = [0.0, 1.0]\n', "must be positive, got 0.0"),
+    ('scenarios = ["paper-figure8"]\n[grid]\n"airframe.weight_n" = [30.0]\n', "airframe.weight_n: unknown setting"),
 ])  # fmt: skip
 def test_a_wrong_spec_is_one_line_naming_the_field(tmp_path: Path, text: str, needle: str) -> None:
     f = tmp_path / "bad.toml"

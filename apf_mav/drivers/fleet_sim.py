@@ -48,7 +48,7 @@ class _Flying:
     def __init__(self, v: FleetVehicle) -> None:
         sc = v.scenario
         self.name = v.name
-        self.dyn = Dynamics(sc.airframe, sc.wind_ned_mps)
+        self.dyn = Dynamics(sc.airframe, sc.wind_ned_mps, sc.origin_alt_m)  # [atmosphere], as sim's
         self.guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
         self.gs: GuidanceState = self.guidance.initial_state()
         self.s = initial_plant_state(sc, self.dyn)
@@ -82,8 +82,11 @@ def fly_fleet(fleet: Fleet, *, see_traffic: bool = True) -> dict[str, list[Row]]
         tracks = [vehicle_track(f.name, t, f.s, wind, radius) for f in active] if others else []
         for i, f in enumerate(active):
             traffic = [tr for j, tr in enumerate(tracks) if j != i] + scripted
-            cmd, f.gs = f.guidance.step(f.gs, new(VehicleEstimate, (t, *f.s[:7], 1.0)), traffic)
-            n, e, d, psi, v, gam, phi, thr = f.s
+            root = math.sqrt(f.dyn.sigma(f.s[2]))  # 1 in the paper's constant density
+            est = new(VehicleEstimate, (t, *f.s[:4], f.s[4] * root, f.s[5], f.s[6], 1.0 / root))
+            cmd, f.gs = f.guidance.step(f.gs, est, traffic)
+            n, e, d, psi, _, gam, phi, thr = f.s
+            v = est[5]  # the airspeed judged against the limits: equivalent
             f.rows.append(new(Row, (t, n, e, -d, psi, v, gam, phi, thr, cos(gam) / cos(phi), cmd.gamma_rad,
                                     cmd.bank_rad, cmd.thrust_n, f.gs.wp_index, cmd.heading_rad, cmd.speed_mps,
                                     cmd.load_factor)))  # fmt: skip

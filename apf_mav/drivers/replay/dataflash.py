@@ -129,7 +129,8 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
                 gamma = 0.0
                 if vel is not None:
                     gamma = flight_path_angle(vel[1], vel[2], vel[3])
-                est = VehicleEstimate(t, north, east, down, att[3], speed, gamma, att[1], eas_to_tas(m.Alt))
+                ratio = eas_to_tas(m.Alt) if airspeed is not None else 1.0  # the GPS ground speed: no conversion
+                est = VehicleEstimate(t, north, east, down, att[3], speed, gamma, att[1], ratio)
                 if not clock.due(est):
                     continue
                 clock.fired(est)
