@@ -2,7 +2,8 @@
 
 :func:`fly_batch` flies N scenarios at once, one array element per flight: the plant's eqs. (1)-(11) in RK4, the
 waypoint sequencing, the attraction of eq. (13) (capped), the command law of eqs. (17)-(24) with the turn-circle
-hold, the pursuit arc, the altitude floor, the speed protection and the speed loop's integral: the scalar core
+hold, the pursuit arc, the altitude floor, the speed protection, the speed loop's integral and eq. (16)'s
+velocity filter: the scalar core
 (:class:`apf_mav.core.guidance.Guidance` flown by :func:`apf_mav.drivers.sim.fly`), written again over arrays and
 checked against it (``tests/test_batch.py``: every step of every flight within 1e-6 m). Each flight has its own
 airframe, gains, mission (padded to the longest), start, wind and duration; a flight stops, as ``sim`` does, at
@@ -10,8 +11,8 @@ the step its last waypoint is reached.
 
 What it does not fly yet it refuses with :class:`BatchUnsupported`, naming the scenario and the setting, rather
 than fly something else: obstacles and intruders (the repulsion, the safety layer, the traffic field), an airframe
-with a cruise speed (fly-by turns, leg speeds), the escape and capture modes, the velocity filter of eq. (16) and
-the ISA atmosphere. Those fly in the scalar engine.
+with a cruise speed (fly-by turns, leg speeds), the escape and capture modes and the ISA atmosphere. Those fly in
+the scalar engine.
 
 numpy only, imported with this module (``apf-mav sim`` and the bridge do not import it).
 """
@@ -44,7 +45,6 @@ def unsupported(sc: Scenario) -> str | None:
         (sc.airframe.speed_cruise_mps is not None, "an airframe with a cruise speed (fly-by turns, leg speeds)"),
         (g.escape_after_s > 0.0, "gains.escape_after_s > 0"),
         (g.capture_pass_radii > 0.0, "gains.capture_pass_radii > 0"),
-        (g.velocity_tau_s > 0.0, "gains.velocity_tau_s > 0 (eq. 16's filter)"),
         (sc.origin_alt_m is not None, "[atmosphere] model = \"isa\""),
     )
     for bad, what in checks:
@@ -101,6 +101,7 @@ class _Params:
         self.tan_bank = np.tan(np.minimum(np.abs(self.bmin), self.bmax))
         self.k_att, self.cap = gn("attraction_n_per_m"), gn("attraction_cap_m")
         self.damping = gn("damping_n_s_per_m")
+        self.vtau = gn("velocity_tau_s")
         self.hold = np.array([sc.gains.turn_circle_hold for sc in scs])
         self.arc = np.array([sc.gains.pursuit_arc for sc in scs]) & self.hold
         self.om_v, self.om_g, self.om_p = gn("omega_v_per_s"), gn("omega_gamma_per_s"), gn("omega_psi_per_s")
@@ -215,6 +216,8 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
     idx = np.zeros(N, dtype=int)
     best = np.full(N, math.inf)
     speed_i = np.zeros(N)
+    u_prev = np.zeros((3, N))
+    have_u = np.zeros(N, dtype=bool)
     t_prev = np.full(N, np.nan)  # NaN: the first step
     active = np.ones(N, dtype=bool)
     steps = np.zeros(N, dtype=int)
@@ -267,9 +270,19 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         need = 2.0 * v * np.cos(gam) * np.sin(eta) / np.where(dh > 0, dh, 1.0)
         have = p.om_p * eta
         turn_rate = np.where(arc_ok & (np.abs(need) > np.abs(have)), need - have, 0.0)
+        # eq. (16) solved exactly over the step with R held (velocity_tau_s > 0): U -> R / lambda
+        filt = (p.vtau > 0.0) & have_u & ~np.isnan(t_prev) & (t > t_prev)
+        if filt.any():
+            wf = np.exp(-(t - np.where(filt, t_prev, t)) / np.where(p.vtau > 0.0, p.vtau, 1.0))
+            un = np.where(filt, un + (u_prev[0] - un) * wf, un)
+            ue = np.where(filt, ue + (u_prev[1] - ue) * wf, ue)
+            ud = np.where(filt, ud + (u_prev[2] - ud) * wf, ud)
         # the altitude floor
         max_down = (-d - p.floor) / p.floor_tau
         ud = np.where((p.floor > 0.0) & (ud > max_down), max_down, ud)
+        keep = active & ~done  # the U the next step filters from (GuidanceState.desired_velocity_ned)
+        u_prev = np.where(keep, np.array([un, ue, ud]), u_prev)
+        have_u = have_u | keep
         # the command law, eqs. (17)-(24) (law._law)
         vl = np.where(v > 1.0, np.where(v < 1000.0, v, 1000.0), 1.0)
         u_h = np.hypot(un, ue)

@@ -33,7 +33,8 @@ def varied(seed: int, k: int) -> list[Scenario]:
                     omega_gamma_per_s=rng.uniform(0.5, 1.5),
                     turn_circle_hold=rng.random() < 0.8, pursuit_arc=rng.random() < 0.8,
                     ground_floor_m=rng.choice([0.0, 3.0]), speed_integral_per_s2=rng.choice([0.0, 0.1, 0.3]),
-                    speed_protect_mps=rng.choice([0.0, 0.5]))  # fmt: skip
+                    speed_protect_mps=rng.choice([0.0, 0.5]),
+                    velocity_tau_s=rng.choice([0.0, 0.0, 0.5, 2.0]))  # fmt: skip
         mission = replace(base.mission, acceptance_radius_m=rng.uniform(3.0, 8.0))
         out.append(replace(base, name=f"varied-{seed}-{i}", start=start, airframe=af, gains=g, mission=mission,
                            wind_ned_mps=(rng.uniform(-4, 4), rng.uniform(-4, 4), rng.uniform(-0.5, 0.5)),
