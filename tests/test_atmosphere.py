@@ -19,7 +19,7 @@ import pytest
 
 from apf_mav.core.atmosphere import density_kgpm3, density_ratio, eas_to_tas
 from apf_mav.core.gains import Gains
-from apf_mav.core.law import command_law, goal_inside_turn_circle, turn_radius_m
+from apf_mav.core.law import command_law, goal_inside_turn_circle, tas_factor, turn_radius_m
 from apf_mav.core.types import VehicleEstimate
 from apf_mav.drivers.observer import Telemetry
 from apf_mav.drivers.sim import fly
@@ -113,6 +113,17 @@ def test_the_turn_circle_and_the_rates_are_the_true_airspeeds() -> None:
     assert abs(high_cmd.bank_rad) > abs(low_cmd.bank_rad)
     assert math.tan(high_cmd.bank_rad) == pytest.approx(math.tan(low_cmd.bank_rad) * r, rel=1e-9)
     assert high_cmd.thrust_n == pytest.approx(low_cmd.thrust_n, rel=0.05)
+
+
+def test_a_factor_that_is_not_a_sane_number_counts_as_one() -> None:
+    """tas_factor: NaN, zero, negative or absurd (an estimate from a broken edge) is sea level, never a NaN command."""
+    af = builtin_airframe("aerosonde")
+    est = VehicleEstimate(0.0, 0.0, 0.0, -100.0, 0.0, 20.0, 0.0, 0.0)
+    ref = command_law(af, Gains(), est, (10.0, 3.0, -1.0), None)
+    for bad in (float("nan"), float("inf"), 0.0, -1.2, 0.3, 7.0):
+        assert tas_factor(est._replace(eas2tas=bad)) == 1.0
+        assert command_law(af, Gains(), est._replace(eas2tas=bad), (10.0, 3.0, -1.0), None) == ref
+    assert tas_factor(est._replace(eas2tas=1.2)) == 1.2
 
 
 def _scenario_at(tmp_path: Path, name: str, alt: float) -> Path:

@@ -50,7 +50,7 @@ from .airframe import Airframe
 from .field import Params, surface_distance
 from .frames import wrap_pi
 from .gains import Gains
-from .law import clamp, eas_to_tas, speed_protection, thrust_cmd_n
+from .law import clamp, speed_protection, tas_factor, thrust_cmd_n
 from .types import Command, GuardState, VehicleEstimate
 
 ESCAPES = ("command", "right", "left", "climb", "descend", "level")
@@ -112,7 +112,7 @@ class Guard:
         n = self.n if n is None else n
         if v_c is not None:
             v = self.mean_speed(v, v_c, bank, gamma)
-        v *= eas_to_tas(est)  # the path: true airspeed
+        v *= tas_factor(est)  # the path: true airspeed
         step = v * dt
         thr = self.threshold_m(v)
         path = _Path(self.af, est, v, bank, gamma)
@@ -142,7 +142,7 @@ class Guard:
         wait = self.g.guard_wait_s
         if wait <= 0.0:
             return False
-        v_bar = self.mean_speed(v, cmd.speed_mps, cmd.bank_rad, cmd.gamma_rad) * eas_to_tas(est)
+        v_bar = self.mean_speed(v, cmd.speed_mps, cmd.bank_rad, cmd.gamma_rad) * tas_factor(est)
         later = _Path(self.af, est, v_bar, cmd.bank_rad, cmd.gamma_rad).state(wait)
         f0 = [surface_distance(p, later.north_m, later.east_m, later.down_m) for p in self.params]
         return self.has_escape(later, f0, cmd)
@@ -151,7 +151,7 @@ class Guard:
               f0: list[float]) -> tuple[Command, GuardState | None]:  # fmt: skip
         """The command to fly: the APF's ``cmd`` or an escape, and the guard's new state (None: no escape)."""
         v = self.speed(est)
-        vt = v * eas_to_tas(est)
+        vt = v * tas_factor(est)
         if not f0 or min(f0) >= self.reach_m(vt):
             return cmd, None
         own = self.predict(est, v, cmd.bank_rad, cmd.gamma_rad, f0, cmd.speed_mps)
@@ -217,7 +217,7 @@ class Guard:
         v_end = 2.0 * self.mean_speed(v, self._speed_cmd(cmd), 0.0, climb) - v
         climb = af.gamma_max_rad * min(w, speed_protection(af, g, v_end))
         gam = cmd.gamma_rad if gamma is None else min(gamma, climb)
-        vt = v * eas_to_tas(est)
+        vt = v * tas_factor(est)
         if g.ground_floor_m > 0.0:
             sink = max(-est.down_m - g.ground_floor_m, 0.0) / g.ground_tau_s
             gam = max(gam, -math.asin(min(sink / vt, 1.0)))
@@ -239,7 +239,7 @@ class Guard:
         n_c = min(math.cos(gamma) / math.cos(bank), self.af.load_factor_max)
         gam = est.gamma_rad if math.isfinite(est.gamma_rad) else 0.0
         psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
-        vt = v * eas_to_tas(est)
+        vt = v * tas_factor(est)
         heading = psi + self.af.gravity_mps2 * math.tan(bank) / vt * self.n * self.dt  # where the escape heads
         return Command(thrust_cmd_n(self.af, self.g, v, v_c, n_c, gam), bank, gamma, wrap_pi(heading), v_c, n_c)
 
@@ -260,7 +260,7 @@ class _Path:
         self.psi0 = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
         self.phi0 = est.bank_rad if math.isfinite(est.bank_rad) else 0.0
         self.gam0 = est.gamma_rad if math.isfinite(est.gamma_rad) else 0.0
-        self.bank, self.gamma, self.t0, self.v, self.r = bank, gamma, est.t_s, v, eas_to_tas(est)
+        self.bank, self.gamma, self.t0, self.v, self.r = bank, gamma, est.t_s, v, tas_factor(est)
         self.pn, self.pe, self.pd = est.north_m, est.east_m, est.down_m
         w0, w1 = grav * math.tan(self.phi0) / v, grav * math.tan(bank) / v
         c0, c1 = (v * math.cos(self.gam0), v * math.sin(self.gam0)), (v * math.cos(gamma), v * math.sin(gamma))

@@ -19,7 +19,7 @@ from .flyby import fly_by
 from .frames import velocity_ned, wrap_pi
 from .gains import Gains
 from .guard import Guard
-from .law import command_law, eas_to_tas, goal_inside_turn_circle, safe_command, turn_radius_m
+from .law import command_law, goal_inside_turn_circle, safe_command, tas_factor, turn_radius_m
 from .mission import Mission
 from .traffic import Track, TrafficConfig, traffic_repulsion
 from .types import Command, GuidanceState, LegProgress, Vector, VehicleEstimate
@@ -119,7 +119,7 @@ class Guidance:
             v_cmd = self._leg_speed(idx)
             fb = None
             if g.fly_by_turns and idx + 1 < len(wps) and goal is wps[idx] and approach is None:
-                r_tas = eas_to_tas(est)  # the arc is flown in true airspeed; the leg speeds are equivalent
+                r_tas = tas_factor(est)  # the arc is flown in true airspeed; the leg speeds are equivalent
                 v = (est.airspeed_mps if isfinite(est.airspeed_mps) else v_cmd) * r_tas
                 radius = (v_cmd * r_tas) ** 2 / (self.airframe.gravity_mps2 * self._tan_bank * g.fly_by_turn_fraction)
                 fb = fly_by(pos, v, wps[idx - 1] if idx else start, goal, wps[idx + 1], radius,
@@ -155,7 +155,7 @@ class Guidance:
         else:
             r = att
         if traffic:  # other aircraft: eq. (14) at their closest approach, turning right (apf_mav.core.traffic)
-            vel = velocity_ned(est.airspeed_mps * eas_to_tas(est), est.heading_rad, est.gamma_rad)
+            vel = velocity_ned(est.airspeed_mps * tas_factor(est), est.heading_rad, est.gamma_rad)
             tr = traffic_repulsion(g, pos, vel, est.heading_rad, traffic, est.t_s, self.traffic_cfg)
             if tr != (0.0, 0.0, 0.0):
                 if hold:  # as for a surface: the hold acts on the attraction alone
@@ -222,7 +222,7 @@ class Guidance:
         if not math.isfinite(psi):
             return att
         e_att = wrap_pi(math.atan2(att[1], att[0]) - psi)
-        v = (est.airspeed_mps if est.airspeed_mps > 1.0 else 1.0) * eas_to_tas(est)
+        v = (est.airspeed_mps if est.airspeed_mps > 1.0 else 1.0) * tas_factor(est)
         if e_att == 0.0 or not goal_inside_turn_circle(self.airframe, est, v, e_att, goal):
             return att
         a_h = math.hypot(att[0], att[1])
@@ -240,7 +240,7 @@ class Guidance:
         psi, v = est.heading_rad, est.airspeed_mps
         if not (math.isfinite(psi) and math.isfinite(v)) or v <= 1.0:
             return 0.0
-        v *= eas_to_tas(est)  # the arc: true airspeed
+        v *= tas_factor(est)  # the arc: true airspeed
         dn, de = goal[0] - est.north_m, goal[1] - est.east_m
         d = math.hypot(dn, de)
         if d < radius_m or d < 1e-6:
@@ -287,7 +287,7 @@ class Guidance:
             d = math.hypot(dn, de)
             s = abs(math.sin(wrap_pi(math.atan2(de, dn) - est.heading_rad)))
             if s > 0.05 and d > 2.0 * radius_m:  # the turn circle is the true airspeed's, the speed equivalent
-                v_turn = math.sqrt(self.airframe.gravity_mps2 * self._tan_bank * d / (2.0 * s)) / eas_to_tas(est)
+                v_turn = math.sqrt(self.airframe.gravity_mps2 * self._tan_bank * d / (2.0 * s)) / tas_factor(est)
                 v = min(v, v_turn)
         v = max(v, floor)
         k = v / r_mag
@@ -304,7 +304,7 @@ class Guidance:
         """
         v = est.airspeed_mps if math.isfinite(est.airspeed_mps) else 0.0
         v = min(max(v, 0.0), self.airframe.speed_max_mps)
-        f = v * eas_to_tas(est) * self.gains.lookahead_s  # the distance flown: true airspeed
+        f = v * tas_factor(est) * self.gains.lookahead_s  # the distance flown: true airspeed
         ch = math.cos(est.gamma_rad) if math.isfinite(est.gamma_rad) else 1.0
         sg = math.sin(est.gamma_rad) if math.isfinite(est.gamma_rad) else 0.0
         psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0

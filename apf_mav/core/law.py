@@ -74,7 +74,7 @@ def command_law(
     return cmd
 
 
-def eas_to_tas(est: VehicleEstimate) -> float:
+def tas_factor(est: VehicleEstimate) -> float:
     """The estimate's true-over-equivalent airspeed factor, 1 where it is not a finite number in 0.5..5."""
     r = est.eas2tas
     return r if 0.5 <= r <= 5.0 else 1.0  # also catches NaN
@@ -101,7 +101,7 @@ def _law(
     un, ue, ud = u_ned
     grav = af.gravity_mps2
     v = _speed(af, est)  # equivalent: the speed limits and the thrust (dynamic pressure)
-    vt = v * eas_to_tas(est)  # true: the rates of eq. (23) and the turn circle (the motion)
+    vt = v * tas_factor(est)  # true: the rates of eq. (23) and the turn circle (the motion)
     gam = est.gamma_rad
     psi = est.heading_rad
     u_h = math.hypot(un, ue)

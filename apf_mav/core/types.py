@@ -28,12 +28,7 @@ class VehicleEstimate(NamedTuple):
     airspeed_mps: float  # equivalent airspeed, as autopilots report it (VFR_HUD): stall, limits, drag, thrust
     gamma_rad: float  # flight-path angle, climb positive
     bank_rad: float
-    eas2tas: float = 1.0  # true over equivalent airspeed (apf_mav.core.atmosphere); 1: sea level, or not known
-
-    @property
-    def true_airspeed_mps(self) -> float:
-        """The true airspeed: turn radius and rate, distance flown (the kinematics of eqs. 2-5)."""
-        return self.airspeed_mps * self.eas2tas
+    eas2tas: float = 1.0  # true over equivalent airspeed (apf_mav.core.atmosphere; law.tas_factor reads it)
 
 
 class Command(NamedTuple):
