@@ -331,9 +331,9 @@ class Autopilot:
     def _thrust_for(self, s: PlantState, speed_mps: float, gamma: float, bank: float) -> float:
         """Trim thrust at the target speed plus a proportional speed correction; the speed is equivalent airspeed,
         as an autopilot's airspeed target is (the ISA: the true one is faster by 1 / sqrt(sigma))."""
-        root = math.sqrt(self.dynamics.sigma(s.down_m))
-        trim = self.dynamics.trim_thrust_n(speed_mps / root, gamma, bank, s.down_m)
-        return trim + self.airframe.mass_kg * self.config.speed_gain_per_s * (speed_mps - s.airspeed_mps * root)
+        dyn = self.dynamics
+        trim = dyn.trim_thrust_n(dyn.true_airspeed_mps(speed_mps, s.down_m), gamma, bank, s.down_m)
+        return trim + self.airframe.mass_kg * self.config.speed_gain_per_s * (speed_mps - dyn.eas_mps(s))
 
     def _bank_for_turn_rate(self, s: PlantState, rate_rps: float) -> float:
         """Coordinated-turn bank for a turn rate: tan(phi) = v omega / g."""

@@ -148,6 +148,10 @@ class Dynamics:
         density)."""
         return s.airspeed_mps if self.origin_alt_m is None else s.airspeed_mps * math.sqrt(self.sigma(s.down_m))
 
+    def true_airspeed_mps(self, eas_mps: float, down_m: float) -> float:
+        """The true airspeed of equivalent airspeed ``eas_mps`` at ``down_m`` (the inverse of :meth:`eas_mps`)."""
+        return eas_mps if self.origin_alt_m is None else eas_mps / math.sqrt(self.sigma(down_m))
+
     def trim_thrust_n(self, airspeed_mps: float, gamma_rad: float = 0.0, bank_rad: float = 0.0,
                       down_m: float = 0.0) -> float:  # fmt: skip
         """Thrust for steady flight at true airspeed ``airspeed_mps`` and ``down_m``: drag (eq. 6) plus the weight

@@ -250,7 +250,7 @@ class MissionProtocol:
 def plant_params(airframe: Airframe, ap: Autopilot, system_id: int) -> list[tuple[str, float]]:
     """The parameters, under ArduPlane's names where one exists (``AF_*``: the airframe's own)."""
     a, c = airframe, ap.config
-    cruise_true = c.cruise_speed_mps / math.sqrt(ap.dynamics.sigma(0.0))  # at home: the cruise speed is equivalent
+    cruise_true = ap.dynamics.true_airspeed_mps(c.cruise_speed_mps, 0.0)  # at home: the cruise speed is equivalent
     trim_pct = 100.0 * ap.dynamics.trim_thrust_n(cruise_true) / a.thrust_max_n
     return [
         ("SYSID_THISMAV", float(system_id)),

@@ -97,16 +97,16 @@ class Vehicle:
             raise InputError("--atmosphere", f"must be isa or constant, got {config.atmosphere!r}")
         origin_alt = config.home.alt_m if config.atmosphere == "isa" else None
         alt = config.airborne_alt_m
-        trim = Dynamics(airframe, origin_alt_m=origin_alt).trim_thrust_n
+        dyn = Dynamics(airframe, origin_alt_m=origin_alt)
         if config.start is not None:  # airborne at a given state, level, with level-flight thrust
-            n, e, a, psi, v = config.start  # v: the equivalent airspeed, as reported
-            v /= math.sqrt(Dynamics(airframe, origin_alt_m=origin_alt).sigma(-a))
-            state = PlantState(n, e, -a, psi, v, 0.0, 0.0, trim(v, down_m=-a))
+            n, e, a, psi, v_eas = config.start  # the equivalent airspeed, as reported
+            v = dyn.true_airspeed_mps(v_eas, -a)
+            state = PlantState(n, e, -a, psi, v, 0.0, 0.0, dyn.trim_thrust_n(v, down_m=-a))
         elif alt is None:
             state = PlantState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         else:  # at the cruise airspeed: equivalent, as reported
-            v = autopilot.cruise_speed_mps / math.sqrt(Dynamics(airframe, origin_alt_m=origin_alt).sigma(-alt))
-            state = PlantState(0.0, 0.0, -alt, 0.0, v, 0.0, 0.0, trim(v, down_m=-alt))
+            v = dyn.true_airspeed_mps(autopilot.cruise_speed_mps, -alt)
+            state = PlantState(0.0, 0.0, -alt, 0.0, v, 0.0, 0.0, dyn.trim_thrust_n(v, down_m=-alt))
         airborne = alt is not None or config.start is not None
         self.faults = config.faults
         self.ap = Autopilot(airframe, autopilot, state, airborne=airborne, wind_ned_mps=self.faults.wind_ned_mps,

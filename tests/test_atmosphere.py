@@ -63,6 +63,8 @@ def test_the_plant_at_altitude_trims_at_the_equivalent_airspeed_and_turns_at_the
     assert thr == pytest.approx(sea.trim_thrust_n(v * math.sqrt(sigma)), rel=1e-12)
     s = PlantState(0.0, 0.0, down, 0.0, v, 0.0, 0.0, thr)
     assert high.eas_mps(s) == pytest.approx(v * math.sqrt(sigma), rel=1e-12)
+    assert high.true_airspeed_mps(high.eas_mps(s), down) == pytest.approx(v, rel=1e-14)  # the one conversion back
+    assert sea.true_airspeed_mps(17.0, down) == 17.0 and sea.eas_mps(s) == v  # constant density: the same speed
     assert high.derivatives(s, thr, 0.0, 0.0)[4] == pytest.approx(0.0, abs=1e-9)  # steady: eq. (1) = 0
     bank = math.radians(25.0)
     turning = s._replace(bank_rad=bank, thrust_n=high.trim_thrust_n(v, 0.0, bank, down))

@@ -20,12 +20,12 @@ from sitl_plant.dynamics import Dynamics, PlantState
 from ..core.frames import velocity_ned
 from ..core.guidance import Guidance
 from ..core.traffic import Track
-from ..core.types import GuidanceState, VehicleEstimate
+from ..core.types import GuidanceState
 from ..formats.files import write_json
 from ..formats.fleet import Fleet, FleetVehicle
 from ..formats.fleet_report import fleet_summary
 from ..formats.trajectory import Row, write_csv
-from .sim import initial_plant_state, scenario_summary
+from .sim import estimate_of, initial_plant_state, scenario_summary
 
 
 @dataclass(frozen=True)
@@ -82,8 +82,7 @@ def fly_fleet(fleet: Fleet, *, see_traffic: bool = True) -> dict[str, list[Row]]
         tracks = [vehicle_track(f.name, t, f.s, wind, radius) for f in active] if others else []
         for i, f in enumerate(active):
             traffic = [tr for j, tr in enumerate(tracks) if j != i] + scripted
-            root = math.sqrt(f.dyn.sigma(f.s[2]))  # 1 in the paper's constant density
-            est = new(VehicleEstimate, (t, *f.s[:4], f.s[4] * root, f.s[5], f.s[6], 1.0 / root))
+            est = estimate_of(f.dyn, t, f.s)
             cmd, f.gs = f.guidance.step(f.gs, est, traffic)
             n, e, d, psi, _, gam, phi, thr = f.s
             v = est[5]  # the airspeed judged against the limits: equivalent

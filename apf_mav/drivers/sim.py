@@ -31,10 +31,23 @@ class SimResult:
     summary: dict[str, Any]
 
 
+_new = tuple.__new__  # the hot loops build their records without the NamedTuple constructors' Python frames
+
+
+def estimate_of(dyn: Dynamics, t: float, s: PlantState) -> VehicleEstimate:
+    """The true state ``s`` at ``t`` as the guidance's estimate: PlantState's first seven fields are the estimate's
+    (tests/test_sim.py), its airspeed the equivalent one an autopilot reports, with the factor to the true one (1
+    in the paper's constant density)."""
+    if dyn.origin_alt_m is None:
+        return _new(VehicleEstimate, (t, *s[:7], 1.0))
+    root = math.sqrt(dyn.sigma(s[2]))
+    return _new(VehicleEstimate, (t, *s[:4], s[4] * root, s[5], s[6], 1.0 / root))
+
+
 def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
     s = sc.start
     af = dyn.airframe
-    v = s.airspeed_mps / math.sqrt(dyn.sigma(s.down_m))  # the start's speed is equivalent (as reported); v true
+    v = dyn.true_airspeed_mps(s.airspeed_mps, s.down_m)  # the start's speed is equivalent (as reported)
     thrust = s.thrust_n if s.thrust_n is not None else dyn.trim_thrust_n(v, s.gamma_rad, s.bank_rad, s.down_m)
     thrust = min(max(thrust, af.thrust_min_n), af.thrust_max_n)
     return PlantState(s.north_m, s.east_m, s.down_m, s.heading_rad, v, s.gamma_rad, s.bank_rad, thrust)
@@ -47,7 +60,6 @@ def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
     about it: its dynamics fly, and a thrust command is the throttle fraction of the profile's maximum thrust,
     which makes that fraction of the plant's (as over MAVLink)."""
     dyn = Dynamics(plant_airframe or sc.airframe, sc.wind_ned_mps, sc.origin_alt_m)
-    isa = sc.origin_alt_m is not None
     guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
     gs = guidance.initial_state()
     s = initial_plant_state(sc, dyn)
@@ -62,16 +74,11 @@ def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
     cos = math.cos
     step = dyn.step
     intruders = sc.intruders
-    new = tuple.__new__  # the hot loop builds its records without the NamedTuple constructors' Python frames
+    new = _new
     for k in range(steps + 1):
         t = k * dt
-        # the true state as the estimate: PlantState's first seven fields are the estimate's (tests/test_sim.py)
         traffic = [tr.moved_to(t) for tr in intruders] if intruders else ()  # scripted intruders, known exactly
-        if isa:  # the airspeed as an autopilot reports it (equivalent), and its factor to the true one
-            root = math.sqrt(dyn.sigma(s[2]))
-            est = new(VehicleEstimate, (t, *s[:4], s[4] * root, s[5], s[6], 1.0 / root))
-        else:
-            est = new(VehicleEstimate, (t, *s[:7], 1.0))
+        est = estimate_of(dyn, t, s)
         cmd, gs = guidance.step(gs, est, traffic)
         n, e, d, psi, _, gam, phi, thr = s
         v = est[5]  # the airspeed judged against the limits: equivalent
