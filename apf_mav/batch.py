@@ -144,9 +144,8 @@ def _derivatives(p: _Params, s: Any, tc: Any, bc: Any, gc: Any) -> Any:
     _, _, _, psi, v, gam, phi, thr = s
     v_div = np.where(v > MIN_MODEL_SPEED_MPS, v, MIN_MODEL_SPEED_MPS)
     cg, sg, cphi = np.cos(gam), np.sin(gam), np.cos(phi)
-    n = cg / cphi
-    q_s = 0.5 * p.rho * v_div * v_div * p.area
-    drag = q_s * p.cd0 + p.k_ind * (n * p.weight) ** 2 / q_s
+    n = cg / cphi  # coordinated flight
+    drag = _drag(p, v_div, n)  # eq. (6)
     vh = v * cg
     return np.array([
         vh * np.cos(psi) + p.wind[:, 0], vh * np.sin(psi) + p.wind[:, 1], -v * sg + p.wind[:, 2],
@@ -231,6 +230,8 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
     check_after = np.array([sc.success.speed_check_after_s for sc in scenarios])
     rows: list[list[Any]] = [[] for _ in range(N)] if record else []
     rng = np.arange(N)
+    v_safe = p.vmin + p.margin  # law.safe_command's speed and thrust
+    safe_thrust = np.clip(_drag(p, v_safe, 1.0), p.tmin, p.tmax)
     k = 0
     while active.any():
         t = k * dt
@@ -311,8 +312,6 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         thrust = np.clip(thrust, p.tmin, p.tmax)
         heading_c = _wrap(psi_c)
         # a finished flight's last row carries the safe command (law.safe_command), as in sim
-        v_safe = p.vmin + p.margin
-        safe_thrust = np.clip(_drag(p, v_safe, 1.0), p.tmin, p.tmax)
         thrust = np.where(done, safe_thrust, thrust)
         phi_c = np.where(done, 0.0, phi_c)
         gamma_c = np.where(done, 0.0, gamma_c)
