@@ -178,15 +178,10 @@ def series_ulog(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[Sample
     """The OFFBOARD flight of a PX4 ULog (pyulog): one sample per ``1 / rate_hz`` of vehicle_local_position, with
     the newest attitude, calibrated airspeed (airspeed_validated), motor output (actuator_motors, through the
     profile's thrust lag) and attitude setpoint (vehicle_attitude_setpoint) at it."""
-    import numpy as np
 
-    from .formats.ulog import read_ulog
+    from .formats.ulog import newest, read_ulog
 
     topics = read_ulog(log, ULOG_TOPICS, ULOG_TOPICS, "identify")
-
-    def newest(topic: str, t_us: Any) -> Any:
-        idx = np.searchsorted(topics[topic]["timestamp"], t_us, side="right") - 1
-        return np.clip(idx, 0, None), idx >= 0
 
     pos = topics["vehicle_local_position"]
     t_all = pos["timestamp"]
@@ -195,13 +190,13 @@ def series_ulog(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[Sample
         if t_all[i] - t_all[keep[-1]] >= 1e6 / rate_hz - 500:
             keep.append(i)
     t_us = t_all[keep]
-    st, st_ok = newest("vehicle_status", t_us)
+    st, st_ok = newest(topics, "vehicle_status", t_us)
     offboard = st_ok & (topics["vehicle_status"]["nav_state"][st] == PX4_NAV_OFFBOARD)
     out: list[Sample] = []
-    a_i, _ = newest("vehicle_attitude", t_us)
-    s_i, _ = newest("vehicle_attitude_setpoint", t_us)
-    v_i, _ = newest("airspeed_validated", t_us)
-    m_i, _ = newest("actuator_motors", t_us)
+    a_i, _ = newest(topics, "vehicle_attitude", t_us)
+    s_i, _ = newest(topics, "vehicle_attitude_setpoint", t_us)
+    v_i, _ = newest(topics, "airspeed_validated", t_us)
+    m_i, _ = newest(topics, "actuator_motors", t_us)
     att, sp = topics["vehicle_attitude"], topics["vehicle_attitude_setpoint"]
     u = 0.0
     tau = base.tau_thrust_s

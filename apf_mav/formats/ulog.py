@@ -26,3 +26,14 @@ def read_ulog(path: str | Path, topics: Sequence[str], needed: Sequence[str], wh
     if missing:
         raise InputError(str(path), f"no {', '.join(missing)} in the ULog: {what} needs {', '.join(needed)}")
     return data
+
+
+def newest(topics: dict[str, Any], topic: str, t_us: Any) -> tuple[Any, Any]:
+    """For each time of ``t_us`` (µs), the index of ``topic``'s newest sample at or before it, and whether there is
+    one (none before its first sample, nor for a topic the log lacks)."""
+    import numpy as np
+
+    if topic not in topics:
+        return np.zeros(len(t_us), dtype=int), np.zeros(len(t_us), dtype=bool)
+    idx = np.searchsorted(topics[topic]["timestamp"], t_us, side="right") - 1
+    return np.clip(idx, 0, None), idx >= 0

@@ -19,7 +19,7 @@ from ...core.frames import flight_path_angle, quaternion_to_euler
 from ...core.types import VehicleEstimate
 from ...errors import InputError
 from ...formats.tlog import ReadStats
-from ...formats.ulog import read_ulog
+from ...formats.ulog import newest, read_ulog
 from ..observer import CommandClock
 from .outputs import NO_LOG_COMMAND, Diffs, LogCommand, ReplayRow, make_row, origin_report, summarize
 from .setup import LogSetup, ReplayOptions, ReplayResult, build_guidance
@@ -58,17 +58,11 @@ def replay_ulog(opts: ReplayOptions) -> ReplayResult:
         stats.records += len(data["timestamp"])
     stats.decoded = stats.records
 
-    def newest(topic: str, t_us: Any) -> tuple[Any, Any]:
-        if topic not in topics:
-            return np.zeros(len(t_us), dtype=int), np.zeros(len(t_us), dtype=bool)
-        idx = np.searchsorted(topics[topic]["timestamp"], t_us, side="right") - 1
-        return np.clip(idx, 0, None), idx >= 0
-
     t_us = pos["timestamp"]
-    a_i, a_ok = newest("vehicle_attitude", t_us)
-    v_i, v_ok = newest("airspeed_validated", t_us)
-    st_i, st_ok = newest("vehicle_status", t_us)
-    sp_i, sp_ok = newest("vehicle_attitude_setpoint", t_us)
+    a_i, a_ok = newest(topics, "vehicle_attitude", t_us)
+    v_i, v_ok = newest(topics, "airspeed_validated", t_us)
+    st_i, st_ok = newest(topics, "vehicle_status", t_us)
+    sp_i, sp_ok = newest(topics, "vehicle_attitude_setpoint", t_us)
     att, spd = topics["vehicle_attitude"], topics["airspeed_validated"]
     status, sp = topics.get("vehicle_status"), topics.get("vehicle_attitude_setpoint")
     ref_alt = setup.origin[2] if setup.origin is not None else None
