@@ -39,6 +39,7 @@ from .core.frames import flight_path_angle, quaternion_to_euler
 from .errors import InputError
 from .formats.tlog import index_tlog, iter_index, log_format
 from .mavlink.messages import MAV_COMP_ID_ONBOARD_COMPUTER, Attitude, LocalPositionNed, SetAttitudeTarget, VfrHud
+from .mavlink.modes import mode_name
 
 MIN_DURATION_S = 20.0
 MIN_THROTTLE_STD = 0.02  # of the fraction: below it full thrust and drag cannot be told apart
@@ -129,7 +130,6 @@ def series(log: Path, base: Airframe, compid: int = MAV_COMP_ID_ONBOARD_COMPUTER
     return out
 
 
-ARDUPLANE_GUIDED = 15  # ArduPlane's mode number of GUIDED (DataFlash MODE.ModeNum)
 DF_TYPES = ("XKF1", "NKF1", "ATT", "CTUN", "MODE")
 
 
@@ -138,7 +138,7 @@ def series_dataflash(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[S
     NKF1 on older logs, core 0), with the newest attitude (ATT) and CTUN at it: the airspeed (As, equivalent), the
     attitude demanded (NavRoll, NavPitch: in GUIDED the SET_ATTITUDE_TARGET flown) and the throttle out (ThO, older
     ThrOut; through the profile's thrust lag)."""
-    from .formats.dataflash import read_dataflash
+    from .formats.dataflash import ctun_throttle, read_dataflash
 
     att = ctun = None
     guided = False
@@ -148,7 +148,7 @@ def series_dataflash(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[S
     for m in read_dataflash(log, DF_TYPES):
         kind = m.get_type()
         if kind == "MODE":
-            guided = m.ModeNum == ARDUPLANE_GUIDED
+            guided = mode_name("ardupilot", m.ModeNum) == "GUIDED"
         elif kind == "ATT":
             att = m
         elif kind == "CTUN":
@@ -157,11 +157,11 @@ def series_dataflash(log: Path, base: Airframe, rate_hz: float = 25.0) -> list[S
             t = m.TimeUS * 1e-6
             if out and t - out[-1].t < 1.0 / rate_hz - 5e-4:
                 continue
-            thr = getattr(ctun, "ThO", getattr(ctun, "ThrOut", None))
+            thr = ctun_throttle(ctun)
             speed = getattr(ctun, "As", None)
             if thr is None or speed is None:
                 continue
-            u = _lagged(u if out else None, thr / 100.0, t - out[-1].t if out else 0.0, tau)
+            u = _lagged(u if out else None, thr, t - out[-1].t if out else 0.0, tau)
             gamma = flight_path_angle(m.VN, m.VE, m.VD)
             out.append(Sample(t, float(speed), gamma, math.radians(att.Roll), math.radians(att.Pitch), u,
                               math.radians(ctun.NavRoll), math.radians(ctun.NavPitch)))  # fmt: skip

@@ -58,3 +58,9 @@ def read_dataflash(
         progress(st.bytes_total)
     if st.records == 0:
         raise InputError(str(path), "not a DataFlash log: no message could be read")
+
+
+def ctun_throttle(ctun: Any) -> float | None:
+    """CTUN's throttle out as a fraction 0..1 (``ThO``; ``ThrOut`` in older logs), None where the log has neither."""
+    thr = getattr(ctun, "ThO", getattr(ctun, "ThrOut", None))
+    return thr / 100.0 if thr is not None else None

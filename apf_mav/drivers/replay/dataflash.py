@@ -18,7 +18,7 @@ from ...core.frames import flight_path_angle, wrap_pi
 from ...core.geo import GeoOrigin, geodetic_to_ned
 from ...core.types import VehicleEstimate
 from ...errors import InputError
-from ...formats.dataflash import read_dataflash
+from ...formats.dataflash import ctun_throttle, read_dataflash
 from ...formats.missions import MissionItem
 from ...formats.tlog import ReadStats
 from ...mavlink.modes import mode_name
@@ -110,8 +110,7 @@ def replay_dataflash(opts: ReplayOptions) -> ReplayResult:
                     crs = math.radians(m.GCrs)
                     vel = (t, m.Spd * math.cos(crs), m.Spd * math.sin(crs), m.VZ)
             elif kind == "CTUN":
-                thr = getattr(m, "ThrOut", getattr(m, "ThO", None))
-                ctun = (math.radians(m.NavRoll), math.radians(m.NavPitch), thr / 100.0 if thr is not None else None, t)
+                ctun = (math.radians(m.NavRoll), math.radians(m.NavPitch), ctun_throttle(m), t)
                 if getattr(m, "As", None) is not None:
                     airspeed, airspeed_src = m.As, "CTUN.As"
             elif kind in ("ARSP", "ASPD") and getattr(m, "I", 0) == 0:
