@@ -376,3 +376,19 @@ def test_replay_of_a_fly_log_rebuilds_every_command_the_first_after_engaging_inc
     assert r.summary["mission"]["source"] == "log (7 items)" and len(r.setup.obstacles) == 3  # home + the .plan's 6
     first = r.rows[0]
     assert first[COLUMNS.index("mode")] == "GUIDED"
+
+
+def test_ctun_throttle_is_the_fraction_of_thro_or_throut() -> None:
+    """The one reading of CTUN's throttle out: the percent ArduPilot logs (ThrOut in this 3.8 log) as 0..1."""
+    from apf_mav.formats.dataflash import ctun_throttle, read_dataflash
+
+    ctuns = list(read_dataflash(FIXTURES / "arduplane-3.8-ground.BIN", ("CTUN",)))
+    assert ctuns
+    for m in ctuns:
+        assert ctun_throttle(m) == pytest.approx(m.ThrOut / 100.0)
+
+    class NoThrottle:
+        NavRoll = 0.0
+
+    assert ctun_throttle(NoThrottle()) is None
+
