@@ -25,8 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .formats.scenario import Scenario
+from ..errors import InputError
+from ..formats.scenario import Scenario
+from . import guard as bguard
+from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_obstacle
 
 TWO_PI = 2.0 * math.pi
 MIN_MODEL_SPEED_MPS = 1.0  # sitl_plant.dynamics
@@ -39,8 +41,12 @@ class BatchUnsupported(InputError):
 def unsupported(sc: Scenario) -> str | None:
     """Why ``sc`` cannot fly in the batch engine, or None."""
     g = sc.gains
+    for ob in sc.obstacles:
+        why = unsupported_obstacle(ob)
+        if why is not None:
+            return why
     checks = (
-        (bool(sc.obstacles), "obstacles"),
+        (bool(sc.obstacles) and g.repulsion != "swirl", f"gains.repulsion = {g.repulsion!r} (the swirl form only)"),
         (bool(sc.intruders), "intruders"),
         (sc.airframe.speed_cruise_mps is not None, "an airframe with a cruise speed (fly-by turns, leg speeds)"),
         (g.escape_after_s > 0.0, "gains.escape_after_s > 0"),
@@ -68,6 +74,7 @@ class BatchResult:
     min_alt_m: Any
     success: Any  # bool (N,): the summary's verdict (trajectory.summarize: no obstacles, no intruders)
     within_limits: Any
+    min_clearance_m: Any  # (N,): the smallest surface distance flown (inf without obstacles)
     rows: list[Any] | None = None
 
 
@@ -109,6 +116,20 @@ class _Params:
         self.floor, self.floor_tau = gn("ground_floor_m"), gn("ground_tau_s")
         self.ki, self.i_max = gn("speed_integral_per_s2"), gn("speed_integral_max")
         self.wind = np.array([sc.wind_ned_mps for sc in scs], dtype=float)
+        self.v_floor = self.vmin + self.margin
+        # the field (eq. 14, the swirl form) and the guidance around it
+        self.influence, self.k_rep, self.k_rep_decay = gn("influence_m"), gn("repulsion_n"), gn("repulsion_decay_per_m")
+        self.goal_rep, self.goal_rep_power, self.swirl = gn("goal_repulsion_m"), gn("goal_repulsion_power"), gn("swirl")
+        flag = lambda name: np.array([bool(getattr(sc.gains, name)) for sc in scs])  # noqa: E731
+        self.head_on, self.latch = flag("swirl_head_on"), flag("rotation_latch")
+        self.sfa = flag("speed_from_attraction")
+        self.lookahead = gn("lookahead_s")
+        # the safety layer (core.guard.Guard)
+        self.g_margin, self.g_dt, self.g_release = gn("guard_margin_m"), gn("guard_step_s"), gn("guard_release_m")
+        self.g_wait = gn("guard_wait_s")
+        self.g_n = np.array([float(max(1, math.ceil(sc.gains.guard_horizon_s / sc.gains.guard_step_s - 1e-9)))
+                             for sc in scs])  # fmt: skip
+        self.guard = gn("guard_horizon_s") > 0.0
 
 
 def _wrap(a: Any) -> Any:
@@ -190,7 +211,8 @@ def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2) -> BatchResult:
                        np.concatenate([r.path_length_m for r in parts]),
                        np.concatenate([r.min_speed_after_check_mps for r in parts]),
                        np.concatenate([r.min_alt_m for r in parts]), np.concatenate([r.success for r in parts]),
-                       np.concatenate([r.within_limits for r in parts]))  # fmt: skip
+                       np.concatenate([r.within_limits for r in parts]),
+                       np.concatenate([r.min_clearance_m for r in parts]))  # fmt: skip
 
 
 def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult:
@@ -198,7 +220,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
     not fly. The control rates and plant sub-steps may differ; each flight keeps its own duration."""
     from sitl_plant.dynamics import Dynamics
 
-    from .drivers.sim import initial_plant_state
+    from ..drivers.sim import initial_plant_state
 
     if not scenarios:
         raise InputError("batch", "no scenarios to fly")
@@ -228,6 +250,10 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
     min_alt = np.full(N, math.inf)
     outside = np.zeros(N, dtype=bool)
     check_after = np.array([sc.success.speed_check_after_s for sc in scenarios])
+    ob = Obstacles([sc.obstacles for sc in scenarios])
+    senses = np.zeros((N, ob.m), dtype=int)  # the swirl's rotation sense latched per obstacle (0: none yet)
+    g_state = (np.zeros(N, dtype=int), np.zeros(N), np.zeros(N))  # the guard's escape (0: none), its gamma, bank
+    min_clear = np.full((N, ob.m), math.inf)
     rows: list[list[Any]] = [[] for _ in range(N)] if record else []
     rng = np.arange(N)
     v_safe = p.vmin + p.margin  # law.safe_command's speed and thrust
@@ -237,6 +263,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         t = k * dt
         n, e, d, psi, v, gam, phi, thr = s
         # waypoint sequencing: reached once inside the acceptance radius and no longer closing in
+        idx0 = idx
         for _ in range(W + 1):  # at most W advances: the last pass always breaks
             live = active & (idx < p.n_wp)
             j = np.minimum(idx, W - 1)
@@ -250,6 +277,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
             idx = np.where(hit, idx + 1, idx)
             best = np.where(hit, math.inf, best)
         done = active & (idx >= p.n_wp)
+        senses = np.where((idx != idx0)[:, None], 0, senses)  # a new leg: the rotation senses start afresh
         j = np.minimum(idx, W - 1)
         goal = p.wps[rng, j]
         flying = active & ~done  # the closest approach to the waypoint this row flies to, as the summary counts it
@@ -261,8 +289,9 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         an, ae, ad = gn - n, ge - e, gd - d
         dist = np.sqrt(an * an + ae * ae + ad * ad)
         k_att = np.where((p.cap > 0.0) & (dist > p.cap), p.k_att * (p.cap / np.where(dist > 0, dist, 1.0)), p.k_att)
+        att_n, att_e, att_d = k_att * an, k_att * ae, k_att * ad
         scale = 1.0 / p.damping
-        un, ue, ud = k_att * an * scale, k_att * ae * scale, k_att * ad * scale
+        hold = p.hold
         # the pursuit arc (Guidance._arc_rate)
         dh = np.hypot(an, ae)
         eta = _wrap(np.arctan2(ae, an) - psi)
@@ -271,6 +300,32 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         need = 2.0 * v * np.cos(gam) * np.sin(eta) / np.where(dh > 0, dh, 1.0)
         have = p.om_p * eta
         turn_rate = np.where(arc_ok & (np.abs(need) > np.abs(have)), need - have, 0.0)
+        r_n, r_e, r_d = att_n, att_e, att_d
+        if ob.m:  # eqs. (14)-(15), and what the guidance does around them (Guidance._step)
+            sf = surfaces(ob, n, e, d)
+            min_clear = np.where(active[:, None], np.minimum(min_clear, sf[0]), min_clear)
+            q, sq = lookahead(p, ob, (n, e, d), sf, v, gam, psi, p.vmax)
+            d_goal = np.minimum(dist3((n, e, d), (gn, ge, gd)), dist3(q, (gn, ge, gd)))
+            (rep_n, rep_e, rep_d), used = repulsion(p, ob, sq, q, (gn, ge, gd), psi, senses, d_goal)
+            senses = np.where(p.latch[:, None] & (senses == 0), used, senses)
+            in_range = ob.any & ((rep_n != 0.0) | (rep_e != 0.0))
+            # a surface in range: the hold acts on the attraction alone (Guidance._hold_attraction)
+            e_att = _wrap(np.arctan2(att_e, att_n) - psi)
+            turn = hold & in_range & (e_att != 0.0)
+            turn &= _inside_turn_circle(p, n, e, psi, gam, np.where(v > 1.0, v, 1.0), e_att, gn, ge, 0.0)
+            a_h = np.hypot(att_n, att_e)
+            att_n, att_e = np.where(turn, a_h * np.cos(psi), att_n), np.where(turn, a_h * np.sin(psi), att_e)
+            hold = hold & ~in_range
+            r_n, r_e, r_d = (np.where(ob.any, a + b, a) for a, b in ((att_n, rep_n), (att_e, rep_e), (att_d, rep_d)))
+            # an arc's feed-forward yields to the field, weighted by the attraction's share
+            a_h, r_h = np.hypot(att_n, att_e), np.hypot(rep_n, rep_e)
+            turn_rate = np.where((turn_rate != 0.0) & in_range, turn_rate * (a_h / (a_h + r_h)), turn_rate)
+            # the speed cap: |U| no more than |F_att| / lambda
+            r_mag = np.sqrt(r_n * r_n + r_e * r_e + r_d * r_d)
+            a_mag = np.sqrt(att_n * att_n + att_e * att_e + att_d * att_d)
+            cap = p.sfa & ob.any & (r_mag > a_mag)
+            scale = np.where(cap, scale * (a_mag / np.where(cap, r_mag, 1.0)), scale)
+        un, ue, ud = r_n * scale, r_e * scale, r_d * scale
         # eq. (16) solved exactly over the step with R held (velocity_tau_s > 0): U -> R / lambda
         filt = (p.vtau > 0.0) & have_u & ~np.isnan(t_prev) & (t > t_prev)
         if filt.any():
@@ -290,7 +345,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         gamma_c = np.clip(np.arctan2(-ud, u_h), p.gmin, p.gmax)
         psi_c = np.where(u_h > 0.0, np.arctan2(ue, un), psi)
         e_psi = _wrap(psi_c - psi)
-        held = p.hold & (e_psi != 0.0) & _inside_turn_circle(p, n, e, psi, gam, vl, e_psi, gn, ge, radius)
+        held = hold & (e_psi != 0.0) & _inside_turn_circle(p, n, e, psi, gam, vl, e_psi, gn, ge, radius)
         e_psi = np.where(held, 0.0, e_psi)
         psi_c = np.where(held, psi, psi_c)
         cth = np.cos(gam)
@@ -311,6 +366,14 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         thrust = np.where(prot & (thrust < p.tmax), thrust + (p.tmax - thrust) * (1.0 - w), thrust)
         thrust = np.clip(thrust, p.tmin, p.tmax)
         heading_c = _wrap(psi_c)
+        if ob.m:  # the last-resort layer (core.guard)
+            on = active & ~done & p.guard & ob.any
+            if on.any():
+                cmd = {"thrust": thrust, "bank": phi_c, "gamma": gamma_c, "heading": heading_c, "speed": v_c,
+                       "load": n_c}  # fmt: skip
+                cmd, g_state = bguard.apply(p, ob, (n, e, d, psi, v, gam, phi), cmd, g_state, sf[0], on)
+                thrust, phi_c, gamma_c = cmd["thrust"], cmd["bank"], cmd["gamma"]
+                heading_c, v_c, n_c = cmd["heading"], cmd["speed"], cmd["load"]
         # a finished flight's last row carries the safe command (law.safe_command), as in sim
         thrust = np.where(done, safe_thrust, thrust)
         phi_c = np.where(done, 0.0, phi_c)
@@ -356,6 +419,8 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
     reached = (~np.isnan(reached_t)).sum(axis=1)
     min_speed = np.array([sc.success.min_speed_mps if sc.success.min_speed_mps is not None else
                           sc.airframe.speed_min_mps for sc in scenarios])  # fmt: skip
-    success = (reached == p.n_wp) & ~(min_v < min_speed) & (min_alt >= -1e-6) & ~outside
-    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt, success, ~outside,
+    clearance = min_clear.min(axis=1) if ob.m else np.full(N, math.inf)
+    need = np.array([sc.success.min_clearance_m for sc in scenarios])
+    success = (reached == p.n_wp) & ~(min_v < min_speed) & (min_alt >= -1e-6) & ~outside & ~(clearance < need)
+    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt, success, ~outside, clearance,
                        [np.array(r) for r in rows] if record else None)  # fmt: skip

@@ -1,0 +1,314 @@
+"""The last-resort safety layer over arrays: :class:`apf_mav.core.guard.Guard`, one row per flight.
+
+The same predictions (each lag as its equivalent delay, the closed-form path sampled every ``guard_step_s``), the
+same sphere tracing on the sample grid and the same choice among the escapes, operation for operation. The scalar
+guard traces the obstacles one after another and stops each at the first conflict found so far; here every
+obstacle is traced at once, to its own first conflict, and the samples the scalar guard would not have reached
+are then masked out: the first conflict and the clearance come out the same (the clearance is the smallest
+surface distance *evaluated*, so the evaluated set must be the scalar one, not merely a superset).
+
+The stages run on shrinking sets of flights, as the scalar guard returns early: far from every surface nothing
+is predicted; a clear command costs one prediction; only a flight in conflict predicts its escapes.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..core.guard import _DEVIATION, STICK
+from .field import Obstacles, distance
+
+Arrays = dict[str, Any]
+
+
+def protection(p: Any, fi: Any, v: Any) -> Any:
+    """law.speed_protection for flights ``fi`` at airspeeds ``v``."""
+    band = p.protect[fi]
+    w = (v - p.vmin[fi]) / np.where(band > 0.0, band, 1.0)
+    return np.where(band <= 0.0, 1.0, np.where(w >= 1.0, 1.0, np.where(w > 0.0, w, 0.0)))
+
+
+def drag(p: Any, fi: Any, v: Any, n: Any) -> Any:
+    q_s = 0.5 * p.rho[fi] * v * v * p.area[fi]
+    return q_s * p.cd0[fi] + p.k_ind[fi] * (n * p.weight[fi]) ** 2 / q_s
+
+
+def mean_speed(p: Any, fi: Any, v: Any, v_c: Any, bank: Any, gamma: Any) -> Any:
+    """Guard.mean_speed: the airspeed averaged over the horizon."""
+    dr = drag(p, fi, v, np.cos(gamma) / np.cos(bank))
+    weight = p.weight[fi] * np.sin(gamma)
+    want = dr + p.om_v[fi] * p.mass[fi] * (v_c - v) + weight
+    thrust = np.minimum(np.maximum(want, p.tmin[fi]), p.tmax[fi])
+    a = (thrust - dr - weight) / p.mass[fi]
+    span = np.minimum(p.g_n[fi] * p.g_dt[fi], np.where(thrust == want, 1.0 / p.om_v[fi], np.inf))
+    return np.minimum(np.maximum(v + 0.5 * a * span, 1.0), p.vmax[fi])
+
+
+def _arc(psi: Any, w: Any, vh: Any, t: Any) -> tuple[Any, Any]:
+    straight = (-1e-6 < w) & (w < 1e-6)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = vh / w
+        turn_n, turn_e = r * (np.sin(psi + w * t) - np.sin(psi)), r * (np.cos(psi) - np.cos(psi + w * t))
+    return np.where(straight, vh * t * np.cos(psi), turn_n), np.where(straight, vh * t * np.sin(psi), turn_e)
+
+
+class Paths:
+    """The closed-form paths (guard._Path) of P held commands: ``o`` the origins (n, e, d, psi, phi, gam), ``fi``
+    each path's flight, ``v`` its true airspeed."""
+
+    def __init__(self, p: Any, fi: Any, o: tuple[Any, ...], v: Any, bank: Any, gamma: Any) -> None:
+        self.fi, self.o, self.v, self.bank, self.gamma = fi, o, v, bank, gamma
+        _, _, _, psi0, phi0, gam0 = o
+        grav = p.grav[fi]
+        self.tb, self.tg = tb, tg = p.tau_b[fi], p.tau_g[fi]
+        self.phi0, self.gam0 = phi0, gam0
+        w0, w1 = grav * np.tan(phi0) / v, grav * np.tan(bank) / v
+        c0 = (v * np.cos(gam0), v * np.sin(gam0))
+        c1 = (v * np.cos(gamma), v * np.sin(gamma))
+        e1, e2 = np.minimum(tb, tg), np.maximum(tb, tg)
+        self.e1, self.e2, self.three = e1, e2, tb != tg
+        zero = np.zeros_like(v)
+        # piece 0 from t = 0; piece 1 from e1; piece 2 from e2 (when the lags differ)
+        wa = np.where(e1 < tb, w0, w1)
+        vha, vza = np.where(e1 < tg, c0[0], c1[0]), np.where(e1 < tg, c0[1], c1[1])
+        dn, de = _arc(psi0, w0, c0[0], e1 - 0.0)
+        n1, ea1, u1, psi1 = zero + dn, zero + de, zero + c0[1] * (e1 - 0.0), psi0 + w0 * (e1 - 0.0)
+        dn, de = _arc(psi1, wa, vha, e2 - e1)
+        n2, ea2, u2, psi2 = n1 + dn, ea1 + de, u1 + vza * (e2 - e1), psi1 + wa * (e2 - e1)
+        self.pieces = ((zero, zero, zero, zero, psi0, w0, c0[0], c0[1]), (e1, n1, ea1, u1, psi1, wa, vha, vza),
+                       (e2, n2, ea2, u2, psi2, w1, c1[0], c1[1]))  # fmt: skip
+
+    def _piece(self, t: Any) -> list[Any]:
+        p0, p1, p2 = self.pieces
+        use2 = self.three[..., None] & (t >= self.e2[..., None]) if np.ndim(t) > np.ndim(self.e1) else \
+            self.three & (t >= self.e2)
+        use1 = t >= (self.e1[..., None] if np.ndim(t) > np.ndim(self.e1) else self.e1)
+        out = []
+        for a, b, c in zip(p0, p1, p2):
+            if np.ndim(t) > np.ndim(self.e1):
+                a, b, c = a[..., None], b[..., None], c[..., None]
+            out.append(np.where(use2, c, np.where(use1, b, a)))
+        return out
+
+    def at(self, t: Any) -> tuple[Any, Any, Any]:
+        """Positions ``t`` s ahead (t: (P,) or (P, K))."""
+        t0, n, e, u, psi, w, vh, vz = self._piece(t)
+        dn, de = _arc(psi, w, vh, t - t0)
+        pn, pe, pd = self.o[0], self.o[1], self.o[2]
+        if np.ndim(t) > np.ndim(pn):
+            pn, pe, pd = pn[..., None], pe[..., None], pd[..., None]
+        return pn + n + dn, pe + e + de, pd - u - vz * (t - t0)
+
+    def state(self, t: Any) -> tuple[Any, ...]:
+        """The origin ``t`` s ahead (n, e, d, psi, phi, gam): guard._Path.state."""
+        n, e, d = self.at(t)
+        t0, _, _, _, psi, w, _, _ = self._piece(t)
+        psi = psi + w * (t - t0)
+        bank = self.bank + (self.phi0 - self.bank) * np.exp(-t / self.tb)
+        gamma = self.gamma + (self.gam0 - self.gamma) * np.exp(-t / self.tg)
+        return n, e, d, np.remainder(psi + math.pi, 2.0 * math.pi) - math.pi, bank, gamma
+
+
+def predict(p: Any, ob: Obstacles, paths: Paths, f0: Any, horizon: Any) -> tuple[Any, Any, Any, Any]:
+    """Guard.predict of every path over ``horizon`` samples (P,) against the obstacles at distances ``f0`` (P, M)
+    from its origin: (first conflict, clearance) over the horizon and over the flight's own ``g_n`` samples."""
+    fi, v = paths.fi, paths.v
+    dt, n_own = p.g_dt[fi], p.g_n[fi]
+    step = v * dt
+    thr = p.g_margin[fi] + 0.5 * v * dt
+    kmax = int(horizon.max()) if horizon.size else 0
+    P, M = f0.shape
+    ks = np.arange(1, kmax + 1, dtype=float)
+    pos = paths.at(ks[None, :] * dt[:, None])  # (P, K) each
+    with np.errstate(invalid="ignore"):
+        k0 = np.where(f0 > thr[:, None], np.floor((f0 - thr[:, None]) / step[:, None]) + 1.0, 1.0)
+    own = np.full((P, M), np.inf)
+    pi, ji = np.nonzero(np.isfinite(f0) & (k0 <= horizon[:, None]))
+    ki = k0[pi, ji].astype(int)
+    rec_p, rec_j, rec_k, rec_f = [], [], [], []
+    while pi.size:
+        f = distance(ob, fi[pi], ji, pos[0][pi, ki - 1], pos[1][pi, ki - 1], pos[2][pi, ki - 1])
+        rec_p.append(pi), rec_j.append(ji), rec_k.append(ki), rec_f.append(f)
+        hit = f < thr[pi]
+        own[pi[hit], ji[hit]] = ki[hit]
+        nk = ki + (np.floor((f - thr[pi]) / step[pi]) + 1.0).astype(int)
+        keep = ~hit & (nk <= horizon[pi])
+        pi, ji, ki = pi[keep], ji[keep], nk[keep]
+    first = np.minimum.accumulate(own, axis=1) if M else own
+    before = np.concatenate([np.full((P, 1), np.inf), first[:, :-1]], axis=1)  # the conflict found before obstacle j
+    conflict = np.minimum(horizon + 1.0, first[:, -1] if M else horizon + 1.0)
+    conflict_own = np.where(conflict <= n_own, conflict, n_own + 1.0)
+    clear, clear_own = np.full(P, np.inf), np.full(P, np.inf)
+    if rec_p:
+        rp, rj, rk, rf = (np.concatenate(x) for x in (rec_p, rec_j, rec_k, rec_f))
+        lim = np.minimum(before[rp, rj], horizon[rp] + 1.0)
+        ok = rk < lim
+        np.minimum.at(clear, rp[ok], rf[ok])
+        ok &= rk < n_own[rp] + 1.0
+        np.minimum.at(clear_own, rp[ok], rf[ok])
+    return conflict_own, clear_own, conflict, clear
+
+
+def escapes(p: Any, fi: Any, d: Any, v: Any, cmd: Arrays, gamma: Any = None, bank: Any = None) -> list[tuple[Any, Any, Any]]:  # noqa: E501
+    """Guard._escapes: (bank, flight-path angle, offered) of each escape for flights ``fi``."""
+    w = protection(p, fi, v)
+    lim = np.where(w < 1.0, 0.5 + 0.5 * w, 1.0)
+    v_c = np.maximum(cmd["speed"], p.v_floor[fi])
+    climb = p.gmax[fi] * w
+    v_end = 2.0 * mean_speed(p, fi, v, v_c, np.zeros_like(v), climb) - v
+    climb = p.gmax[fi] * np.minimum(w, protection(p, fi, v_end))
+    gam = cmd["gamma"] if gamma is None else np.minimum(gamma, climb)
+    floor = p.floor[fi]
+    sink = np.maximum(-d - floor, 0.0) / p.floor_tau[fi]
+    gam = np.where(floor > 0.0, np.maximum(gam, -np.arcsin(np.minimum(sink / v, 1.0))), gam)
+    alt_end = -d + v * p.g_n[fi] * p.g_dt[fi] * np.sin(p.gmin[fi])
+    descend_ok = ~(alt_end < np.maximum(floor, 0.0) + p.g_margin[fi])
+    bmin, bmax = p.bmin[fi] * lim, p.bmax[fi] * lim
+    level = np.clip(cmd["bank"] if bank is None else bank, bmin, bmax)
+    yes = np.ones(fi.shape, dtype=bool)
+    zero = np.zeros_like(v)
+    return [(cmd["bank"], cmd["gamma"], yes), (bmax, gam, yes), (bmin, gam, yes), (zero, climb, yes),
+            (zero, zero + p.gmin[fi], descend_ok), (level, zero, yes)]  # fmt: skip
+
+
+def command(p: Any, fi: Any, gam: Any, psi: Any, v: Any, cmd: Arrays, bank: Any, gamma: Any) -> Arrays:
+    """Guard._command: the escape (``bank``, ``gamma``) as a command."""
+    v_c = np.maximum(cmd["speed"], p.v_floor[fi])
+    n_c = np.minimum(np.cos(gamma) / np.cos(bank), p.nmax[fi])
+    heading = psi + p.grav[fi] * np.tan(bank) / v * p.g_n[fi] * p.g_dt[fi]
+    thrust = drag(p, fi, v, n_c) + p.om_v[fi] * p.mass[fi] * (v_c - v) + p.weight[fi] * np.sin(gam) + 0.0
+    w = protection(p, fi, v)
+    tmax = p.tmax[fi]
+    thrust = np.where((w < 1.0) & (thrust < tmax), thrust + (tmax - thrust) * (1.0 - w), thrust)
+    thrust = np.clip(thrust, p.tmin[fi], tmax)
+    return {"thrust": thrust, "bank": bank, "gamma": gamma, "heading": np.remainder(heading + math.pi, 2 * math.pi)
+            - math.pi, "speed": v_c, "load": n_c}  # fmt: skip
+
+
+def _sub(a: Arrays, k: Any) -> Arrays:
+    return {key: x[k] for key, x in a.items()}
+
+
+def _put(dst: Arrays, idx: Any, src: Arrays) -> None:
+    for key in dst:
+        dst[key][idx] = src[key]
+
+
+def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple[Any, Any, Any], f0: Any,
+          on: Any) -> tuple[Arrays, tuple[Any, Any, Any]]:  # fmt: skip
+    """Guard.apply for every flight with ``on``: the commands to fly and the guard's new state (escape index, 0:
+    none; the held flight-path angle; the held bank). ``est``: (n, e, d, psi, v, gam, phi) per flight."""
+    n, e, d, psi, v_est, gam, phi = est
+    esc, s_gam, s_bank = (x.copy() for x in state)
+    out = {k: x.copy() for k, x in cmd.items()}
+    v_all = np.minimum(np.maximum(v_est, 1.0), p.vmax)
+    thr_all = p.g_margin + 0.5 * v_all * p.g_dt
+    reach = thr_all + p.g_n * v_all * p.g_dt
+    fmin = f0.min(axis=1) if f0.shape[1] else np.full(len(v_all), np.inf)
+    esc[on & ~(fmin < reach)] = 0
+    fi = np.nonzero(on & (fmin < reach))[0]
+    if not fi.size:
+        return out, (esc, s_gam, s_bank)
+    origin = (n[fi], e[fi], d[fi], psi[fi], phi[fi], gam[fi])
+    v, c = v_all[fi], _sub(cmd, fi)
+    n_own = p.g_n[fi]
+    # stage 1: the APF's command, over twice the horizon (the short answer is the first half of the long one)
+    paths = Paths(p, fi, origin, mean_speed(p, fi, v, c["speed"], c["bank"], c["gamma"]), c["bank"], c["gamma"])
+    own_cs, own_ls, own_cl, own_ll = predict(p, ob, paths, f0[fi], 2.0 * n_own)
+    running = esc[fi]
+    done = (own_cs > n_own) & ((running == 0) | (own_ls >= thr_all[fi] + p.g_release[fi]))
+    esc[fi[done]] = 0
+    live = ~done
+    # stage 2: a running escape still clear over the horizon is kept
+    fresh = escapes(p, fi, d[fi], v, c)
+    held = escapes(p, fi, d[fi], v, c, s_gam[fi], s_bank[fi])
+    k_run = np.maximum(running, 0)
+    h_bank = np.choose(k_run, [x[0] for x in held])
+    h_gam = np.choose(k_run, [x[1] for x in held])
+    h_ok = (running != 0) & np.choose(k_run, [x[2] for x in held])
+    v_c = np.maximum(c["speed"], p.v_floor[fi])
+    h_pred = None
+    go = live & h_ok
+    if go.any():
+        g = np.nonzero(go)[0]
+        hp = Paths(p, fi[g], tuple(x[g] for x in origin), mean_speed(p, fi[g], v[g], v_c[g], h_bank[g], h_gam[g]),
+                   h_bank[g], h_gam[g])  # fmt: skip
+        h_pred = (g, predict(p, ob, hp, f0[fi[g]], 2.0 * n_own[g]))
+        kept = g[h_pred[1][0] > n_own[g]]
+        _put(out, fi[kept], command(p, fi[kept], gam[fi[kept]], psi[fi[kept]], v[kept], _sub(c, kept), h_bank[kept],
+                                    h_gam[kept]))  # fmt: skip
+        live[kept] = False
+    # stage 3: with no escape running, the APF keeps control while an escape would still be clear a little later
+    go = live & (running == 0) & (p.g_wait[fi] > 0.0)
+    if go.any():
+        g = np.nonzero(go)[0]
+        waits = _can_wait(p, ob, fi[g], tuple(x[g] for x in origin), v[g], _sub(c, g))
+        esc[fi[g[waits]]] = 0
+        live[g[waits]] = False
+    # stage 4: choose among the escapes, over twice the horizon
+    g = np.nonzero(live)[0]
+    if not g.size:
+        return out, (esc, s_gam, s_bank)
+    cands = []
+    for i in range(1, 6):
+        bank, gamma, ok = (x[g] for x in fresh[i])
+        mine = (running[g] == i) & h_ok[g]
+        cands.append((np.where(mine, h_bank[g], bank), np.where(mine, h_gam[g], gamma), ok | mine))
+    rep = np.concatenate([g] * 5)
+    cb, cg = np.concatenate([x[0] for x in cands]), np.concatenate([x[1] for x in cands])
+    cp = Paths(p, fi[rep], tuple(x[rep] for x in origin), mean_speed(p, fi[rep], v[rep], v_c[rep], cb, cg), cb, cg)
+    _, _, conf, clear = predict(p, ob, cp, f0[fi[rep]], 2.0 * n_own[rep])
+    m = g.size
+    nn, long = n_own[g], 2.0 * n_own[g]
+    best_key = [own_cl[g], np.full(m, -np.inf), own_ll[g]]
+    best = np.zeros(m, dtype=int)
+    for i in range(1, 6):
+        k_i, c_i = conf[(i - 1) * m:i * m], clear[(i - 1) * m:i * m]
+        k = k_i.copy()
+        mine = running[g] == i
+        k = np.where(mine, np.where(k <= nn, np.minimum(k + STICK, nn), k + STICK), k)
+        whole = k_i > long
+        key = [k, np.where(whole, -float(_DEVIATION[i]), -np.inf), np.where(whole, 0.0, c_i)]
+        gt = (key[0] > best_key[0]) | ((key[0] == best_key[0]) & ((key[1] > best_key[1]) | (
+            (key[1] == best_key[1]) & (key[2] > best_key[2]))))  # fmt: skip
+        gt &= cands[i - 1][2]
+        best_key = [np.where(gt, a, b) for a, b in zip(key, best_key)]
+        best = np.where(gt, i, best)
+    keep_apf = (best == 0) | ((best_key[0] <= nn) & (nn < own_cl[g]))
+    esc[fi[g[keep_apf]]] = 0
+    take = np.nonzero(~keep_apf)[0]
+    if take.size:
+        b = best[take]
+        bank = np.choose(b - 1, [x[0][take] for x in cands])
+        gamma = np.choose(b - 1, [x[1][take] for x in cands])
+        gt_ = g[take]
+        _put(out, fi[gt_], command(p, fi[gt_], gam[fi[gt_]], psi[fi[gt_]], v[gt_], _sub(c, gt_), bank, gamma))
+        esc[fi[gt_]], s_gam[fi[gt_]], s_bank[fi[gt_]] = b, gamma, bank
+    return out, (esc, s_gam, s_bank)
+
+
+def _can_wait(p: Any, ob: Obstacles, fi: Any, origin: tuple[Any, ...], v: Any, c: Arrays) -> Any:
+    """Guard.can_wait: after ``guard_wait_s`` more of the command, some escape (the command included) is still clear
+    over the horizon."""
+    wait = p.g_wait[fi]
+    v_bar = mean_speed(p, fi, v, c["speed"], c["bank"], c["gamma"]) * 1.0
+    later = Paths(p, fi, origin, v_bar, c["bank"], c["gamma"]).state(wait)
+    ln, le, ld = later[0], later[1], later[2]
+    m = ob.m
+    f0 = distance(ob, np.repeat(fi, m), np.tile(np.arange(m), fi.size), np.repeat(ln, m), np.repeat(le, m),
+                  np.repeat(ld, m)).reshape(fi.size, m)  # fmt: skip
+    vl = np.minimum(np.maximum(v_bar, 1.0), p.vmax[fi])
+    cands = escapes(p, fi, ld, vl, c)
+    k = len(cands)
+    rep = np.tile(np.arange(fi.size), k)
+    cb = np.concatenate([x[0] for x in cands])
+    cg = np.concatenate([x[1] for x in cands])
+    ok = np.concatenate([x[2] for x in cands])
+    v_c = np.maximum(c["speed"], p.v_floor[fi])
+    paths = Paths(p, fi[rep], tuple(x[rep] for x in later), mean_speed(p, fi[rep], vl[rep], v_c[rep], cb, cg), cb, cg)
+    conf, _, _, _ = predict(p, ob, paths, f0[rep], p.g_n[fi][rep].astype(float))
+    clear = ok & (conf > p.g_n[fi][rep])
+    return clear.reshape(k, fi.size).any(axis=0)
