@@ -247,12 +247,13 @@ def run_task(spec: Spec, task: tuple[int, int, int]) -> dict[str, list[Any]]:
     if fast:
         r = fly_batch([scs[i] for i in fast])
         for j, i in enumerate(fast):
-            sc, late = scs[i], float(r.min_speed_after_check_mps[j])
+            sc, late, clear = scs[i], float(r.min_speed_after_check_mps[j]), float(r.min_clearance_m[j])
             flown = float(r.steps[j] - 1) * (1.0 / sc.control_rate_hz)  # the last row's time, as the summary's
             rows[i] = {"success": bool(r.success[j]), "waypoints_reached": int(r.waypoints_reached[j]),
                        "waypoints": len(sc.mission), "flight_time_s": flown,
                        "path_length_m": float(r.path_length_m[j]), "min_speed_mps": late if math.isfinite(late)
-                       else math.nan, "min_alt_m": float(r.min_alt_m[j]), "min_clearance_m": math.nan,
+                       else math.nan, "min_alt_m": float(r.min_alt_m[j]),
+                       "min_clearance_m": clear if math.isfinite(clear) else math.nan,
                        "engine": "batch"}  # fmt: skip
     for i, sc in enumerate(scs):
         if rows[i]:

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from apf_mav.batch import BatchUnsupported, fly_batch, unsupported
+from apf_mav.core.field import polygon_obstacle
 from apf_mav.drivers.sim import fly, scenario_summary
+from apf_mav.fields import random_field
 from apf_mav.formats.airframes import builtin_airframe
 from apf_mav.formats.scenario import Scenario, load_scenario
 from apf_mav.formats.trajectory import Row
@@ -84,11 +86,62 @@ def test_the_summary_is_the_scalar_cores(flown) -> None:
     assert 3 <= wins < len(scs)  # both kinds of flight compared: 5 of the 25 succeed
 
 
+def obstacle_flights() -> list[Scenario]:
+    """Benchmark fields of every geometry class (issue 12's mix), each flown for 60 s, and some with the field's
+    switches and gains drawn at random: every branch of the repulsion, the hold beside surfaces, the look-ahead,
+    the speed cap and the safety layer (its escapes, the wait, the release)."""
+    rng = random.Random(12)
+    out = []
+    for i in (0, 1, 4, 7, 10, 2, 13, 16):  # on-leg, the four hard geometries, plain
+        sc = random_field(7, i)
+        out.append(replace(sc, duration_s=60.0))
+    for i in range(6):
+        sc = random_field(9, rng.randrange(300))
+        g = replace(sc.gains, influence_m=rng.uniform(15.0, 50.0), repulsion_n=rng.uniform(60.0, 200.0),
+                    rotation_latch=rng.random() < 0.6, swirl_head_on=rng.random() < 0.6,
+                    lookahead_s=rng.choice([0.0, 1.0, 2.0]), speed_from_attraction=rng.random() < 0.7,
+                    goal_repulsion_m=rng.choice([0.0, 60.0]), guard_horizon_s=rng.choice([0.0, 2.0, 3.0]),
+                    guard_wait_s=rng.choice([0.0, 0.25]), guard_margin_m=rng.uniform(2.0, 6.0))  # fmt: skip
+        out.append(replace(sc, name=f"{sc.name}-varied", gains=g, duration_s=60.0))
+    return out
+
+
+@pytest.fixture(scope="module")
+def fields_flown() -> tuple[list[Scenario], object]:
+    scs = obstacle_flights()
+    return scs, fly_batch(scs, record=True)
+
+
+def test_obstacle_fields_fly_as_the_scalar_core_step_for_step(fields_flown) -> None:
+    scs, res = fields_flown
+    for i, (sc, rows) in enumerate(zip(scs, res.rows)):
+        ref = np.array(fly(sc))
+        assert rows.shape == ref.shape, sc.name
+        assert np.allclose(rows, ref, rtol=0.0, atol=1e-6), sc.name
+        summary = scenario_summary(sc, [Row(*r) for r in ref], {})
+        assert res.success[i] == summary["success"], sc.name
+        clear = min(o["min_clearance_m"] for o in summary["obstacles"])
+        assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6)
+
+
+def test_the_safety_layer_and_the_hold_beside_surfaces_are_exercised(fields_flown) -> None:
+    """The sample is not one where the guard never acts: the flown bank differs from what the APF alone would
+    command somewhere (the escapes at full bank), and a field is failed, so both verdicts are compared."""
+    scs, res = fields_flown
+    full = sum(int(np.sum(np.isclose(np.abs(r[:, 11]), sc.airframe.bank_max_rad))) for sc, r in zip(scs, res.rows))
+    assert full > 0
+    assert res.success.any()
+
+
 def test_what_it_does_not_fly_it_refuses_naming_the_setting() -> None:
     hemi = load_scenario("paper-figure8-hemisphere")
-    assert unsupported(hemi) == "obstacles"
-    with pytest.raises(BatchUnsupported, match="paper-figure8-hemisphere.*obstacles"):
-        fly_batch([load_scenario("paper-figure8"), hemi])
+    assert unsupported(hemi) is None
+    prism = replace(hemi, obstacles=(polygon_obstacle("prism", ((0, 0), (30, 0), (0, 30)), height_m=40.0),))
+    assert "prism" in (unsupported(prism) or "")
+    with pytest.raises(BatchUnsupported, match="paper-figure8-hemisphere.*prism"):
+        fly_batch([load_scenario("paper-figure8"), prism])
+    paper = replace(hemi, gains=replace(hemi.gains, repulsion="paper"))
+    assert "gains.repulsion" in (unsupported(paper) or "")
     cruise = replace(load_scenario("paper-figure8"), airframe=builtin_airframe("arduplane-sitl-plane"))
     assert "cruise speed" in (unsupported(cruise) or "")
     escape = load_scenario("paper-figure8")

@@ -306,7 +306,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
             min_clear = np.where(active[:, None], np.minimum(min_clear, sf[0]), min_clear)
             q, sq = lookahead(p, ob, (n, e, d), sf, v, gam, psi, p.vmax)
             d_goal = np.minimum(dist3((n, e, d), (gn, ge, gd)), dist3(q, (gn, ge, gd)))
-            (rep_n, rep_e, rep_d), used = repulsion(p, ob, sq, q, (gn, ge, gd), psi, senses, d_goal)
+            (rep_n, rep_e, rep_d), used = repulsion(p, sq, q, (gn, ge, gd), psi, senses, d_goal)
             senses = np.where(p.latch[:, None] & (senses == 0), used, senses)
             in_range = ob.any & ((rep_n != 0.0) | (rep_e != 0.0))
             # a surface in range: the hold acts on the attraction alone (Guidance._hold_attraction)

@@ -58,23 +58,27 @@ def _vertical(top: Any, cd: Any, d: Any) -> tuple[Any, Any]:
     return vertical, vd
 
 
-def surfaces(ob: Obstacles, n: Any, e: Any, d: Any) -> tuple[Any, Any, Any, Any]:
-    """(surface distance, outward normal n, e, d) of every obstacle at each flight's point (n, e, d): (N, M) each."""
+def surfaces(ob: Obstacles, n: Any, e: Any, d: Any, rows: Any = None) -> tuple[Any, Any, Any, Any]:
+    """(surface distance, outward normal n, e, d) of every obstacle at each flight's point (n, e, d): (N, M) each;
+    with ``rows``, of those flights only (n, e, d then theirs)."""
+    k = slice(None) if rows is None else rows
+    cn, ce, cd, r, top = ob.cn[k], ob.ce[k], ob.cd[k], ob.r[k], ob.top[k]
+    tw, pad, dome = ob.tower[k], ob.pad[k], ob.dome[k]
     with np.errstate(divide="ignore", invalid="ignore"):
-        dn, de, dd = n[:, None] - ob.cn, e[:, None] - ob.ce, d[:, None] - ob.cd
+        dn, de, dd = n[:, None] - cn, e[:, None] - ce, d[:, None] - cd
         # spheres and domes
-        ddb = np.where(ob.dome & (dd > 0.0), 0.0, dd)
+        ddb = np.where(dome & (dd > 0.0), 0.0, dd)
         rad = np.sqrt(dn * dn + de * de + ddb * ddb)
         small = rad < 1e-9
-        b_dist = np.where(small, -ob.r, rad - ob.r)
+        b_dist = np.where(small, -r, rad - r)
         b_n, b_e = np.where(small, 0.0, dn / rad), np.where(small, 0.0, de / rad)
         b_d = np.where(small, -1.0, ddb / rad)
         # towers (core.field._surface)
         rho = np.hypot(dn, de)
         off = rho > 1e-9
         un, ue = np.where(off, dn / rho, 1.0), np.where(off, de / rho, 0.0)
-        radial = rho - ob.r
-        vertical, vd = _vertical(ob.top, ob.cd, d[:, None])
+        radial = rho - r
+        vertical, vd = _vertical(top, cd, d[:, None])
         dist = np.hypot(radial, vertical)
         rin, vin = radial <= 0.0, vertical <= 0.0
         side = (rin & vin & (radial >= vertical)) | (vin & ~rin)  # the side wall is the nearest face
@@ -83,7 +87,6 @@ def surfaces(ob: Obstacles, n: Any, e: Any, d: Any) -> tuple[Any, Any, Any, Any]
         t_n = np.where(side, un, np.where(face, 0.0, un * radial / dist))
         t_e = np.where(side, ue, np.where(face, 0.0, ue * radial / dist))
         t_d = np.where(side, 0.0, np.where(face, vd, vd * vertical / dist))
-    tw, pad = ob.tower, ob.pad
     return (np.where(pad, np.inf, np.where(tw, t_dist, b_dist)), np.where(pad, 0.0, np.where(tw, t_n, b_n)),
             np.where(pad, 0.0, np.where(tw, t_e, b_e)), np.where(pad, 0.0, np.where(tw, t_d, b_d)))  # fmt: skip
 
@@ -111,11 +114,41 @@ def dist3(a: tuple[Any, Any, Any], b: tuple[Any, Any, Any]) -> Any:
     return np.sqrt(s).astype(float)
 
 
-def repulsion(g: Any, ob: Obstacles, sf: tuple[Any, Any, Any, Any], q: tuple[Any, Any, Any], goal: tuple[Any, Any, Any],
+def repulsion(g: Any, sf: tuple[Any, Any, Any, Any], q: tuple[Any, Any, Any], goal: tuple[Any, Any, Any],
               psi: Any, latched: Any, d_goal: Any) -> tuple[tuple[Any, Any, Any], Any]:  # fmt: skip
     """Eq. (14) summed over each flight's obstacles at its point ``q`` (the swirl form), and the rotation sense used
     for each ((N, M): +1, -1; 0 out of range); ``sf``: the :func:`surfaces` at ``q``, ``latched``: the senses
-    latched so far (0: none), ``g``: the gains as (N,) arrays (:class:`apf_mav.batch.engine._Params`)."""
+    latched so far (0: none), ``g``: the gains as (N,) arrays (:class:`apf_mav.batch.engine._Params`). Only the
+    flights with a surface in range are worked out."""
+    dist = sf[0]
+    near_any = (dist <= g.influence[:, None]).any(axis=1)
+    zero = np.zeros(dist.shape[0])
+    used = np.zeros(dist.shape, dtype=int)
+    rows = np.nonzero(near_any)[0]
+    if not rows.size:
+        return (zero, zero.copy(), zero.copy()), used
+    sub = _Rows(g, rows)
+    (fn, fe, fd), u = _repulsion(sub, tuple(x[rows] for x in sf), tuple(x[rows] for x in q),  # type: ignore[arg-type]
+                                 tuple(x[rows] for x in goal), psi[rows], latched[rows], d_goal[rows])  # type: ignore[arg-type]
+    out = []
+    for x in (fn, fe, fd):
+        z = zero.copy()
+        z[rows] = x
+        out.append(z)
+    used[rows] = u
+    return (out[0], out[1], out[2]), used
+
+
+class _Rows:
+    """The gains of some flights only."""
+
+    def __init__(self, g: Any, rows: Any) -> None:
+        for name in ("influence", "k_rep_decay", "goal_rep", "goal_rep_power", "k_rep", "latch", "swirl", "head_on"):
+            setattr(self, name, getattr(g, name)[rows])
+
+
+def _repulsion(g: Any, sf: tuple[Any, Any, Any, Any], q: tuple[Any, Any, Any], goal: tuple[Any, Any, Any],
+               psi: Any, latched: Any, d_goal: Any) -> tuple[tuple[Any, Any, Any], Any]:  # fmt: skip
     dist, nn, ne, nd = sf
     n, e, _ = q
     gn, ge, _ = goal
@@ -174,7 +207,16 @@ def lookahead(g: Any, ob: Obstacles, pos: tuple[Any, Any, Any], sf: tuple[Any, A
     n, e, d = pos
     here = sf[0].min(axis=1)
     ahead = (n + f * ch * np.cos(psi), e + f * ch * np.sin(psi), d - f * sg)
-    sa = surfaces(ob, *ahead)
-    use = (g.lookahead > 0.0) & ~(here - f > g.influence) & (sa[0].min(axis=1) < here)
-    q = tuple(np.where(use, a, b) for a, b in zip(ahead, pos))
-    return q, tuple(np.where(use[:, None], a, b) for a, b in zip(sa, sf))  # type: ignore[return-value]
+    rows = np.nonzero((g.lookahead > 0.0) & ~(here - f > g.influence))[0]  # something in reach from here or ahead
+    if not rows.size:
+        return pos, sf
+    sa = surfaces(ob, *(x[rows] for x in ahead), rows=rows)
+    use = sa[0].min(axis=1) < here[rows]
+    go = rows[use]
+    q = tuple(x.copy() for x in pos)
+    out = tuple(x.copy() for x in sf)
+    for a, b in zip(q, ahead):
+        a[go] = b[go]
+    for a, b in zip(out, sa):
+        a[go] = b[use]
+    return q, out  # type: ignore[return-value]

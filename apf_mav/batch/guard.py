@@ -47,17 +47,20 @@ def mean_speed(p: Any, fi: Any, v: Any, v_c: Any, bank: Any, gamma: Any) -> Any:
     return np.minimum(np.maximum(v + 0.5 * a * span, 1.0), p.vmax[fi])
 
 
-def _arc(psi: Any, w: Any, vh: Any, t: Any) -> tuple[Any, Any]:
+def _arc(psi: Any, w: Any, vh: Any, t: Any, sin_psi: Any, cos_psi: Any) -> tuple[Any, Any]:
+    """guard._arc over arrays, sin and cos of ``psi`` given."""
     straight = (-1e-6 < w) & (w < 1e-6)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = vh / w
-        turn_n, turn_e = r * (np.sin(psi + w * t) - np.sin(psi)), r * (np.cos(psi) - np.cos(psi + w * t))
-    return np.where(straight, vh * t * np.cos(psi), turn_n), np.where(straight, vh * t * np.sin(psi), turn_e)
+        turn_n, turn_e = r * (np.sin(psi + w * t) - sin_psi), r * (cos_psi - np.cos(psi + w * t))
+    return np.where(straight, vh * t * cos_psi, turn_n), np.where(straight, vh * t * sin_psi, turn_e)
 
 
 class Paths:
     """The closed-form paths (guard._Path) of P held commands: ``o`` the origins (n, e, d, psi, phi, gam), ``fi``
-    each path's flight, ``v`` its true airspeed."""
+    each path's flight, ``v`` its true airspeed. Each path is up to three pieces of constant turn and climb, split
+    where the lags' equivalent delays end: ``tab`` (P, 3, 10) holds each piece's start time, position (north, east,
+    up), heading, turn rate, horizontal speed, climb rate and the heading's sine and cosine."""
 
     def __init__(self, p: Any, fi: Any, o: tuple[Any, ...], v: Any, bank: Any, gamma: Any) -> None:
         self.fi, self.o, self.v, self.bank, self.gamma = fi, o, v, bank, gamma
@@ -74,29 +77,41 @@ class Paths:
         # piece 0 from t = 0; piece 1 from e1; piece 2 from e2 (when the lags differ)
         wa = np.where(e1 < tb, w0, w1)
         vha, vza = np.where(e1 < tg, c0[0], c1[0]), np.where(e1 < tg, c0[1], c1[1])
-        dn, de = _arc(psi0, w0, c0[0], e1 - 0.0)
+        s0, k0 = np.sin(psi0), np.cos(psi0)
+        dn, de = _arc(psi0, w0, c0[0], e1 - 0.0, s0, k0)
         n1, ea1, u1, psi1 = zero + dn, zero + de, zero + c0[1] * (e1 - 0.0), psi0 + w0 * (e1 - 0.0)
-        dn, de = _arc(psi1, wa, vha, e2 - e1)
+        s1, k1 = np.sin(psi1), np.cos(psi1)
+        dn, de = _arc(psi1, wa, vha, e2 - e1, s1, k1)
         n2, ea2, u2, psi2 = n1 + dn, ea1 + de, u1 + vza * (e2 - e1), psi1 + wa * (e2 - e1)
-        self.pieces = ((zero, zero, zero, zero, psi0, w0, c0[0], c0[1]), (e1, n1, ea1, u1, psi1, wa, vha, vza),
-                       (e2, n2, ea2, u2, psi2, w1, c1[0], c1[1]))  # fmt: skip
+        self.tab = np.stack([np.stack(x, axis=1) for x in (
+            (zero, zero, zero, zero, psi0, w0, c0[0], c0[1], s0, k0),
+            (e1, n1, ea1, u1, psi1, wa, vha, vza, s1, k1),
+            (e2, n2, ea2, u2, psi2, w1, c1[0], c1[1], np.sin(psi2), np.cos(psi2)))], axis=1)  # fmt: skip
 
-    def _piece(self, t: Any) -> list[Any]:
-        p0, p1, p2 = self.pieces
-        use2 = self.three[..., None] & (t >= self.e2[..., None]) if np.ndim(t) > np.ndim(self.e1) else \
-            self.three & (t >= self.e2)
-        use1 = t >= (self.e1[..., None] if np.ndim(t) > np.ndim(self.e1) else self.e1)
-        out = []
-        for a, b, c in zip(p0, p1, p2):
-            if np.ndim(t) > np.ndim(self.e1):
-                a, b, c = a[..., None], b[..., None], c[..., None]
-            out.append(np.where(use2, c, np.where(use1, b, a)))
+    def take(self, k: Any) -> Paths:
+        """The paths ``k`` alone."""
+        out = Paths.__new__(Paths)
+        for name, x in vars(self).items():
+            setattr(out, name, x[k] if isinstance(x, np.ndarray) else x)
+        out.o = tuple(x[k] for x in self.o)
         return out
+
+    def _piece(self, t: Any) -> Any:
+        """Each time's piece (the last to start at or before it): (..., 10)."""
+        if np.ndim(t) > 1:
+            e1, e2, three = self.e1[:, None], self.e2[:, None], self.three[:, None]
+            rows = np.arange(len(self.v))[:, None]
+        else:
+            e1, e2, three = self.e1, self.e2, self.three
+            rows = np.arange(len(self.v))
+        k = (t >= e1).astype(int) + (three & (t >= e2))
+        return self.tab[rows, k]
 
     def at(self, t: Any) -> tuple[Any, Any, Any]:
         """Positions ``t`` s ahead (t: (P,) or (P, K))."""
-        t0, n, e, u, psi, w, vh, vz = self._piece(t)
-        dn, de = _arc(psi, w, vh, t - t0)
+        pc = self._piece(t)
+        t0, n, e, u, psi, w, vh, vz, sp, cp = (pc[..., i] for i in range(10))
+        dn, de = _arc(psi, w, vh, t - t0, sp, cp)
         pn, pe, pd = self.o[0], self.o[1], self.o[2]
         if np.ndim(t) > np.ndim(pn):
             pn, pe, pd = pn[..., None], pe[..., None], pd[..., None]
@@ -105,8 +120,8 @@ class Paths:
     def state(self, t: Any) -> tuple[Any, ...]:
         """The origin ``t`` s ahead (n, e, d, psi, phi, gam): guard._Path.state."""
         n, e, d = self.at(t)
-        t0, _, _, _, psi, w, _, _ = self._piece(t)
-        psi = psi + w * (t - t0)
+        pc = self._piece(t)
+        psi = pc[..., 4] + pc[..., 5] * (t - pc[..., 0])
         bank = self.bank + (self.phi0 - self.bank) * np.exp(-t / self.tb)
         gamma = self.gamma + (self.gam0 - self.gamma) * np.exp(-t / self.tg)
         return n, e, d, np.remainder(psi + math.pi, 2.0 * math.pi) - math.pi, bank, gamma
@@ -114,41 +129,61 @@ class Paths:
 
 def predict(p: Any, ob: Obstacles, paths: Paths, f0: Any, horizon: Any) -> tuple[Any, Any, Any, Any]:
     """Guard.predict of every path over ``horizon`` samples (P,) against the obstacles at distances ``f0`` (P, M)
-    from its origin: (first conflict, clearance) over the horizon and over the flight's own ``g_n`` samples."""
+    from its origin: (first conflict, clearance) over the flight's own ``g_n`` samples and over the horizon.
+
+    The pairs (path, obstacle) whose surface is within reach of the horizon are evaluated at every sample at
+    once; the sphere tracing then walks each pair's chain of samples over those values (k -> k + the clearance
+    over the sample's length, + 1), to the pair's first conflict."""
     fi, v = paths.fi, paths.v
     dt, n_own = p.g_dt[fi], p.g_n[fi]
     step = v * dt
     thr = p.g_margin[fi] + 0.5 * v * dt
-    kmax = int(horizon.max()) if horizon.size else 0
     P, M = f0.shape
-    ks = np.arange(1, kmax + 1, dtype=float)
-    pos = paths.at(ks[None, :] * dt[:, None])  # (P, K) each
     with np.errstate(invalid="ignore"):
         k0 = np.where(f0 > thr[:, None], np.floor((f0 - thr[:, None]) / step[:, None]) + 1.0, 1.0)
-    own = np.full((P, M), np.inf)
     pi, ji = np.nonzero(np.isfinite(f0) & (k0 <= horizon[:, None]))
-    ki = k0[pi, ji].astype(int)
-    rec_p, rec_j, rec_k, rec_f = [], [], [], []
-    while pi.size:
-        f = distance(ob, fi[pi], ji, pos[0][pi, ki - 1], pos[1][pi, ki - 1], pos[2][pi, ki - 1])
-        rec_p.append(pi), rec_j.append(ji), rec_k.append(ki), rec_f.append(f)
-        hit = f < thr[pi]
-        own[pi[hit], ji[hit]] = ki[hit]
-        nk = ki + (np.floor((f - thr[pi]) / step[pi]) + 1.0).astype(int)
-        keep = ~hit & (nk <= horizon[pi])
-        pi, ji, ki = pi[keep], ji[keep], nk[keep]
-    first = np.minimum.accumulate(own, axis=1) if M else own
-    before = np.concatenate([np.full((P, 1), np.inf), first[:, :-1]], axis=1)  # the conflict found before obstacle j
-    conflict = np.minimum(horizon + 1.0, first[:, -1] if M else horizon + 1.0)
+    conflict = horizon + 1.0
+    clear = np.full(P, np.inf)
+    if not pi.size:
+        return np.minimum(conflict, n_own + 1.0), clear.copy(), conflict, clear
+    kmax = int(horizon[pi].max())
+    ks = np.arange(1, kmax + 1, dtype=float)
+    used = np.unique(pi)
+    pn, pe, pd = paths.take(used).at(ks[None, :] * dt[used][:, None])  # (paths with a pair, K)
+    row = np.searchsorted(used, pi)
+    q = pi.size
+    f = distance(ob, np.repeat(fi[pi], kmax), np.repeat(ji, kmax), pn[row].ravel(), pe[row].ravel(),
+                 pd[row].ravel()).reshape(q, kmax)  # fmt: skip
+    thr_q, step_q, hor_q = thr[pi], step[pi], horizon[pi]
+    hop = np.floor((f - thr_q[:, None]) / step_q[:, None]) + 1.0  # the next sample the bound lets the trace skip to
+    hit = f < thr_q[:, None]
+    on_chain = np.zeros((q, kmax), dtype=bool)
+    first = np.full(q, np.inf)
+    cur = k0[pi, ji].astype(int)
+    alive = np.arange(q)
+    while alive.size:
+        c = cur[alive] - 1
+        on_chain[alive, c] = True
+        h = hit[alive, c]
+        first[alive[h]] = c[h] + 1.0
+        nxt = cur[alive] + hop[alive, c].astype(int)
+        keep = ~h & (nxt <= hor_q[alive])
+        cur[alive] = nxt
+        alive = alive[keep]
+    own = np.full((P, M), np.inf)
+    own[pi, ji] = first
+    acc = np.minimum.accumulate(own, axis=1)
+    before = np.concatenate([np.full((P, 1), np.inf), acc[:, :-1]], axis=1)  # the conflict found before obstacle j
+    conflict = np.minimum(horizon + 1.0, acc[:, -1])
     conflict_own = np.where(conflict <= n_own, conflict, n_own + 1.0)
-    clear, clear_own = np.full(P, np.inf), np.full(P, np.inf)
-    if rec_p:
-        rp, rj, rk, rf = (np.concatenate(x) for x in (rec_p, rec_j, rec_k, rec_f))
-        lim = np.minimum(before[rp, rj], horizon[rp] + 1.0)
-        ok = rk < lim
-        np.minimum.at(clear, rp[ok], rf[ok])
-        ok &= rk < n_own[rp] + 1.0
-        np.minimum.at(clear_own, rp[ok], rf[ok])
+    kk = np.broadcast_to(np.arange(1, kmax + 1, dtype=float), (q, kmax))
+    lim = np.minimum(before[pi, ji], hor_q + 1.0)[:, None]
+    ok = on_chain & (kk < lim)
+    fm = np.where(ok, f, np.inf).min(axis=1)
+    np.minimum.at(clear, pi, fm)
+    clear_own = np.full(P, np.inf)
+    fm = np.where(ok & (kk < n_own[pi][:, None] + 1.0), f, np.inf).min(axis=1)
+    np.minimum.at(clear_own, pi, fm)
     return conflict_own, clear_own, conflict, clear
 
 
@@ -217,7 +252,7 @@ def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple
     n_own = p.g_n[fi]
     # stage 1: the APF's command, over twice the horizon (the short answer is the first half of the long one)
     paths = Paths(p, fi, origin, mean_speed(p, fi, v, c["speed"], c["bank"], c["gamma"]), c["bank"], c["gamma"])
-    own_cs, own_ls, own_cl, own_ll = predict(p, ob, paths, f0[fi], 2.0 * n_own)
+    own_cs, own_ls, _, _ = predict(p, ob, paths, f0[fi], n_own)
     running = esc[fi]
     done = (own_cs > n_own) & ((running == 0) | (own_ls >= thr_all[fi] + p.g_release[fi]))
     esc[fi[done]] = 0
@@ -263,7 +298,9 @@ def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple
     _, _, conf, clear = predict(p, ob, cp, f0[fi[rep]], 2.0 * n_own[rep])
     m = g.size
     nn, long = n_own[g], 2.0 * n_own[g]
-    best_key = [own_cl[g], np.full(m, -np.inf), own_ll[g]]
+    own_paths = Paths(p, fi[g], tuple(x[g] for x in origin), paths.v[g], c["bank"][g], c["gamma"][g])
+    _, _, own_cl, own_ll = predict(p, ob, own_paths, f0[fi[g]], long)
+    best_key = [own_cl, np.full(m, -np.inf), own_ll]
     best = np.zeros(m, dtype=int)
     for i in range(1, 6):
         k_i, c_i = conf[(i - 1) * m:i * m], clear[(i - 1) * m:i * m]
@@ -277,7 +314,7 @@ def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple
         gt &= cands[i - 1][2]
         best_key = [np.where(gt, a, b) for a, b in zip(key, best_key)]
         best = np.where(gt, i, best)
-    keep_apf = (best == 0) | ((best_key[0] <= nn) & (nn < own_cl[g]))
+    keep_apf = (best == 0) | ((best_key[0] <= nn) & (nn < own_cl))
     esc[fi[g[keep_apf]]] = 0
     take = np.nonzero(~keep_apf)[0]
     if take.size:
