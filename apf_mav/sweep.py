@@ -18,11 +18,13 @@ A sweep spec::
     winds = [[0, 0, 0], [4, 0, 0]]     # NED m/s: a dimension of the grid (default still air)
     airframes = ["aerosonde"]          # built-in names or files: a dimension of the grid
     batch = 256                        # flights per task
+    engine = "auto"                    # "batch", "scalar", or "auto" (the batch engine where it pays)
 
 A setting is ``gains.NAME`` for a number of :class:`apf_mav.core.gains.Gains`, or ``airframe.NAME`` for a number of
 :class:`apf_mav.core.airframe.Airframe`. Each setting (a point of the grid) flies every field. The flights go in
-tasks of ``batch`` flights (many settings at once): in the batch engine (:mod:`apf_mav.batch`) where it flies them all,
-else in the scalar one. The tasks run over this machine's cores, or on a Ray cluster (``--ray auto|local|ADDRESS``).
+tasks of ``batch`` flights (many settings at once), in the batch engine where ``engine`` and
+:func:`apf_mav.batch.batches` say so, else in the scalar one. The tasks run over this machine's cores, or on a
+Ray cluster (``--ray auto|local|ADDRESS``).
 Each finished task is a Parquet file in ``OUT/parts/``. A sweep run again into the same folder flies only the tasks
 without one (resume). At the end ``OUT/results.parquet`` holds every row: the setting's values, the field, and the
 metrics (success by the scenario's criteria, waypoints reached, flight time, path, the least airspeed after the
@@ -48,7 +50,8 @@ from typing import Any
 
 from .errors import InputError, LinkFailure
 
-SPEC_KEYS = {"name", "scenarios", "generator", "grid", "random", "winds", "airframes", "batch"}
+SPEC_KEYS = {"name", "scenarios", "generator", "grid", "random", "winds", "airframes", "batch", "engine"}
+ENGINES = ("auto", "batch", "scalar")  # apf_mav.batch.batches
 METRICS = ("success", "waypoints_reached", "waypoints", "flight_time_s", "path_length_m", "min_speed_mps",
            "min_alt_m", "min_clearance_m", "engine")  # fmt: skip
 
@@ -64,6 +67,7 @@ class Spec:
     batch: int
     digest: str
     mode: str = "grid"  # "grid" or "random": how the settings were drawn
+    engine: str = "auto"  # one of ENGINES
 
     @property
     def n_fields(self) -> int:
@@ -178,6 +182,9 @@ def load_spec(path: Path) -> Spec:
     batch = data.get("batch", 256)
     if not isinstance(batch, int) or batch < 1:
         raise InputError("batch", f"must be a whole number >= 1, got {batch!r}")
+    engine = data.get("engine", "auto")
+    if engine not in ENGINES:
+        raise InputError("engine", f"one of {', '.join(ENGINES)}, got {engine!r}")
     settings = tuple((*p, tuple(float(x) for x in w), a) for p in points for w in winds for a in airframes)
     h = hashlib.sha256(json.dumps([data, str(path.resolve().parent)], sort_keys=True, default=str).encode())
     for ref in (*scenarios, *airframes):  # a referenced file that changed is another sweep (resume must not mix)
@@ -186,7 +193,7 @@ def load_spec(path: Path) -> Spec:
             h.update(f.read_bytes())
     digest = h.hexdigest()[:16]
     return Spec(str(data.get("name", path.stem)), path.resolve().parent, tuple(scenarios), generator, tuple(names),
-                settings, batch, digest, "random" if "random" in data else "grid")  # fmt: skip
+                settings, batch, digest, "random" if "random" in data else "grid", engine)  # fmt: skip
 
 
 def _apply(sc: Any, names: tuple[str, ...], values: tuple[Any, ...], base_dir: Path) -> Any:
@@ -233,7 +240,7 @@ def tasks(spec: Spec) -> list[tuple[int, int, int]]:
 
 def run_task(spec: Spec, task: tuple[int, int, int]) -> dict[str, list[Any]]:
     """Fly one task: its columns (the setting, the field, :data:`METRICS`)."""
-    from .batch import fly_batch, unsupported
+    from .batch import batches, fly_batch
     from .drivers.sim import fly, scenario_summary
 
     _, a, b = task
@@ -243,8 +250,7 @@ def run_task(spec: Spec, task: tuple[int, int, int]) -> dict[str, list[Any]]:
     base = _fields(spec, lo, hi)
     scs = [_apply(base[f - lo], spec.names, spec.settings[s], spec.base_dir) for s, f in pairs]
     rows: list[dict[str, Any]] = [{} for _ in scs]
-    fast = [i for i, sc in enumerate(scs) if unsupported(sc) is None]  # the batch engine's; the rest fly one by one
-    if fast:
+    for fast in batches(scs, spec.engine):  # the batch engine's; the rest fly one by one
         r = fly_batch([scs[i] for i in fast])
         for j, i in enumerate(fast):
             sc, late, clear = scs[i], float(r.min_speed_after_check_mps[j]), float(r.min_clearance_m[j])

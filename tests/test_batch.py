@@ -147,3 +147,15 @@ def test_what_it_does_not_fly_it_refuses_naming_the_setting() -> None:
     escape = load_scenario("paper-figure8")
     escape = replace(escape, gains=replace(escape.gains, escape_after_s=20.0))
     assert unsupported(escape) == "gains.escape_after_s > 0"
+
+
+def test_flights_through_fewer_lanes_fly_the_same() -> None:
+    """Two lanes for six flights of different lengths (a flight that ends gives its lane to the next): the rows and
+    the summaries are those of all six at once, to the bit."""
+    scs = [replace(random_field(7, i), duration_s=6.0 + 3.0 * i) for i in range(6)]
+    a, b = fly_batch(scs, record=True), fly_batch(scs, record=True, lanes=2)
+    for ra, rb in zip(a.rows, b.rows):
+        assert np.array_equal(ra, rb)
+    for name in ("steps", "waypoints_reached", "path_length_m", "min_alt_m", "min_clearance_m", "success"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(a.closest_m, b.closest_m) and np.array_equal(a.reached_t_s, b.reached_t_s, equal_nan=True)

@@ -53,7 +53,7 @@ def test_a_grid_sweep_has_a_row_per_flight_and_setting_that_sim_agrees_with(grid
     d, out = grid
     t = pq.read_table(out / "results.parquet").to_pydict()
     assert len(t["setting"]) == 3 * 3 * 2 * 2  # 9 gain pairs x 2 winds, 2 fields each
-    assert set(t["engine"]) == {"batch", "scalar"}  # the obstacle-free figure-eight in the batch engine
+    assert set(t["engine"]) == {"scalar"}  # "auto": one flight of each kind a task, the batch engine would not pay
     spec = load_spec(d / "grid.toml")
     for k in (0, 5, 17, 30):  # rows of both engines, against sim flown here
         s, f = t["setting"][k], t["field"][k]
@@ -89,7 +89,36 @@ def test_a_resumed_sweep_flies_only_the_missing_tasks(grid, tmp_path: Path) -> N
     assert q.returncode == 2 and "another sweep spec" in q.stderr and len(q.stderr.strip().splitlines()) == 1
 
 
+BOTH = """name = "both"
+scenarios = ["paper-figure8", "paper-figure8-hemisphere", "arduplane-figure8"]
+engine = "batch"
+[grid]
+"gains.influence_m" = [25.0, 40.0]
+"""
+
+
+def test_engine_batch_flies_what_the_batch_engine_flies_and_the_rest_as_sim(tmp_path: Path) -> None:
+    """The figure-eight and the hemisphere in the batch engine (apart: the obstacle-free flights would pay the
+    field's cost), the airframe with a cruise speed in the scalar one; every row as sim's."""
+    (tmp_path / "both.toml").write_text(BOTH)
+    p = sweep(str(tmp_path / "both.toml"), "--out", str(tmp_path / "out"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    t = pq.read_table(tmp_path / "out" / "results.parquet").to_pydict()
+    assert t["engine"] == ["batch", "batch", "scalar"] * 2
+    spec = load_spec(tmp_path / "both.toml")
+    for k in range(6):
+        sc = _apply(load_scenario(spec.scenarios[t["field"][k]]), spec.names, spec.settings[t["setting"][k]],
+                    spec.base_dir)  # fmt: skip
+        su = scenario_summary(sc, fly(sc), {})
+        assert t["success"][k] == su["success"] and t["waypoints_reached"][k] == su["waypoints_reached"]
+        assert t["path_length_m"][k] == pytest.approx(su["path_length_m"], abs=1e-6)
+        clear = [o["min_clearance_m"] for o in su["obstacles"]]
+        assert (math.isnan(t["min_clearance_m"][k]) and not clear) or t["min_clearance_m"][k] == pytest.approx(
+            min(clear), abs=1e-6)  # fmt: skip
+
+
 @pytest.mark.parametrize(("text", "needle"), [
+    ('scenarios = ["paper-figure8"]\nengine = "gpu"\n', "engine: one of auto, batch, scalar, got 'gpu'"),
     ('scenarios = ["paper-figure8"]\n[grid]\n"gains.attraction" = [1.0]\n', "grid.gains.attraction: unknown setting"),
     ('scenarios = ["paper-figure8"]\n[grid]\n"gains.swirl" = []\n', "grid.gains.swirl: an empty range"),
     ('scenarios = ["paper-figure8"]\n[grid]\n"gains.swirl" = {from = 0, to = 1, steps = 0}\n', "grid.gains.swirl"),

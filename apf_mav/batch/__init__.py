@@ -5,6 +5,29 @@ over arrays and :mod:`.guard` the safety layer; each is the scalar core's arithm
 (``tests/test_batch.py``).
 """
 
+from typing import Any
+
 from .engine import BatchResult, BatchUnsupported, fly_batch, fly_batch_jobs, unsupported
 
-__all__ = ["BatchResult", "BatchUnsupported", "fly_batch", "fly_batch_jobs", "unsupported"]
+__all__ = ["BatchResult", "BatchUnsupported", "MIN_BATCH", "batches", "fly_batch", "fly_batch_jobs", "unsupported"]
+
+MIN_BATCH = {"obstacles": 160, "free": 16}
+"""Flights from which the batch engine beats the scalar one here (``engine = "auto"``): it pays a fixed cost per
+step (~2.7 ms with obstacles, ~1 ms without, this machine) whatever the number of flights; measured break-even
+(issue 15's note): 150 obstacle-field flights 1.16x the scalar loop, 64 of them 0.81x; 16 obstacle-free
+figure-eights 1.08x."""
+
+
+def batches(scenarios: list[Any], engine: str = "auto") -> list[list[int]]:
+    """Which of ``scenarios`` to fly in the batch engine, in batches (indices): those with obstacles and those without
+    apart (together, the obstacle-free ones would pay the field's cost per step). ``engine``: ``"batch"`` every one it
+    flies, ``"scalar"`` none, ``"auto"`` a kind only from :data:`MIN_BATCH` flights on."""
+    if engine == "scalar":
+        return []
+    fit = [i for i, sc in enumerate(scenarios) if unsupported(sc) is None]
+    out = []
+    for kind, group in (("obstacles", [i for i in fit if scenarios[i].obstacles]),
+                        ("free", [i for i in fit if not scenarios[i].obstacles])):  # fmt: skip
+        if group and (engine == "batch" or len(group) >= MIN_BATCH[kind]):
+            out.append(group)
+    return out

@@ -78,6 +78,16 @@ class BatchResult:
     rows: list[Any] | None = None
 
 
+def take_rows(obj: Any, rows: Any) -> Any:
+    """A copy of ``obj`` (the arrays of N flights, one row each) with the flights ``rows`` alone."""
+    out = object.__new__(type(obj))
+    n = obj.n
+    for name, x in vars(obj).items():
+        setattr(out, name, x[rows] if isinstance(x, np.ndarray) and x.ndim and x.shape[0] == n else x)
+    out.n = len(rows)
+    return out
+
+
 class _Params:
     """Every scenario's numbers as arrays of shape (N,) (waypoints (N, W, 3))."""
 
@@ -215,9 +225,14 @@ def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2) -> BatchResult:
                        np.concatenate([r.min_clearance_m for r in parts]))  # fmt: skip
 
 
-def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult:
-    """Fly every scenario, all at once (see the module docs); :class:`BatchUnsupported` for one the engine does
-    not fly. The control rates and plant sub-steps may differ; each flight keeps its own duration."""
+RESULTS = ("steps", "reached_t", "closest", "path", "min_v", "min_alt", "outside", "min_clear")
+
+
+def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | None = None) -> BatchResult:
+    """Fly every scenario, ``lanes`` at a time (None: all at once; see the module docs); :class:`BatchUnsupported`
+    for one the engine does not fly. The control rates and plant sub-steps may differ; each flight keeps its own
+    duration. A flight that ends gives its lane to the next scenario (the arrays stay full of flights that fly),
+    and once none is left the lanes of the flights that ended are dropped."""
     from sitl_plant.dynamics import Dynamics
 
     from ..drivers.sim import initial_plant_state
@@ -228,38 +243,57 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         why = unsupported(sc)
         if why is not None:
             raise BatchUnsupported(f"scenario {sc.name}", f"the batch engine does not fly {why} (apf-mav sim does)")
-    p = _Params(scenarios)
-    N = p.n
-    s = np.array([list(initial_plant_state(sc, Dynamics(sc.airframe, sc.wind_ned_mps))) for sc in scenarios]).T
-    dt = np.array([1.0 / sc.control_rate_hz for sc in scenarios])
-    sub = np.array([sc.plant_substeps for sc in scenarios])
-    steps_max = np.array([int(math.floor(sc.duration_s * sc.control_rate_hz + 1e-9)) for sc in scenarios])
-    idx = np.zeros(N, dtype=int)
-    best = np.full(N, math.inf)
-    speed_i = np.zeros(N)
-    u_prev = np.zeros((3, N))
-    have_u = np.zeros(N, dtype=bool)
-    t_prev = np.full(N, np.nan)  # NaN: the first step
-    active = np.ones(N, dtype=bool)
-    steps = np.zeros(N, dtype=int)
-    W = p.wps.shape[1]
-    reached_t = np.full((N, W), np.nan)
-    closest = np.full((N, W), math.inf)
-    path = np.zeros(N)
-    min_v = np.full(N, math.inf)
-    min_alt = np.full(N, math.inf)
-    outside = np.zeros(N, dtype=bool)
-    check_after = np.array([sc.success.speed_check_after_s for sc in scenarios])
-    ob = Obstacles([sc.obstacles for sc in scenarios])
-    senses = np.zeros((N, ob.m), dtype=int)  # the swirl's rotation sense latched per obstacle (0: none yet)
-    g_state = (np.zeros(N, dtype=int), np.zeros(N), np.zeros(N))  # the guard's escape (0: none), its gamma, bank
-    min_clear = np.full((N, ob.m), math.inf)
+    p_all, ob_all = _Params(scenarios), Obstacles([sc.obstacles for sc in scenarios])
+    N, W, M = p_all.n, p_all.wps.shape[1], ob_all.m
+    lanes = N if lanes is None else max(1, min(int(lanes), N))
+    # every flight's state at its start (one row each); the lanes fly some of them at a time
+    init = {
+        "s": np.array([list(initial_plant_state(sc, Dynamics(sc.airframe, sc.wind_ned_mps))) for sc in scenarios]),
+        "gid": np.arange(N), "k": np.zeros(N, dtype=int),
+        "dt": np.array([1.0 / sc.control_rate_hz for sc in scenarios]),
+        "sub": np.array([sc.plant_substeps for sc in scenarios]),
+        "steps_max": np.array([int(math.floor(sc.duration_s * sc.control_rate_hz + 1e-9)) for sc in scenarios]),
+        "idx": np.zeros(N, dtype=int), "best": np.full(N, math.inf), "speed_i": np.zeros(N),
+        "u_prev": np.zeros((N, 3)), "have_u": np.zeros(N, dtype=bool),
+        "t_prev": np.full(N, np.nan),  # NaN: the first step
+        "active": np.ones(N, dtype=bool), "steps": np.zeros(N, dtype=int),
+        "reached_t": np.full((N, W), np.nan), "closest": np.full((N, W), math.inf), "path": np.zeros(N),
+        "min_v": np.full(N, math.inf), "min_alt": np.full(N, math.inf), "outside": np.zeros(N, dtype=bool),
+        "check_after": np.array([sc.success.speed_check_after_s for sc in scenarios]),
+        "senses": np.zeros((N, M), dtype=int),  # the swirl's rotation sense latched per obstacle (0: none yet)
+        "esc": np.zeros(N, dtype=int), "esc_gam": np.zeros(N), "esc_bank": np.zeros(N),  # the guard's escape
+        "min_clear": np.full((N, M), math.inf),
+    }  # fmt: skip
+    final = {key: init[key].copy() for key in RESULTS}
     rows: list[list[Any]] = [[] for _ in range(N)] if record else []
-    rng = np.arange(N)
-    v_safe = p.vmin + p.margin  # law.safe_command's speed and thrust
-    safe_thrust = np.clip(_drag(p, v_safe, 1.0), p.tmin, p.tmax)
-    k = 0
-    while active.any():
+    queue = lanes  # the next flight to load
+    st = {key: x[:lanes].copy() for key, x in init.items()}
+    p, ob = take_rows(p_all, st["gid"]), take_rows(ob_all, st["gid"])
+    while True:
+        # flights that ended hand in their results; their lanes take the next flights, or are dropped at the end
+        free = int((~st["active"]).sum())
+        enough = max(1, lanes // 16) if queue < N else len(st["active"]) // 4
+        if free and (free == len(st["active"]) or free >= enough):
+            ended = ~st["active"]
+            for key in RESULTS:
+                final[key][st["gid"][ended]] = st[key][ended]
+            keep = np.nonzero(st["active"])[0]
+            new = np.arange(queue, min(N, queue + free))
+            queue += new.size
+            st = {key: np.concatenate([x[keep], init[key][new]]) for key, x in st.items()}
+            if not st["gid"].size:
+                break
+            p, ob = take_rows(p_all, st["gid"]), take_rows(ob_all, st["gid"])
+        gid, k, dt, sub, steps_max = st["gid"], st["k"], st["dt"], st["sub"], st["steps_max"]
+        idx, best, speed_i, have_u, t_prev = st["idx"], st["best"], st["speed_i"], st["have_u"], st["t_prev"]
+        active, steps, reached_t, closest, path = st["active"], st["steps"], st["reached_t"], st["closest"], st["path"]
+        min_v, min_alt, outside, check_after = st["min_v"], st["min_alt"], st["outside"], st["check_after"]
+        senses, min_clear = st["senses"], st["min_clear"]
+        g_state = (st["esc"], st["esc_gam"], st["esc_bank"])
+        s, u_prev = st["s"].T, st["u_prev"].T
+        rng = np.arange(len(gid))
+        v_safe = p.vmin + p.margin  # law.safe_command's speed and thrust
+        safe_thrust = np.clip(_drag(p, v_safe, 1.0), p.tmin, p.tmax)
         t = k * dt
         n, e, d, psi, v, gam, phi, thr = s
         # waypoint sequencing: reached once inside the acceptance radius and no longer closing in
@@ -401,21 +435,27 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False) -> BatchResult
         if record:
             load = np.cos(gam) / np.cos(phi)
             for i in rng[active]:
-                rows[i].append((t[i], n[i], e[i], alt[i], psi[i], v[i], gam[i], phi[i], thr[i], load[i], gamma_c[i],
-                                phi_c[i], thrust[i], idx[i], heading_c[i], v_c[i], n_c[i]))  # fmt: skip
+                rows[gid[i]].append((t[i], n[i], e[i], alt[i], psi[i], v[i], gam[i], phi[i], thr[i], load[i],
+                                     gamma_c[i], phi_c[i], thrust[i], idx[i], heading_c[i], v_c[i], n_c[i]))
         steps = np.where(active, steps + 1, steps)
         t_prev = np.where(active, t, t_prev)
         active = active & ~done & (k < steps_max)
-        if not active.any():
-            break
         # the plant, the commands held over the step (flights that ended are frozen)
-        before = s[:3].copy()
-        for m in range(int(sub.max())):
-            go = active & (m < sub)
-            h = np.where(go, dt / sub, 0.0)
-            s = np.where(go, _rk4(p, s, thrust, phi_c, gamma_c, h), s)
-        path += np.where(active, np.sqrt(((s[:3] - before) ** 2).sum(axis=0)), 0.0)
-        k += 1
+        if active.any():
+            before = s[:3].copy()
+            for m in range(int(sub.max())):
+                go = active & (m < sub)
+                h = np.where(go, dt / sub, 0.0)
+                s = np.where(go, _rk4(p, s, thrust, phi_c, gamma_c, h), s)
+            path = path + np.where(active, np.sqrt(((s[:3] - before) ** 2).sum(axis=0)), 0.0)
+        st.update(k=k + 1, idx=idx, best=best, speed_i=speed_i, have_u=have_u, t_prev=t_prev, active=active,
+                  steps=steps, path=path, min_v=min_v, min_alt=min_alt, outside=outside, senses=senses,
+                  min_clear=min_clear, esc=g_state[0], esc_gam=g_state[1], esc_bank=g_state[2], s=s.T,
+                  u_prev=u_prev.T)  # fmt: skip
+    p = p_all
+    steps, reached_t, closest, path = final["steps"], final["reached_t"], final["closest"], final["path"]
+    min_v, min_alt, outside, min_clear, ob = final["min_v"], final["min_alt"], final["outside"], final["min_clear"], \
+        ob_all  # fmt: skip
     reached = (~np.isnan(reached_t)).sum(axis=1)
     min_speed = np.array([sc.success.min_speed_mps if sc.success.min_speed_mps is not None else
                           sc.airframe.speed_min_mps for sc in scenarios])  # fmt: skip

@@ -32,7 +32,7 @@ class Obstacles:
     def __init__(self, lists: list[tuple[Obstacle, ...]]) -> None:
         n = len(lists)
         m = max([len(obs) for obs in lists] + [0])
-        self.m = m
+        self.n, self.m = n, m
         self.code = np.zeros((n, m), dtype=int)
         self.cn, self.ce, self.cd, self.r = (np.zeros((n, m)) for _ in range(4))
         self.h = np.zeros((n, m))
