@@ -268,7 +268,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
     rows: list[list[Any]] = [[] for _ in range(N)] if record else []
     queue = lanes  # the next flight to load
     st = {key: x[:lanes].copy() for key, x in init.items()}
-    p, ob = take_rows(p_all, st["gid"]), take_rows(ob_all, st["gid"])
+    p, ob = take_rows(p_all, st["gid"]), ob_all.take(st["gid"])
     while True:
         # flights that ended hand in their results; their lanes take the next flights, or are dropped at the end
         free = int((~st["active"]).sum())
@@ -283,7 +283,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
             st = {key: np.concatenate([x[keep], init[key][new]]) for key, x in st.items()}
             if not st["gid"].size:
                 break
-            p, ob = take_rows(p_all, st["gid"]), take_rows(ob_all, st["gid"])
+            p, ob = take_rows(p_all, st["gid"]), ob_all.take(st["gid"])
         gid, k, dt, sub, steps_max = st["gid"], st["k"], st["dt"], st["sub"], st["steps_max"]
         idx, best, speed_i, have_u, t_prev = st["idx"], st["best"], st["speed_i"], st["have_u"], st["t_prev"]
         active, steps, reached_t, closest, path = st["active"], st["steps"], st["reached_t"], st["closest"], st["path"]

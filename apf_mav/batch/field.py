@@ -47,6 +47,24 @@ class Obstacles:
         self.tower = self.code == CYLINDER
         self.pad = self.code == NONE
         self.top = self.cd - self.h
+        self._kinds: Any = None
+
+    def take(self, rows: Any) -> Obstacles:
+        """The obstacles of the flights ``rows`` alone."""
+        out = object.__new__(Obstacles)
+        for name, x in vars(self).items():
+            setattr(out, name, x[rows] if isinstance(x, np.ndarray) and x.ndim and x.shape[0] == self.n else x)
+        out.n, out._kinds = len(rows), None
+        return out
+
+    def kinds(self, rows: Any = None) -> tuple[_Kind, _Kind]:
+        """The spheres and domes, and the towers, among the flights ``rows`` (None: all, kept)."""
+        if rows is None and self._kinds is not None:
+            return self._kinds  # type: ignore[no-any-return]
+        out = (_Kind(self, self.ball, rows), _Kind(self, self.tower, rows))
+        if rows is None:
+            self._kinds = out
+        return out
 
 
 def _vertical(top: Any, cd: Any, d: Any) -> tuple[Any, Any]:
@@ -60,51 +78,76 @@ def _vertical(top: Any, cd: Any, d: Any) -> tuple[Any, Any]:
 
 def surfaces(ob: Obstacles, n: Any, e: Any, d: Any, rows: Any = None) -> tuple[Any, Any, Any, Any]:
     """(surface distance, outward normal n, e, d) of every obstacle at each flight's point (n, e, d): (N, M) each;
-    with ``rows``, of those flights only (n, e, d then theirs)."""
-    k = slice(None) if rows is None else rows
-    cn, ce, cd, r, top = ob.cn[k], ob.ce[k], ob.cd[k], ob.r[k], ob.top[k]
-    tw, pad, dome = ob.tower[k], ob.pad[k], ob.dome[k]
+    with ``rows``, of those flights only (n, e, d then theirs). Spheres and domes, and towers, each worked out
+    where they are (:meth:`Obstacles.kinds`)."""
+    size = (len(n), ob.m)
+    dist, out_n, out_e, out_d = np.full(size, np.inf), np.zeros(size), np.zeros(size), np.zeros(size)
+    fd, fn, fe, fdd = dist.reshape(-1), out_n.reshape(-1), out_e.reshape(-1), out_d.reshape(-1)
+    balls, towers = ob.kinds(rows)
     with np.errstate(divide="ignore", invalid="ignore"):
-        dn, de, dd = n[:, None] - cn, e[:, None] - ce, d[:, None] - cd
-        # spheres and domes
-        ddb = np.where(dome & (dd > 0.0), 0.0, dd)
-        rad = np.sqrt(dn * dn + de * de + ddb * ddb)
-        small = rad < 1e-9
-        b_dist = np.where(small, -r, rad - r)
-        b_n, b_e = np.where(small, 0.0, dn / rad), np.where(small, 0.0, de / rad)
-        b_d = np.where(small, -1.0, ddb / rad)
-        # towers (core.field._surface)
-        rho = np.hypot(dn, de)
-        off = rho > 1e-9
-        un, ue = np.where(off, dn / rho, 1.0), np.where(off, de / rho, 0.0)
-        radial = rho - r
-        vertical, vd = _vertical(top, cd, d[:, None])
-        dist = np.hypot(radial, vertical)
-        rin, vin = radial <= 0.0, vertical <= 0.0
-        side = (rin & vin & (radial >= vertical)) | (vin & ~rin)  # the side wall is the nearest face
-        face = (rin & vin & ~(radial >= vertical)) | (rin & ~vin)  # the roof or the base
-        t_dist = np.where(side, radial, np.where(face, vertical, dist))
-        t_n = np.where(side, un, np.where(face, 0.0, un * radial / dist))
-        t_e = np.where(side, ue, np.where(face, 0.0, ue * radial / dist))
-        t_d = np.where(side, 0.0, np.where(face, vd, vd * vertical / dist))
-    return (np.where(pad, np.inf, np.where(tw, t_dist, b_dist)), np.where(pad, 0.0, np.where(tw, t_n, b_n)),
-            np.where(pad, 0.0, np.where(tw, t_e, b_e)), np.where(pad, 0.0, np.where(tw, t_d, b_d)))  # fmt: skip
+        if balls.at.size:  # spheres and domes (core.field.surfaces_at)
+            i, r = balls.row, balls.r
+            dn, de, dd = n[i] - balls.cn, e[i] - balls.ce, d[i] - balls.cd
+            ddb = np.where(balls.dome & (dd > 0.0), 0.0, dd)
+            rad = np.sqrt(dn * dn + de * de + ddb * ddb)
+            small = rad < 1e-9
+            at = balls.at
+            fd[at] = np.where(small, -r, rad - r)
+            fn[at], fe[at] = np.where(small, 0.0, dn / rad), np.where(small, 0.0, de / rad)
+            fdd[at] = np.where(small, -1.0, ddb / rad)
+        if towers.at.size:  # towers (core.field._surface)
+            i = towers.row
+            dn, de = n[i] - towers.cn, e[i] - towers.ce
+            rho = np.hypot(dn, de)
+            off = rho > 1e-9
+            un, ue = np.where(off, dn / rho, 1.0), np.where(off, de / rho, 0.0)
+            radial = rho - towers.r
+            vertical, vd = _vertical(towers.top, towers.cd, d[i])
+            corner = np.hypot(radial, vertical)
+            rin, vin = radial <= 0.0, vertical <= 0.0
+            side = (rin & vin & (radial >= vertical)) | (vin & ~rin)  # the side wall is the nearest face
+            face = (rin & vin & ~(radial >= vertical)) | (rin & ~vin)  # the roof or the base
+            at = towers.at
+            fd[at] = np.where(side, radial, np.where(face, vertical, corner))
+            fn[at] = np.where(side, un, np.where(face, 0.0, un * radial / corner))
+            fe[at] = np.where(side, ue, np.where(face, 0.0, ue * radial / corner))
+            fdd[at] = np.where(side, 0.0, np.where(face, vd, vd * vertical / corner))
+    return dist, out_n, out_e, out_d
+
+
+class _Kind:
+    """The obstacles of one kind among some flights, flat: each one's row (in the flights asked for), its place in
+    the (rows, M) grid, and its numbers."""
+
+    def __init__(self, ob: Obstacles, mask: Any, rows: Any) -> None:
+        i, j = np.nonzero(mask if rows is None else mask[rows])
+        g = i if rows is None else rows[i]
+        self.row, self.at = i, i * ob.m + j
+        self.cn, self.ce, self.cd, self.r = ob.cn[g, j], ob.ce[g, j], ob.cd[g, j], ob.r[g, j]
+        self.top, self.dome = ob.top[g, j], ob.dome[g, j]
 
 
 def distance(ob: Obstacles, fi: Any, j: Any, n: Any, e: Any, d: Any) -> Any:
     """The surface distance of obstacle ``j`` of flight ``fi`` at (n, e, d), elementwise over 1-d arrays
     (:func:`apf_mav.core.field.surface_distance`: the guard's hot loop)."""
-    code, cn, ce, cd, r = ob.code[fi, j], ob.cn[fi, j], ob.ce[fi, j], ob.cd[fi, j], ob.r[fi, j]
-    xn, xe = n - cn, e - ce
-    dd = d - cd
-    ddb = np.where((code == HEMISPHERE) & (dd > 0.0), 0.0, dd)
-    ball = np.sqrt(xn * xn + xe * xe + ddb * ddb) - r
-    radial = np.sqrt(xn * xn + xe * xe) - r
-    vertical, _ = _vertical(ob.top[fi, j], cd, d)
-    inside = np.where(radial > vertical, radial, vertical)
-    outside = np.where(radial <= 0.0, vertical, np.sqrt(radial * radial + vertical * vertical))
-    tower = np.where(vertical <= 0.0, inside, outside)
-    return np.where(code == CYLINDER, tower, np.where(code == NONE, np.inf, ball))
+    code = ob.code[fi, j]
+    out = np.full(code.shape, np.inf)
+    tw = code == CYLINDER
+    ba = ~tw & (code != NONE)
+    if ba.any():
+        f, k = fi[ba], j[ba]
+        xn, xe, dd = n[ba] - ob.cn[f, k], e[ba] - ob.ce[f, k], d[ba] - ob.cd[f, k]
+        dd = np.where(ob.dome[f, k] & (dd > 0.0), 0.0, dd)
+        out[ba] = np.sqrt(xn * xn + xe * xe + dd * dd) - ob.r[f, k]
+    if tw.any():
+        f, k = fi[tw], j[tw]
+        xn, xe = n[tw] - ob.cn[f, k], e[tw] - ob.ce[f, k]
+        radial = np.sqrt(xn * xn + xe * xe) - ob.r[f, k]
+        vertical, _ = _vertical(ob.top[f, k], ob.cd[f, k], d[tw])
+        inside = np.where(radial > vertical, radial, vertical)
+        outside = np.where(radial <= 0.0, vertical, np.sqrt(radial * radial + vertical * vertical))
+        out[tw] = np.where(vertical <= 0.0, inside, outside)
+    return out
 
 
 def dist3(a: tuple[Any, Any, Any], b: tuple[Any, Any, Any]) -> Any:

@@ -187,6 +187,16 @@ def predict(p: Any, ob: Obstacles, paths: Paths, f0: Any, horizon: Any) -> tuple
     return conflict_own, clear_own, conflict, clear
 
 
+def _in_reach(p: Any, fi: Any, v: Any, f0: Any, horizon: Any) -> Any:
+    """Whether some surface is near enough that the path at ``v`` may meet it within ``horizon`` samples (the test
+    :func:`predict` starts each pair with)."""
+    dt = p.g_dt[fi]
+    step, thr = v * dt, p.g_margin[fi] + 0.5 * v * dt
+    with np.errstate(invalid="ignore"):
+        k0 = np.where(f0 > thr[:, None], np.floor((f0 - thr[:, None]) / step[:, None]) + 1.0, 1.0)
+    return (np.isfinite(f0) & (k0 <= horizon[:, None])).any(axis=1)
+
+
 def escapes(p: Any, fi: Any, d: Any, v: Any, cmd: Arrays, gamma: Any = None, bank: Any = None) -> list[tuple[Any, Any, Any]]:  # noqa: E501
     """Guard._escapes: (bank, flight-path angle, offered) of each escape for flights ``fi``."""
     w = protection(p, fi, v)
@@ -250,9 +260,13 @@ def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple
     origin = (n[fi], e[fi], d[fi], psi[fi], phi[fi], gam[fi])
     v, c = v_all[fi], _sub(cmd, fi)
     n_own = p.g_n[fi]
-    # stage 1: the APF's command, over twice the horizon (the short answer is the first half of the long one)
-    paths = Paths(p, fi, origin, mean_speed(p, fi, v, c["speed"], c["bank"], c["gamma"]), c["bank"], c["gamma"])
-    own_cs, own_ls, _, _ = predict(p, ob, paths, f0[fi], n_own)
+    # stage 1: the APF's command over the horizon; a flight with no surface within the path's reach is clear
+    v_own = mean_speed(p, fi, v, c["speed"], c["bank"], c["gamma"])
+    own_cs, own_ls = n_own + 1.0, np.full(fi.size, np.inf)
+    g = np.nonzero(_in_reach(p, fi, v_own, f0[fi], n_own))[0]
+    if g.size:
+        paths = Paths(p, fi[g], tuple(x[g] for x in origin), v_own[g], c["bank"][g], c["gamma"][g])
+        own_cs[g], own_ls[g], _, _ = predict(p, ob, paths, f0[fi[g]], n_own[g])
     running = esc[fi]
     done = (own_cs > n_own) & ((running == 0) | (own_ls >= thr_all[fi] + p.g_release[fi]))
     esc[fi[done]] = 0
@@ -298,7 +312,7 @@ def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple
     _, _, conf, clear = predict(p, ob, cp, f0[fi[rep]], 2.0 * n_own[rep])
     m = g.size
     nn, long = n_own[g], 2.0 * n_own[g]
-    own_paths = Paths(p, fi[g], tuple(x[g] for x in origin), paths.v[g], c["bank"][g], c["gamma"][g])
+    own_paths = Paths(p, fi[g], tuple(x[g] for x in origin), v_own[g], c["bank"][g], c["gamma"][g])
     _, _, own_cl, own_ll = predict(p, ob, own_paths, f0[fi[g]], long)
     best_key = [own_cl, np.full(m, -np.inf), own_ll]
     best = np.zeros(m, dtype=int)
