@@ -2,18 +2,26 @@
 """Benchmark: the batch engine (issue 15) against the scalar loop, measured in the same run.
 
     python tools/bench_batch.py [--vehicles 10000] [--jobs 2] [--scalar 40]
+    python tools/bench_batch.py --fields 300 [--seed 7] [--jobs 2] [--check]
 
-Flies ``--vehicles`` copies of the paper's figure-eight (``apf-mav sim paper-figure8``), each started up to 5 m
-elsewhere (seeded) so that no two flights are the same, in :func:`apf_mav.batch.fly_batch` over ``--jobs``
-processes; and ``--scalar`` of them one by one in :func:`apf_mav.drivers.sim.fly` (the scalar core) on one core,
-as the baseline. Reports vehicle-steps per second of each and their ratio (the machines are shared and noisy: the
-ratio moves less than the absolute numbers), and checks that the batch flights the baseline flew end where the
-scalar ones do.
+The paper scenario: flies ``--vehicles`` copies of the paper's figure-eight (``apf-mav sim paper-figure8``), each
+started up to 5 m elsewhere (seeded) so that no two flights are the same, in :func:`apf_mav.batch.fly_batch` over
+``--jobs`` processes; and ``--scalar`` of them one by one in :func:`apf_mav.drivers.sim.fly` (the scalar core) on
+one core, as the baseline. Reports vehicle-steps per second of each and their ratio (the machines are shared and
+noisy: the ratio moves less than the absolute numbers), and checks that the batch flights the baseline flew end
+where the scalar ones do.
+
+``--fields``: the obstacle-field benchmark (:func:`apf_mav.fields.random_field`, as ``tools/bench_fields.py``
+draws it): every field flown by the scalar loop and by the batch engine, each over ``--jobs`` processes; the wall
+times, their ratio, the batch engine's steps (its iterations: the longest flight) and its time per iteration; the
+verdicts compared field by field. ``--check`` then compares every step of every flight (the rows of both engines,
+within 1e-6), field by field in the worker processes.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import replace
@@ -23,9 +31,57 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from apf_mav.batch import fly_batch_jobs  # noqa: E402
-from apf_mav.drivers.sim import fly  # noqa: E402
-from apf_mav.formats.scenario import load_scenario  # noqa: E402
+from apf_mav.batch import fly_batch, fly_batch_jobs  # noqa: E402
+from apf_mav.drivers.sim import fly, scenario_summary  # noqa: E402
+from apf_mav.fields import random_field  # noqa: E402
+from apf_mav.formats.scenario import Scenario, load_scenario  # noqa: E402
+
+
+def _scalar(sc: Scenario) -> tuple[int, bool, float]:
+    rows = fly(sc)
+    su = scenario_summary(sc, rows, {})
+    return len(rows), su["success"], min([o["min_clearance_m"] for o in su["obstacles"]] + [math.inf])
+
+
+def _check(scs: list[Scenario]) -> list[float]:
+    """The largest difference (any column) between the two engines' rows, per flight; inf: not the same steps."""
+    res = fly_batch(scs, record=True)
+    out = []
+    for sc, rows in zip(scs, res.rows or []):
+        ref = np.array(fly(sc))
+        out.append(float(np.max(np.abs(rows - ref))) if rows.shape == ref.shape else math.inf)
+    return out
+
+
+def fields(args: argparse.Namespace) -> int:
+    from multiprocessing import get_context
+
+    scs = [random_field(args.seed, i) for i in range(args.fields)]
+    with get_context("spawn").Pool(args.jobs) as pool:
+        t0 = time.perf_counter()
+        ref = pool.map(_scalar, scs, chunksize=4)
+        scalar_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = fly_batch_jobs(scs, args.jobs)
+    batch_s = time.perf_counter() - t0
+    steps = int(res.steps.sum())
+    same = sum(n == b_n and ok == bool(b_ok) and (clear == b_clear or abs(clear - b_clear) < 1e-6)
+               for (n, ok, clear), b_n, b_ok, b_clear in zip(ref, res.steps, res.success, res.min_clearance_m))
+    print(f"{args.fields} fields (seed {args.seed}), {steps} vehicle-steps, the longest flight {int(res.steps.max())}")
+    print(f"scalar loop ({args.jobs} processes): {scalar_s:.2f} s, {sum(r[1] for r in ref)} succeed")
+    print(f"batch engine ({args.jobs} processes): {batch_s:.2f} s (target <= 3 s), {int(res.success.sum())} succeed; "
+          f"{1e3 * batch_s / int(res.steps.max()):.2f} ms per iteration of the longest share")  # fmt: skip
+    print(f"scalar / batch wall = {scalar_s / batch_s:.2f}; {same} of {args.fields} fields with the same steps, "
+          f"verdict and clearance")  # fmt: skip
+    if args.check:
+        cut = [len(scs) * k // (4 * args.jobs) for k in range(4 * args.jobs + 1)]
+        with get_context("spawn").Pool(args.jobs) as pool:
+            devs = [x for part in pool.map(_check, [scs[a:b] for a, b in zip(cut, cut[1:])]) for x in part]
+        bad = [scs[i].name for i, x in enumerate(devs) if not x <= 1e-6]
+        print(f"every step of every flight: the largest difference {max(devs):.3g}; {len(bad)} of {len(scs)} flights "
+              f"beyond 1e-6{': ' + ', '.join(bad) if bad else ''}")  # fmt: skip
+        return 1 if bad else 0
+    return 0 if same == args.fields else 1
 
 
 def main() -> int:
@@ -33,7 +89,12 @@ def main() -> int:
     ap.add_argument("--vehicles", type=int, default=10_000)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--scalar", type=int, default=40, help="flights of the scalar baseline")
+    ap.add_argument("--fields", type=int, default=0, help="the obstacle-field benchmark instead, of this many fields")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--check", action="store_true", help="with --fields: compare every step of every flight")
     args = ap.parse_args()
+    if args.fields:
+        return fields(args)
     base = load_scenario("paper-figure8")
     rng = np.random.default_rng(15)
     scs = [replace(base, start=replace(base.start, north_m=base.start.north_m + float(dn), east_m=base.start.east_m
