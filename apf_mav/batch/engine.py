@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..formats.scenario import Scenario
-from . import guard as bguard
+from .guard import apply as guard_apply
 from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_obstacle
 
 TWO_PI = 2.0 * math.pi
@@ -405,7 +405,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
             if on.any():
                 cmd = {"thrust": thrust, "bank": phi_c, "gamma": gamma_c, "heading": heading_c, "speed": v_c,
                        "load": n_c}  # fmt: skip
-                cmd, g_state = bguard.apply(p, ob, (n, e, d, psi, v, gam, phi), cmd, g_state, sf[0], on)
+                cmd, g_state = guard_apply(p, ob, (n, e, d, psi, v, gam, phi), cmd, g_state, sf[0], on)
                 thrust, phi_c, gamma_c = cmd["thrust"], cmd["bank"], cmd["gamma"]
                 heading_c, v_c, n_c = cmd["heading"], cmd["speed"], cmd["load"]
         # a finished flight's last row carries the safe command (law.safe_command), as in sim
