@@ -95,7 +95,7 @@ def obstacle_flights() -> list[Scenario]:
     for i in (0, 1, 4, 7, 10, 2, 13, 16):  # on-leg, the four hard geometries, plain
         sc = random_field(7, i)
         out.append(replace(sc, duration_s=60.0))
-    for i in range(6):
+    for _ in range(6):
         sc = random_field(9, rng.randrange(300))
         g = replace(sc.gains, influence_m=rng.uniform(15.0, 50.0), repulsion_n=rng.uniform(60.0, 200.0),
                     rotation_latch=rng.random() < 0.6, swirl_head_on=rng.random() < 0.6,

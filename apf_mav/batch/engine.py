@@ -27,8 +27,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..formats.scenario import Scenario
-from .guard import apply as guard_apply
 from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_obstacle
+from .guard import apply as guard_apply
 
 TWO_PI = 2.0 * math.pi
 MIN_MODEL_SPEED_MPS = 1.0  # sitl_plant.dynamics
