@@ -61,7 +61,9 @@ def test_lockstep_matches_sim_to_float32_rounding(lockstep_and_sim):
     vehicle holds them (uploaded as degE7 and float32, issue 13) but for float32 telemetry: 1.8e-5 m, and
     1.3e-4 m on the hemisphere since issue 14's turn-circle margin (the rounding amplified by the flight's
     saturated turns, doubling at three moments between 35 and 40 s, never a different decision). Against the
-    scenario as written the difference is the upload's centimetre."""
+    scenario as written the difference is the upload's centimetre, amplified where the flight decides at a
+    boundary: in `sim`, the hemisphere moved 5 mm north moves the flight by up to 0.28 m at 55 s (with issue 12's
+    75 N / 25 m repulsion; 0.13 m for 1 cm with the earlier 150 N / 40 m)."""
     name, out = lockstep_and_sim
     sitl = {round(r[0], 3): r for r in read_csv(out / "sitl" / "trajectory.csv")}
 
@@ -70,7 +72,7 @@ def test_lockstep_matches_sim_to_float32_rounding(lockstep_and_sim):
         return max(math.dist(r[1:4], sitl[round(r[0], 3)][1:4]) for r in rows if round(r[0], 3) in sitl)
 
     assert worst(fly(held_scenario(load_scenario(name)))) < 2.5e-4
-    assert worst(read_csv(out / "sim" / "trajectory.csv")) < 0.05
+    assert worst(read_csv(out / "sim" / "trajectory.csv")) < 0.5
 
 
 def _log_tool(name: str, tlog: Path) -> str:

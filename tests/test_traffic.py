@@ -109,7 +109,7 @@ def test_repulsion_is_finite_and_bounded_for_any_encounter(n, e, d, vn, ve, vd, 
     tr = Track("h", -age, n, e, d, vn, ve, vd, turn_rate_rps=w)
     f = traffic_repulsion(g, (0.0, 0.0, -50.0), (15.0 * math.cos(psi), 15.0 * math.sin(psi), 0.0), psi, [tr], 0.0)
     assert all(math.isfinite(x) for x in f)
-    assert math.hypot(*f) <= g.repulsion_n * (1.0 + g.swirl) * 1.5 + 1e-9
+    assert math.hypot(*f) <= g.traffic_repulsion_n * (1.0 + g.swirl) * 1.5 + 1e-9
 
 
 # ------------------------------------------------------------------------------------- flown in apf-mav sim

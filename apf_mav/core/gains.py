@@ -21,9 +21,10 @@ class Gains:
     # potential field, eqs. (12)-(15)
     attraction_n_per_m: float = 1.0  # K_a
     attraction_cap_m: float = 30.0  # attraction stops growing beyond this goal distance; 0 = the paper's unbounded form
-    repulsion_n: float = 150.0  # K_rep: repulsion magnitude at the surface
+    # K_rep and d0 from the gain sweep over the 300 benchmark fields (issue 12's note): 75 N within 25 m
+    repulsion_n: float = 75.0  # K_rep: repulsion magnitude at the surface
     repulsion_decay_per_m: float = 0.05  # k_rep: exponential decay with surface distance
-    influence_m: float = 40.0  # d0: no repulsion beyond this surface distance
+    influence_m: float = 25.0  # d0: no repulsion beyond this surface distance
     repulsion: Literal["swirl", "paper"] = "swirl"  # see apf_mav.core.field
     swirl: float = 0.2  # tangential / radial ratio of the "swirl" form
     # eq. (16): R - lambda V = m dV/dt
@@ -55,6 +56,9 @@ class Gains:
     guard_step_s: float = 0.25  # the prediction's sample spacing
     guard_margin_m: float = 4.0  # a predicted path keeps this (plus half a sample's flight): the model's error
     guard_release_m: float = 2.0  # an escape ends once the APF's path is clear by this much more
+    # other aircraft (apf_mav.core.traffic): K_rep and d0 at the closest approach; the decay is k_rep's
+    traffic_repulsion_n: float = 150.0
+    traffic_influence_m: float = 40.0
     capture_pass_radii: float = 0.0  # a missed pass within this many acceptance radii: a final (4: worse); 0 = off
     capture_final_radii: float = 3.0  # the final's length, in turn radii at the speed floor
     guard_wait_s: float = 0.25  # the APF keeps control while an escape would still be clear after this much more
@@ -74,6 +78,8 @@ _NON_NEGATIVE = {
     "repulsion_n",
     "repulsion_decay_per_m",
     "influence_m",
+    "traffic_repulsion_n",
+    "traffic_influence_m",
     "swirl",
     "velocity_tau_s",
     "speed_margin_mps",

@@ -11,7 +11,9 @@ to the ownship), clamped to [0, horizon]; a turning intruder is sampled every ``
 golden-section search about the best sample.
 
 :func:`traffic_repulsion` is eq. (14) for each track, measured at that closest approach: the magnitude
-``K_rep (exp(-k_rep s) - exp(-k_rep d0)) / (1 - exp(-k_rep d0))`` of the swirl form, with ``s`` the distance
+``K_rep (exp(-k_rep s) - exp(-k_rep d0)) / (1 - exp(-k_rep d0))`` of the swirl form (K_rep and d0 the traffic's own,
+``Gains.traffic_repulsion_n`` and ``Gains.traffic_influence_m``: a conflict with a moving aircraft is solved at the
+closest approach, seconds ahead, and wants a wider reach than a fixed surface), with ``s`` the distance
 between the two predicted positions less the protected radius, weighted by how soon it comes
 (``1 - t*/horizon``), pointing from the intruder's predicted position to the ownship's, plus a horizontal part
 of relative size ``Gains.swirl`` toward the ownship's RIGHT while they close in. Every aircraft flying this turns
@@ -178,10 +180,10 @@ def closest_approach(own: Vector, own_vel: Vector, track: Track, now_s: float,
 def traffic_repulsion(gains: Gains, own: Vector, own_vel: Vector, heading_rad: float, tracks: Iterable[Track],
                       now_s: float, cfg: TrafficConfig = TrafficConfig()) -> Vector:  # fmt: skip
     """Eq. (14) for every track, at its closest approach (see the module docs): the repulsive force, N."""
-    d0 = gains.influence_m
+    d0 = gains.traffic_influence_m
     kr = gains.repulsion_decay_per_m
     floor = math.exp(-kr * d0)
-    scale = gains.repulsion_n / (1.0 - floor)
+    scale = gains.traffic_repulsion_n / (1.0 - floor)
     fn = fe = fd = 0.0
     rn, re = -math.sin(heading_rad), math.cos(heading_rad)  # the ownship's right: its heading turned 90 deg
     for tr in tracks:
