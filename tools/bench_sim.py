@@ -48,11 +48,14 @@ def baseline_loop() -> float:
     return acc
 
 
-def ten_obstacles() -> tuple[Obstacle, ...]:
+def ten_obstacles(influence_m: float) -> tuple[Obstacle, ...]:
+    """Ten obstacles of radius 8 m on a ring about the origin, every surface within ``influence_m`` of the point the
+    step is timed at (10 m up): the ring's radius is 8 m + 0.6 d0."""
     obs = []
+    ring = 8.0 + 0.6 * influence_m
     for i in range(10):
         ang = 2 * math.pi * i / 10
-        n, e = 45.0 * math.cos(ang), 45.0 * math.sin(ang)
+        n, e = ring * math.cos(ang), ring * math.sin(ang)
         shape = ("sphere", "hemisphere", "cylinder")[i % 3]
         down = -20.0 if shape == "sphere" else 0.0
         obs.append(Obstacle(shape, n, e, down, 8.0, 40.0 if shape == "cylinder" else 0.0))
@@ -78,7 +81,7 @@ def main() -> int:
     rows_h = fly(sc_h)
     loop_h = best_of(lambda: fly(sc_h), args.repeat)
 
-    g = Guidance(sc.airframe, sc.gains, sc.mission, ten_obstacles())
+    g = Guidance(sc.airframe, sc.gains, sc.mission, ten_obstacles(sc.gains.influence_m))
     gs = g.initial_state()
     # a point in range of every obstacle (all within influence distance of the origin)
     est = VehicleEstimate(0.0, 0.0, 0.0, -10.0, 0.3, 14.0, 0.02, 0.1)
