@@ -75,8 +75,11 @@ class VehicleConfig:
     lockstep_resend_s: float | None = None  # None: LOCKSTEP_RESEND_S, or adaptive with loss
 
 
-class Stop(Exception):
-    """Raised from a signal handler to end the run cleanly."""
+class Stop(BaseException):
+    """Raised from a signal handler to end the run cleanly. A BaseException, as KeyboardInterrupt is: a SIGTERM that
+    lands while pymavlink parses a datagram (``except Exception`` there, for its malformed-input errors) must not
+    be swallowed. It was, under load: the plant flew on, was killed 5 s later, and lost its truth file's last
+    buffer (a flight's last waypoint missing from its summary)."""
 
 
 class Vehicle:

@@ -404,3 +404,36 @@ def test_a_huge_mission_count_is_refused_without_holding_state() -> None:
         ack = m.recv_match(type="MISSION_ACK", blocking=True, timeout=5)
         assert ack is not None and ack.type == M.MAV_MISSION_NO_SPACE
         assert m.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=0.3) is None
+
+
+def test_a_sigterm_while_datagrams_are_parsed_ends_the_plant_cleanly(tmp_path: Path) -> None:
+    """SIGTERM is the plant's stop (``apf-mav sitl`` sends it at the end of every flight). Landing while pymavlink
+    parses a datagram, it was swallowed by the parser's ``except Exception`` (kept for pymavlink's errors on
+    malformed input): the plant flew on, was killed 5 s later and lost its truth file's last buffer. Every trial
+    stops within 2 s, with status 0, its exit summary and a complete truth file (no row cut short)."""
+    mav = M.MAVLink(None, 255, 190)
+    burst = b"".join(bytes(mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav)) for _ in range(60))  # 60 packets a datagram
+    for trial in range(4):
+        port = free_udp_port()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", port))
+        sock.settimeout(10.0)
+        truth = tmp_path / f"truth-{trial}.csv"
+        with plant("--truth", str(truth), port=port, quiet=False) as proc:
+            _, addr = sock.recvfrom(65535)  # the plant's first telemetry: where it listens
+            sock.setblocking(False)
+            end = time.monotonic() + 0.3 + 0.1 * trial
+            while time.monotonic() < end:
+                sock.sendto(burst, addr)
+                time.sleep(0.0005)
+            proc.terminate()
+            stop = time.monotonic() + 2.0
+            while proc.poll() is None and time.monotonic() < stop:
+                sock.sendto(burst, addr)  # the flood goes on while it stops
+                time.sleep(0.0005)
+            assert proc.poll() == 0, f"trial {trial}: the plant did not stop on SIGTERM within 2 s"
+            assert proc.stderr is not None
+            assert b" steps, " in proc.stderr.read()
+        sock.close()
+        text = truth.read_text()
+        assert text.endswith("\n") and len(text.splitlines()) > 2
