@@ -435,5 +435,6 @@ def test_a_sigterm_while_datagrams_are_parsed_ends_the_plant_cleanly(tmp_path: P
             assert proc.stderr is not None
             assert b" steps, " in proc.stderr.read()
         sock.close()
-        text = truth.read_text()
-        assert text.endswith("\n") and len(text.splitlines()) > 2
+        lines = truth.read_text().split("\n")  # closed, not killed: whole rows, each as wide as the header
+        assert lines[-1] == "" and len(lines) >= 3
+        assert {line.count(",") for line in lines[:-1]} == {lines[0].count(",")}
