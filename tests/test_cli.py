@@ -80,6 +80,11 @@ BAD = [
      "mission.waypoints: the waypoint list is empty"),
     ("bad waypoint", GOOD.replace("[[100.0, 0.0, 10.0]]", "[[100.0, 0.0]]"), "mission.waypoints[0]"),
     ("unknown gain", GOOD + "[gains]\nk_att = 3.0\n", "unknown gain 'k_att'"),
+    # d0 = 0 divides eq. (14)'s continuous form by zero: every step fell back to wings level, silently
+    ("zero influence", GOOD + "[gains]\ninfluence_m = 0.0\n", "influence_m must be positive, got 0.0"),
+    ("zero traffic influence", GOOD + "[gains]\ntraffic_influence_m = 0.0\n",
+     "traffic_influence_m must be positive, got 0.0"),
+    ("zero decay", GOOD + "[gains]\nrepulsion_decay_per_m = 0.0\n", "repulsion_decay_per_m must be positive, got 0.0"),
     ("bad shape", GOOD + '[[obstacles]]\nshape = "cube"\nnorth_m = 1.0\neast_m = 0.0\nradius_m = 2.0\n',
      "obstacles[0].shape: must be one of sphere, hemisphere, cylinder, prism, keep-in, got 'cube'"),
     ("prism of two", GOOD + '[[obstacles]]\nshape = "prism"\nvertices = [[0.0, 0.0], [5.0, 5.0]]\n',

@@ -49,8 +49,9 @@ def baseline_loop() -> float:
 
 
 def ten_obstacles(influence_m: float) -> tuple[Obstacle, ...]:
-    """Ten obstacles of radius 8 m on a ring about the origin, every surface within ``influence_m`` of the point the
-    step is timed at (10 m up): the ring's radius is 8 m + 0.6 d0."""
+    """Ten obstacles of radius 8 m on a ring of radius 8 m + 0.6 d0 about the origin: every surface within
+    ``influence_m`` of the point the step is timed at (10 m up) for d0 from 8.5 m (the spheres' and domes' centres
+    are 10 m above or below it); the benchmark prints how many are in range."""
     obs = []
     ring = 8.0 + 0.6 * influence_m
     for i in range(10):

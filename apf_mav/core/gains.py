@@ -73,13 +73,12 @@ class Gains:
 
 _BOOLEAN = {"speed_from_attraction", "turn_circle_hold", "rotation_latch", "swirl_head_on", "fly_by_turns",
             "pursuit_arc"}
+# not here, so positive: influence_m, traffic_influence_m and repulsion_decay_per_m (with d0 = 0 or k_rep = 0,
+# eq. (14)'s continuous form divides by 1 - exp(-k_rep d0) = 0)
 _NON_NEGATIVE = {
     "attraction_cap_m",
     "repulsion_n",
-    "repulsion_decay_per_m",
-    "influence_m",
     "traffic_repulsion_n",
-    "traffic_influence_m",
     "swirl",
     "velocity_tau_s",
     "speed_margin_mps",
