@@ -72,3 +72,32 @@ def test_plain_paper_apf_fails_the_hand_made_cases():
 def test_overhead_sphere_never_pushes_below_the_floor():
     s = fly_and_score(replace(SPHERE_OVER_LOW_WP, gains=Gains()))
     assert s.min_alt_m >= 0.5 * Gains().ground_floor_m
+
+
+def test_an_overflown_waypoint_sampled_just_behind_is_reached_not_turned_back_to():
+    """A straight leg ends dead on its waypoint; the step after it can find it a few cm behind the aircraft while the
+    distance still shrank. Its bearing is then straight back and its side a rounding error: the guidance counts
+    it reached (nearer than one step's flight) and steers for the next, instead of one step of full bank."""
+    from apf_mav.core.guidance import Guidance
+    from apf_mav.core.types import VehicleEstimate
+
+    wps = ((0.0, 0.0, -20.0), (200.0, 0.0, -20.0))
+    guidance = Guidance(AF, Gains(), Mission(wps, 5.0), ())
+    gs = guidance.initial_state()
+    v, dt = 13.0, 0.04
+    for k, north in enumerate((-0.48 - v * dt, -0.48, 0.04)):  # 0.48 m short of it, then 0.04 m past it
+        cmd, gs = guidance.step(gs, VehicleEstimate(k * dt, north, 0.0, -20.0, 0.0, v, 0.0, 0.0, 1.0))
+    assert gs.wp_index == 1
+    assert abs(cmd.bank_rad) < math.radians(1.0)
+
+
+@pytest.mark.parametrize("short_m", [0.05 * i for i in range(11)])
+def test_a_straight_leg_onto_its_waypoint_never_banks(short_m):
+    """Flown in the plant, from starts a fraction of a step apart: no bank command on the way to the first waypoint
+    and through its capture (the next one is straight on)."""
+    from apf_mav.drivers.sim import fly
+
+    sc = scenario("straight", (-100.0 - short_m, 0.0, 20.0), [(0.0, 0.0, 20.0), (150.0, 0.0, 20.0)], ())
+    rows = fly(replace(sc, duration_s=15.0))
+    upto = next(i for i, r in enumerate(rows) if r.wp_index == 1)
+    assert max(abs(r.bank_cmd_rad) for r in rows[:upto + 1]) < math.radians(1.0)

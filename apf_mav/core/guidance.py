@@ -75,13 +75,18 @@ class Guidance:
         isfinite = math.isfinite
         if not (isfinite(pos[0]) and isfinite(pos[1]) and isfinite(pos[2]) and isfinite(est.t_s)):
             return safe_command(self.airframe, self.gains, est), gs
-        # waypoint sequencing: reached once inside the acceptance radius and no longer closing in
+        # waypoint sequencing: reached once inside the acceptance radius and no longer closing in, or nearer than
+        # one step's flight: an overflown waypoint (a straight leg ends dead on it) can be sampled just behind the
+        # aircraft while the distance still shrank, and its bearing then is straight back, its side a rounding error
         idx0 = idx
+        step_m = 0.0
+        if t_prev is not None and est.t_s > t_prev and isfinite(est.airspeed_mps):
+            step_m = est.airspeed_mps * tas_factor(est) * (est.t_s - t_prev)
         while idx < len(wps):
             wp = wps[idx]
             dn, de, dd = pos[0] - wp[0], pos[1] - wp[1], pos[2] - wp[2]
             dist = math.sqrt(dn * dn + de * de + dd * dd)
-            if dist <= radii[idx] and dist > best:
+            if dist <= radii[idx] and (dist > best or dist < step_m):
                 idx += 1
                 best = math.inf
                 continue
