@@ -172,3 +172,44 @@ def test_a_pursuit_turn_feeds_forward_the_arc_through_the_goal():
     assert g._arc_rate(est, (0.0, 0.0, -30.0), 5.0) == 0.0
     est = VehicleEstimate(0.0, -4.0, 0.0, -30.0, -0.3, v, 0.0, 0.0)
     assert g._arc_rate(est, (0.0, 0.0, -30.0), 5.0) == 0.0
+
+
+def test_a_climbing_turn_is_the_last_resort_where_no_gentler_escape_is_clear():
+    """25 m from a tower's face, 9 deg off its centre at 13 m/s: full bank at the APF's level flight-path angle,
+    a wings-level climb and the rest all meet the tower within the horizon; full bank at the full climb (a circle
+    cos(20 deg) tighter) is clear. The guard takes it, flies clear of the tower in the plant, and the pre-flight
+    check does not flag the start. Where a gentler escape is clear, it is never chosen."""
+    from apf_mav.core.feasibility import check
+
+    guard = Guard(AF, G, obstacle_params((TOWER,)))
+    dyn = Dynamics(AF)
+    s = PlantState(-35.0, 0.0, -20.0, math.radians(9.0), 13.0, 0.0, 0.0, dyn.trim_thrust_n(13.0, 0.0, 0.0))
+    straight = Command(s.thrust_n, 0.0, 0.0, math.radians(9.0), 13.0, 1.0)
+    est = _estimate(s)
+    f0 = _f0(guard, est)
+    cands = guard._escapes(est, 13.0, straight)
+    clear = [c is not None and guard.predict(est, 13.0, *c, f0, 13.0).conflict_k > guard.n for c in cands]
+    assert [ESCAPES[i] for i, ok in enumerate(clear) if ok] == ["right-climb"]
+    state = None
+    h = 1.0 / (RATE_HZ * SUB)
+    closest = math.inf
+    for k in range(6 * RATE_HZ):
+        est = _estimate(s, k / RATE_HZ)
+        cmd, state = guard.apply(est, straight, state, _f0(guard, est))
+        if k == 0:
+            assert state is not None and ESCAPES[state.escape] == "right-climb"
+            assert cmd.bank_rad == AF.bank_max_rad and cmd.gamma_rad > 0.9 * AF.gamma_max_rad
+        for _ in range(SUB):
+            thrust = thrust_cmd_n(AF, G, s.airspeed_mps, cmd.speed_mps, cmd.load_factor, s.gamma_rad)
+            s = dyn.step(s, thrust, cmd.bank_rad, cmd.gamma_rad, h)
+            closest = min(closest, TOWER.surface(*s[:3])[0])
+    assert closest > 0.0, closest
+    m = Mission(((-35.0, 200.0, -20.0),))
+    assert check(AF, G, m, (TOWER,), start=(-35.0, 0.0, -20.0), start_heading_rad=math.radians(9.0)) == []
+    # flying in from farther out, the guard engages where a plain bank is still clear, and takes that
+    for k in range(100):
+        est = VehicleEstimate(k / RATE_HZ, -80.0 + k * 13.0 / RATE_HZ, 0.0, -20.0, 0.0, 13.0, 0.0, 0.0)
+        cmd, state = guard.apply(est, straight._replace(heading_rad=0.0), None, _f0(guard, est))
+        if state is not None:
+            break
+    assert state is not None and ESCAPES[state.escape] in ("right", "left"), state

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.guard import _DEVIATION, STICK
+from ..core.guard import _DEVIATION, ESCAPES, LAST_RESORT, STICK
 from .field import Obstacles, distance
 
 Arrays = dict[str, Any]
@@ -216,7 +216,8 @@ def escapes(p: Any, fi: Any, d: Any, v: Any, cmd: Arrays, gamma: Any = None, ban
     yes = np.ones(fi.shape, dtype=bool)
     zero = np.zeros_like(v)
     return [(cmd["bank"], cmd["gamma"], yes), (bmax, gam, yes), (bmin, gam, yes), (zero, climb, yes),
-            (zero, zero + p.gmin[fi], descend_ok), (level, zero, yes)]  # fmt: skip
+            (zero, zero + p.gmin[fi], descend_ok), (level, zero, yes),
+            (bmax, climb, yes), (bmin, climb, yes)]  # fmt: skip
 
 
 def command(p: Any, fi: Any, gam: Any, psi: Any, v: Any, cmd: Arrays, bank: Any, gamma: Any) -> Arrays:
@@ -302,11 +303,12 @@ def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple
     if not g.size:
         return out, (esc, s_gam, s_bank)
     cands = []
-    for i in range(1, 6):
+    ne = len(ESCAPES)
+    for i in range(1, ne):
         bank, gamma, ok = (x[g] for x in fresh[i])
         mine = (running[g] == i) & h_ok[g]
         cands.append((np.where(mine, h_bank[g], bank), np.where(mine, h_gam[g], gamma), ok | mine))
-    rep = np.concatenate([g] * 5)
+    rep = np.concatenate([g] * (ne - 1))
     cb, cg = np.concatenate([x[0] for x in cands]), np.concatenate([x[1] for x in cands])
     cp = Paths(p, fi[rep], tuple(x[rep] for x in origin), mean_speed(p, fi[rep], v[rep], v_c[rep], cb, cg), cb, cg)
     _, _, conf, clear = predict(p, ob, cp, f0[fi[rep]], 2.0 * n_own[rep])
@@ -316,7 +318,10 @@ def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple
     _, _, own_cl, own_ll = predict(p, ob, own_paths, f0[fi[g]], long)
     best_key = [own_cl, np.full(m, -np.inf), own_ll]
     best = np.zeros(m, dtype=int)
-    for i in range(1, 6):
+    gentler_clear = np.zeros(m, dtype=bool)
+    for i in range(1, ne):
+        if i == LAST_RESORT:  # the climbing turns only where nothing gentler is clear over the horizon
+            gentler_clear = best_key[0] > nn
         k_i, c_i = conf[(i - 1) * m:i * m], clear[(i - 1) * m:i * m]
         k = k_i.copy()
         mine = running[g] == i
@@ -325,7 +330,7 @@ def apply(p: Any, ob: Obstacles, est: tuple[Any, ...], cmd: Arrays, state: tuple
         key = [k, np.where(whole, -float(_DEVIATION[i]), -np.inf), np.where(whole, 0.0, c_i)]
         gt = (key[0] > best_key[0]) | ((key[0] == best_key[0]) & ((key[1] > best_key[1]) | (
             (key[1] == best_key[1]) & (key[2] > best_key[2]))))  # fmt: skip
-        gt &= cands[i - 1][2]
+        gt &= cands[i - 1][2] & ~gentler_clear
         best_key = [np.where(gt, a, b) for a, b in zip(key, best_key)]
         best = np.where(gt, i, best)
     keep_apf = (best == 0) | ((best_key[0] <= nn) & (nn < own_cl))

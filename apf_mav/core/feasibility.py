@@ -15,7 +15,8 @@ for the start and each waypoint:
   between surfaces, or closer to one than the margin);
 * **start**: from the start (its heading, the speed floor or the given speed, wings level), no escape of
   the safety layer (:mod:`apf_mav.core.guard`: straight on, full bank either way, full climb, full
-  descent, each held for its horizon) keeps clear of every surface: contact cannot be avoided.
+  descent, a climbing turn either way, each held for its horizon) keeps clear of every surface: contact
+  cannot be avoided.
 
 The check is conservative in one direction only: a warning means the mission as typed
 is very likely unflyable; no warning does not prove it flyable (the guidance still has
@@ -145,6 +146,7 @@ def check(
             f0 = [surface_distance(p, *start) for p in guard.params]
             if not guard.has_escape(est, f0):
                 out.append(Finding("start", f"no escape avoids contact: {d:.1f} m from obstacle {_name(ob)!r}, "
-                                   f"straight on, full bank either way, full climb and descent all meet a surface "
+                                   f"straight on, full bank either way, full climb and descent and the climbing turns "
+                                   f"all meet a surface "
                                    f"within {guard.n * guard.dt:g} s"))  # fmt: skip
     return out

@@ -23,7 +23,11 @@ style of fixed-wing collision avoidance (predict, then pick the best manoeuvre):
   climb changed with the APF's every step would not be the path predicted), full climb and full descent
   (wings level; the descent only when it stays above the floor; a bank escape's descent within the floor's),
   and level flight at the APF's bank (the gentlest: a dive toward a low waypoint held for 3 s meets the
-  ground's domes, levelling off is enough, and a full climb there ruins the approach).
+  ground's domes, levelling off is enough, and a full climb there ruins the approach). Last, the climbing turns,
+  full bank right or left at the full climb: a climb flies the same turn rate at v cos(gamma) horizontally, a
+  circle 6 % tighter at 20 deg, and it may top the obstacle. They are offered only when nothing above is clear over
+  the horizon (``LAST_RESORT``): they save starts a turn radius in front of a tower (seed-7 fields 88, 112, 136),
+  and where a gentler escape will do, a full climb only takes the aircraft off its approach.
   Each bank limit is the command law's at this airspeed (its speed protection included); the climb is the one
   the speed protection still allows at the horizon's end (a full-thrust climb bleeds speed, and a climb
   planned at today's speed was the one that flew into towers). They are ranked over twice the horizon (an
@@ -53,10 +57,11 @@ from .gains import Gains
 from .law import clamp, speed_protection, tas_factor, thrust_cmd_n
 from .types import Command, GuardState, VehicleEstimate
 
-ESCAPES = ("command", "right", "left", "climb", "descend", "level")
+ESCAPES = ("command", "right", "left", "climb", "descend", "level", "right-climb", "left-climb")
 """Index 0 is the APF's own command; a :class:`GuardState` names the running escape by its index."""
+LAST_RESORT = 6  # the climbing turns, offered only when no gentler escape is clear over the horizon
 STICK = 2  # samples of conflict time by which another escape must beat the running one
-_DEVIATION = (0, 2, 2, 3, 3, 1)  # how far each escape departs from the APF's command: the gentlest clear one wins
+_DEVIATION = (0, 2, 2, 3, 3, 1, 4, 4)  # how far each escape departs from the APF's command: the gentlest clear one wins
 
 
 class Prediction(NamedTuple):
@@ -174,6 +179,8 @@ class Guard:
         own = self.predict(est, v, cmd.bank_rad, cmd.gamma_rad, f0, cmd.speed_mps, long)
         best_key, best = (own.conflict_k, -math.inf, own.clearance_m), 0
         for i in range(1, len(cands)):
+            if i == LAST_RESORT and best_key[0] > self.n:  # something gentler is clear over the horizon
+                break
             c = cands[i]
             if c is None:
                 continue
@@ -226,8 +233,9 @@ class Guard:
         if alt_end < max(g.ground_floor_m, 0.0) + g.guard_margin_m:
             descend = None
         level = (clamp(cmd.bank_rad if bank is None else bank, af.bank_min_rad * lim, af.bank_max_rad * lim), 0.0)
-        return [(cmd.bank_rad, cmd.gamma_rad), (af.bank_max_rad * lim, gam), (af.bank_min_rad * lim, gam),
-                (0.0, climb), descend, level]  # fmt: skip
+        right, left = af.bank_max_rad * lim, af.bank_min_rad * lim
+        return [(cmd.bank_rad, cmd.gamma_rad), (right, gam), (left, gam), (0.0, climb), descend, level,
+                (right, climb), (left, climb)]  # fmt: skip
 
     def _speed_cmd(self, cmd: Command) -> float:
         """An escape's speed command: the APF's, never under the speed floor."""
