@@ -297,16 +297,16 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
         t = k * dt
         n, e, d, psi, v, gam, phi, thr = s
         # waypoint sequencing: reached once inside the acceptance radius and no longer closing in, or nearer than
-        # one step's flight (core.guidance)
+        # half a step's flight (core.guidance)
         idx0 = idx
         with np.errstate(invalid="ignore"):
-            step_m = np.where(~np.isnan(t_prev) & (t > t_prev), v * (t - t_prev), 0.0)
+            half_step_m = np.where(~np.isnan(t_prev) & (t > t_prev), 0.5 * v * (t - t_prev), 0.0)
         for _ in range(W + 1):  # at most W advances: the last pass always breaks
             live = active & (idx < p.n_wp)
             j = np.minimum(idx, W - 1)
             wp = p.wps[rng, j]
             dist = np.sqrt((n - wp[:, 0]) ** 2 + (e - wp[:, 1]) ** 2 + (d - wp[:, 2]) ** 2)
-            hit = live & (dist <= p.radii[rng, j]) & ((dist > best) | (dist < step_m))
+            hit = live & (dist <= p.radii[rng, j]) & ((dist > best) | (dist < half_step_m))
             if not hit.any():
                 best = np.where(live, np.minimum(best, dist), best)
                 break

@@ -76,17 +76,18 @@ class Guidance:
         if not (isfinite(pos[0]) and isfinite(pos[1]) and isfinite(pos[2]) and isfinite(est.t_s)):
             return safe_command(self.airframe, self.gains, est), gs
         # waypoint sequencing: reached once inside the acceptance radius and no longer closing in, or nearer than
-        # one step's flight: an overflown waypoint (a straight leg ends dead on it) can be sampled just behind the
-        # aircraft while the distance still shrank, and its bearing then is straight back, its side a rounding error
+        # half a step's flight: a straight leg ends dead on its waypoint, and the step after the one nearest it can
+        # find it just behind while the distance still shrank; its bearing is then straight back, its side a
+        # rounding error (in still air the nearer of the two samples about it is within half a step)
         idx0 = idx
-        step_m = 0.0
+        half_step_m = 0.0
         if t_prev is not None and est.t_s > t_prev and isfinite(est.airspeed_mps):
-            step_m = est.airspeed_mps * tas_factor(est) * (est.t_s - t_prev)
+            half_step_m = 0.5 * est.airspeed_mps * tas_factor(est) * (est.t_s - t_prev)
         while idx < len(wps):
             wp = wps[idx]
             dn, de, dd = pos[0] - wp[0], pos[1] - wp[1], pos[2] - wp[2]
             dist = math.sqrt(dn * dn + de * de + dd * dd)
-            if dist <= radii[idx] and (dist > best or dist < step_m):
+            if dist <= radii[idx] and (dist > best or dist < half_step_m):
                 idx += 1
                 best = math.inf
                 continue
