@@ -17,7 +17,8 @@ def test_a_router_tlog_of_three_bridge_sessions_replays_every_command(tmp_path) 
     """Issue 13: MAVProxy as the router, logging everything; three `apf-mav fly --upload` sessions one after the
     other (a .plan with a fence, one without, the first again), each engaging GUIDED from LOITER. Replay of
     MAVProxy's tlog starts each session afresh with the mission and fence in force then: every command of
-    every session rebuilt bit for bit (it was 745 of 3081)."""
+    every session rebuilt bit for bit (it was 745 of 3081), but for a command predicted across a telemetry gap from
+    a fix still on its way to the bridge; the bridge's own logs, all of them."""
     import json
 
     tool = mavproxy_script()
@@ -57,6 +58,17 @@ def test_a_router_tlog_of_three_bridge_sessions_replays_every_command(tmp_path) 
     assert s["bridge_sessions"] == 3
     c = s["commands"]
     assert c["own_set_attitude_target"] == sum(sent), (sent, c)
-    assert c["exact_float32"] == {"matches": sum(sent), "of": sum(sent)}, (sent, c)
+    # every command made on a fix is rebuilt bit for bit; one the bridge predicted across a telemetry gap may come
+    # from a fix the router logged while it was still on its way to the bridge (seen on a loaded machine: 1 of 35)
+    gaps = c["across_gaps"]
+    assert c["exact_float32"]["of"] == sum(sent)
+    assert sum(sent) - c["exact_float32"]["matches"] == gaps["of"] - gaps["matches"] <= max(1, gaps["of"] // 10), c
     flown = s["mission"]["uploads_flown"]
     assert [u["obstacles"] for u in flown] == [3, 0, 3], flown
+    # the bridge's own log of each session knows what it had read: every command, across gaps too, bit for bit
+    for k, n in enumerate(sent):
+        args = ["replay", str(tmp_path / f"bridge{k}.tlog"), "--out", str(tmp_path / f"replay{k}"), "--quiet"]
+        r = subprocess.run([sys.executable, "-m", "apf_mav.cli", *args], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        own = json.loads((tmp_path / f"replay{k}" / "summary.json").read_text())["commands"]
+        assert own["exact_float32"] == {"matches": n, "of": n}, own

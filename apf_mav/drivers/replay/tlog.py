@@ -223,7 +223,7 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     diffs = Diffs()
     rows: list[ReplayRow] = []
     modes: list[dict[str, Any]] = []
-    exact = aligned = holds = own_seen = resent = 0
+    exact = aligned = holds = own_seen = resent = gaps = gaps_exact = 0
     last_own_ms: int | None = None
     compid = opts.compid
     start: VehicleEstimate | None = None
@@ -265,7 +265,8 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
             # the estimate at the command's own time: the fix it was made on, or the filter's prediction
             # across a telemetry gap (to the millisecond the command carries)
             est = obs.at_fix  # the estimate the command was made on: as its fix arrived
-            if est is None or time_boot_ms(est.t_s) != rec.time_boot_ms:  # a prediction across a telemetry gap
+            gap = est is None or time_boot_ms(est.t_s) != rec.time_boot_ms
+            if gap:  # a prediction across a telemetry gap
                 est = obs.predicted_as_of_fixes(rec.time_boot_ms / 1000.0)
             if est is None:
                 continue
@@ -276,8 +277,10 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
                 cmd, gs = g.step(gs, est, heard.tracks(est.t_s, tel.origin or tel.home, tel.target_system or 1))
                 _, q, thrust = attitude_target(cmd, af, autopilot, est.heading_rad,  # type: ignore[arg-type]
                                                est.airspeed_mps)
-                if all(f32(a) == b for a, b in zip(q, rec.q)) and f32(thrust) == rec.thrust:
-                    exact += 1
+                same = all(f32(a) == b for a, b in zip(q, rec.q)) and f32(thrust) == rec.thrust
+                exact += same
+                gaps += gap
+                gaps_exact += gap and same
             if time_boot_ms(est.t_s) == rec.time_boot_ms:
                 aligned += 1
             start = start or est
@@ -343,6 +346,10 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     if own:
         summary["commands"]["exact_float32"] = {"matches": exact, "of": len(rows) if g is not None else 0}
         summary["commands"]["time_aligned"] = {"matches": aligned, "of": len(rows)}
+        # of those, the commands the bridge predicted across a telemetry gap: from the newest fix it had read. A
+        # router's log can hold a newer one that was still on its way to the bridge (a loaded machine): replay
+        # then predicts from that, and the command differs in its last bits
+        summary["commands"]["across_gaps"] = {"matches": gaps_exact, "of": gaps}
         summary["commands"]["setpoints_outside_guided"] = holds
         summary["commands"]["resent"] = resent  # repeats of a command already stepped (same time_boot_ms)
     summary["commands"]["own_set_attitude_target"] = own_seen
