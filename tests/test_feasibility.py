@@ -42,7 +42,7 @@ def test_inside_below_ground_and_start_heading_into_a_tower():
     assert any(f.startswith("waypoint 0: inside obstacle 'tower'") for f in found)
     assert any(f.startswith("waypoint 1: below ground") for f in found)
     assert any(f.startswith("waypoint 2: altitude 2.0 m is under the guidance floor") for f in found)
-    assert any(f.startswith("start: no escape avoids contact: 20.0 m from obstacle 'tower'") for f in found), found
+    assert any(f.startswith("start: no escape keeps clear: 20.0 m from obstacle 'tower'") for f in found), found
 
 
 def test_paper_scenarios_are_feasible():

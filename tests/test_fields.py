@@ -22,6 +22,7 @@ from apf_mav.fields import (
     START_RUN_M,
     START_TOWER_SURFACE_M,
     field_geometry,
+    fly_and_score,
     geometry_of_index,
     random_field,
     run_sets,
@@ -190,12 +191,16 @@ def test_each_geometry_is_flown_to_success(geometry: str) -> None:
 
 
 def test_a_start_tower_with_no_escape_is_refused_up_front_with_the_reason() -> None:
-    """Field 112 of the test seed starts 21 m from a tower's surface heading into it: nothing the aircraft can do
-    avoids it, and the check says so, naming the obstacle, before take-off."""
-    sc = random_field(TEST_SEED, 112)
-    assert field_geometry(sc) == "start-tower"
-    (finding,) = [str(f) for f in check_scenario(sc) if str(f).startswith("start:")]
-    assert "no escape avoids contact" in finding and "'start-tower'" in finding
+    """Field 196 of the test seed starts 11.5 m from a tower's surface heading into it: no escape keeps the safety
+    layer's margin, the check says so before take-off, naming the obstacle, and flown, it meets the tower. Field 112
+    is flagged too (21 m out), and its climbing turn scrapes past: the check warns of likely contact, not certain."""
+    for index, contact in ((196, True), (112, False)):
+        sc = random_field(TEST_SEED, index)
+        assert field_geometry(sc) == "start-tower"
+        (finding,) = [str(f) for f in check_scenario(sc) if str(f).startswith("start:")]
+        assert "no escape keeps clear" in finding and "contact is likely" in finding
+        assert "'start-tower'" in finding or "'tower" in finding
+        assert (fly_and_score(sc).min_clearance_m < 0.0) is contact
 
 
 def _assert_the_bar(n_fields: int) -> None:
@@ -217,3 +222,16 @@ def test_a_seeded_sample_of_fields_meets_the_bar():
 @pytest.mark.slow
 def test_300_fields_default_beats_paper_form():
     _assert_the_bar(300)
+
+
+@pytest.mark.parametrize("index", [6, 61])
+def test_a_waypoint_below_the_descent_cone_is_circled_down_to(index: int) -> None:
+    """Fields 6 and 61 of seed 7: a waypoint low beside a dome, reached from above after climbing over an obstacle.
+    Even the steepest descent (20 deg) would pass over it, 5.4 m and 16-22 m up, pass after pass, until the time
+    ran out. Orbiting it while descending (``Gains.descent_orbit``) reaches it, and every other waypoint."""
+    from dataclasses import replace
+
+    sc = random_field(7, index)
+    assert fly_and_score(sc).success
+    off = fly_and_score(replace(sc, gains=replace(sc.gains, descent_orbit=0.0)))
+    assert not off.success and off.failures == ("orbit",)

@@ -101,3 +101,26 @@ def test_a_straight_leg_onto_its_waypoint_never_banks(short_m):
     rows = fly(replace(sc, duration_s=15.0))
     upto = next(i for i, r in enumerate(rows) if r.wp_index == 1)
     assert max(abs(r.bank_cmd_rad) for r in rows[:upto + 1]) < math.radians(1.0)
+
+
+def test_a_waypoint_below_the_descent_cone_turns_the_attraction_to_the_tangent():
+    """30 m above a waypoint 40 m ahead (a 37 deg dive; the limit is 20): the attraction turns to the tangent of
+    the circle about it, to the right when it is dead ahead, and the descent is the steepest. 200 m out, the
+    descent fits: straight at it."""
+    from apf_mav.core.guidance import Guidance
+    from apf_mav.core.types import VehicleEstimate
+
+    guidance = Guidance(AF, Gains(), Mission(((0.0, 0.0, -10.0), (0.0, 200.0, -10.0)), 5.0), ())
+    near = VehicleEstimate(0.0, -40.0, 0.0, -40.0, 0.0, 13.0, 0.0, 0.0, 1.0)
+    cmd, _ = guidance.step(guidance.initial_state(), near)
+    assert cmd.heading_rad == pytest.approx(math.pi / 2, abs=1e-9) and cmd.bank_rad == AF.bank_max_rad
+    assert cmd.gamma_rad == AF.gamma_min_rad
+    left = near._replace(heading_rad=-0.3)  # heading left of the bearing: the left tangent
+    cmd, _ = guidance.step(guidance.initial_state(), left)
+    assert cmd.heading_rad == pytest.approx(-math.pi / 2, abs=1e-9)
+    far = near._replace(north_m=-200.0)
+    cmd, _ = guidance.step(guidance.initial_state(), far)
+    assert abs(cmd.heading_rad) < 1e-9 and abs(cmd.bank_rad) < 1e-9
+    off = Guidance(AF, replace(Gains(), descent_orbit=0.0), guidance.mission, ())
+    cmd, _ = off.step(off.initial_state(), near)
+    assert abs(cmd.heading_rad) < 1e-9

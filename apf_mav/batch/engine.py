@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.field import SIDE_DEADBAND
 from ..errors import InputError
 from ..formats.scenario import Scenario
 from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_obstacle
@@ -120,6 +121,8 @@ class _Params:
         self.damping = gn("damping_n_s_per_m")
         self.vtau = gn("velocity_tau_s")
         self.hold = np.array([sc.gains.turn_circle_hold for sc in scs])
+        self.orbit = gn("descent_orbit")
+        self.tan_desc = np.tan(np.abs(self.gmin))
         self.arc = np.array([sc.gains.pursuit_arc for sc in scs]) & self.hold
         self.om_v, self.om_g, self.om_p = gn("omega_v_per_s"), gn("omega_gamma_per_s"), gn("omega_psi_per_s")
         self.margin, self.protect = gn("speed_margin_mps"), gn("speed_protect_mps")
@@ -328,11 +331,18 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
         k_att = np.where((p.cap > 0.0) & (dist > p.cap), p.k_att * (p.cap / np.where(dist > 0, dist, 1.0)), p.k_att)
         att_n, att_e, att_d = k_att * an, k_att * ae, k_att * ad
         scale = 1.0 / p.damping
-        hold = p.hold
-        # the pursuit arc (Guidance._arc_rate)
         dh = np.hypot(an, ae)
+        # a waypoint below the descent cone: the attraction's horizontal part on the tangent (Guidance._descent_orbit)
+        above = gd - d
+        orbit = (p.orbit > 0.0) & (above > radius) & ~(above <= dh * p.tan_desc * p.orbit) & ~(dh < 1e-6)
+        if orbit.any():
+            side = np.sin(psi) * an - np.cos(psi) * ae
+            k_t = np.hypot(att_n, att_e) / np.where(orbit, dh, 1.0) * np.where(side > -SIDE_DEADBAND * dh, 1.0, -1.0)
+            att_n, att_e = np.where(orbit, -k_t * ae, att_n), np.where(orbit, k_t * an, att_e)
+        hold = p.hold & ~orbit
+        # the pursuit arc (Guidance._arc_rate)
         eta = _wrap(np.arctan2(ae, an) - psi)
-        arc_ok = p.arc & (v > 1.0) & (dh >= radius) & (dh >= 1e-6) & (eta != 0.0)
+        arc_ok = p.arc & ~orbit & (v > 1.0) & (dh >= radius) & (dh >= 1e-6) & (eta != 0.0)
         arc_ok &= ~_inside_turn_circle(p, n, e, psi, gam, v, eta, gn, ge, 0.0)
         need = 2.0 * v * np.cos(gam) * np.sin(eta) / np.where(dh > 0, dh, 1.0)
         have = p.om_p * eta

@@ -15,8 +15,8 @@ for the start and each waypoint:
   between surfaces, or closer to one than the margin);
 * **start**: from the start (its heading, the speed floor or the given speed, wings level), no escape of
   the safety layer (:mod:`apf_mav.core.guard`: straight on, full bank either way, full climb, full
-  descent, a climbing turn either way, each held for its horizon) keeps clear of every surface: contact
-  cannot be avoided.
+  descent, a climbing turn either way, each held for its horizon) keeps the safety layer's margin from every
+  surface: contact is likely (of the 13 such starts in seeds 7 and 11 of the benchmark, 5 ended in contact).
 
 The check is conservative in one direction only: a warning means the mission as typed
 is very likely unflyable; no warning does not prove it flyable (the guidance still has
@@ -145,8 +145,8 @@ def check(
             est = VehicleEstimate(0.0, *start, start_heading_rad, v, 0.0, 0.0)
             f0 = [surface_distance(p, *start) for p in guard.params]
             if not guard.has_escape(est, f0):
-                out.append(Finding("start", f"no escape avoids contact: {d:.1f} m from obstacle {_name(ob)!r}, "
+                out.append(Finding("start", f"no escape keeps clear: {d:.1f} m from obstacle {_name(ob)!r}, "
                                    f"straight on, full bank either way, full climb and descent and the climbing turns "
-                                   f"all meet a surface "
-                                   f"within {guard.n * guard.dt:g} s"))  # fmt: skip
+                                   f"all come within {guard.threshold_m(v):.1f} m (the safety layer's margin) of a "
+                                   f"surface within {guard.n * guard.dt:g} s: contact is likely"))  # fmt: skip
     return out

@@ -66,6 +66,8 @@ class Gains:
     # issue 16: a speed loop that holds when the airframe's profile is wrong (apf_mav.core.guidance._speed_integral)
     speed_integral_per_s2: float = 0.1  # thrust += m * this * the integral of (v_c - v); 0 = off (eq. 22 alone)
     speed_integral_max: float = 0.5  # the integral's thrust, at most this share of the thrust range (anti-windup)
+    # a waypoint steeper below than this share of the steepest descent: orbit it descending (Guidance._descent_orbit)
+    descent_orbit: float = 0.8  # 0 = off
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -77,6 +79,7 @@ _BOOLEAN = {"speed_from_attraction", "turn_circle_hold", "rotation_latch", "swir
 # eq. (14)'s continuous form divides by 1 - exp(-k_rep d0) = 0)
 _NON_NEGATIVE = {
     "attraction_cap_m",
+    "descent_orbit",
     "repulsion_n",
     "traffic_repulsion_n",
     "swirl",
@@ -154,4 +157,5 @@ def paper_form() -> Gains:
         capture_pass_radii=0.0,
         pursuit_arc=False,
         speed_integral_per_s2=0.0,
+        descent_orbit=0.0,
     )

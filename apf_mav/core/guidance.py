@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from .airframe import Airframe
 from .capture import Capture, run_up_point
-from .field import Obstacle, attraction, obstacle_params, repulsion_and_senses, surfaces_at
+from .field import SIDE_DEADBAND, Obstacle, attraction, obstacle_params, repulsion_and_senses, surfaces_at
 from .flyby import fly_by
 from .frames import velocity_ned, wrap_pi
 from .gains import Gains
@@ -45,6 +45,7 @@ class Guidance:
         self._cruise = airframe.speed_cruise_mps
         self._v_floor = airframe.speed_min_mps + gains.speed_margin_mps
         self._tan_bank = math.tan(min(abs(airframe.bank_min_rad), airframe.bank_max_rad))
+        self._tan_descent = math.tan(abs(airframe.gamma_min_rad))
         # the radius a level turn at the bank limit has at the speed floor: the scale of every escape manoeuvre
         self.turn_radius_m = turn_radius_m(airframe, self._v_floor)
         self.capture = (Capture(self.obstacles, self.turn_radius_m, gains.capture_pass_radii, gains.capture_final_radii,
@@ -111,6 +112,9 @@ class Guidance:
         gn, ge, gd = goal
         att = attraction(g, pos[0], pos[1], pos[2], gn, ge, gd)  # eq. (13)
         hold = g.turn_circle_hold
+        if g.descent_orbit > 0.0 and approach is None:
+            att, orbit = self._descent_orbit(est, att, goal, radii[idx])
+            hold = hold and not orbit
         turn_rate = 0.0
         if approach is not None and approach.stage == 2:  # the straight final: the attraction follows the line
             assert self.capture is not None
@@ -199,6 +203,25 @@ class Guidance:
         if g.speed_integral_per_s2 > 0.0:
             speed_i = self._speed_integral(speed_i, cmd, est, t_prev)
         return cmd, GuidanceState(idx, best, u, est.t_s, senses, progress, start, guard, approach, speed_i)
+
+    def _descent_orbit(self, est: VehicleEstimate, att: Vector, goal: Vector, radius_m: float) -> tuple[Vector, bool]:
+        """A waypoint so far below that even the steepest descent would pass over it (more than the acceptance radius
+        above it, and below ``descent_orbit`` times tan |gamma_min| of the horizontal distance): the attraction's
+        horizontal part turns to the tangent of the circle about the waypoint nearer the heading (right when dead
+        ahead or astern), its vertical part kept. The aircraft circles down, drifting out where the circle is
+        tighter than its turn, and turns in once the descent fits. Whether it orbits."""
+        above = goal[2] - est.down_m
+        if above <= radius_m:
+            return att, False
+        dn, de = goal[0] - est.north_m, goal[1] - est.east_m
+        h = math.hypot(dn, de)
+        if above <= h * self._tan_descent * self.gains.descent_orbit or h < 1e-6:
+            return att, False
+        psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
+        # the sine of the heading's angle right of the bearing, times h: dead ahead or dead astern, right
+        s = (math.sin(psi) * dn - math.cos(psi) * de) if math.isfinite(est.heading_rad) else 0.0
+        k = math.hypot(att[0], att[1]) / h * (1.0 if s > -SIDE_DEADBAND * h else -1.0)
+        return (-k * de, k * dn, att[2]), True
 
     def _speed_integral(self, speed_i: float, cmd: Command, est: VehicleEstimate, t_prev: float | None) -> float:
         """The speed loop's integral action after a command: ``m * speed_integral_per_s2`` times the airspeed error
