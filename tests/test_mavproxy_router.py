@@ -58,11 +58,14 @@ def test_a_router_tlog_of_three_bridge_sessions_replays_every_command(tmp_path) 
     assert s["bridge_sessions"] == 3
     c = s["commands"]
     assert c["own_set_attitude_target"] == sum(sent), (sent, c)
-    # every command made on a fix is rebuilt bit for bit; one the bridge predicted across a telemetry gap may come
-    # from a fix the router logged while it was still on its way to the bridge (seen on a loaded machine: 1 of 35)
-    gaps = c["across_gaps"]
+    # every command is rebuilt bit for bit up to one the bridge predicted across a telemetry gap from an older fix
+    # than the router logged (a newer one still on its way to the bridge: a loaded machine, 1 of 35 such
+    # predictions); from there the session's guidance state differs, and so may its later commands
     assert c["exact_float32"]["of"] == sum(sent)
-    assert sum(sent) - c["exact_float32"]["matches"] == gaps["of"] - gaps["matches"] <= max(1, gaps["of"] // 10), c
+    firsts = c["first_differences"]
+    assert all(f["across_gap"] for f in firsts) and len(firsts) <= 3, c
+    if not firsts:
+        assert c["exact_float32"]["matches"] == sum(sent), c
     flown = s["mission"]["uploads_flown"]
     assert [u["obstacles"] for u in flown] == [3, 0, 3], flown
     # the bridge's own log of each session knows what it had read: every command, across gaps too, bit for bit

@@ -224,6 +224,8 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
     rows: list[ReplayRow] = []
     modes: list[dict[str, Any]] = []
     exact = aligned = holds = own_seen = resent = gaps = gaps_exact = 0
+    diverged: list[dict[str, Any]] = []  # per session, the first command that differs: where and whether a gap's
+    session_diverged = False
     last_own_ms: int | None = None
     compid = opts.compid
     start: VehicleEstimate | None = None
@@ -272,6 +274,7 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
                 continue
             if fresh:  # a new bridge session's first command: its guidance from the start, the mission in force now
                 (g, gs), fresh = timeline.start(t), False
+                session_diverged = False
             cmd = None
             if g is not None and gs is not None:
                 cmd, gs = g.step(gs, est, heard.tracks(est.t_s, tel.origin or tel.home, tel.target_system or 1))
@@ -281,6 +284,9 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
                 exact += same
                 gaps += gap
                 gaps_exact += gap and same
+                if not same and not session_diverged:  # the guidance's state differs from here on
+                    session_diverged = True
+                    diverged.append({"time_boot_ms": rec.time_boot_ms, "across_gap": gap})
             if time_boot_ms(est.t_s) == rec.time_boot_ms:
                 aligned += 1
             start = start or est
@@ -350,6 +356,8 @@ def _replay(opts: ReplayOptions, stats: ReadStats, size: int, progress: Callable
         # router's log can hold a newer one that was still on its way to the bridge (a loaded machine): replay
         # then predicts from that, and the command differs in its last bits
         summary["commands"]["across_gaps"] = {"matches": gaps_exact, "of": gaps}
+        # the first command of each session that differs (from there on the guidance's own state differs too)
+        summary["commands"]["first_differences"] = diverged
         summary["commands"]["setpoints_outside_guided"] = holds
         summary["commands"]["resent"] = resent  # repeats of a command already stepped (same time_boot_ms)
     summary["commands"]["own_set_attitude_target"] = own_seen
