@@ -192,14 +192,15 @@ def test_each_geometry_is_flown_to_success(geometry: str) -> None:
 
 def test_a_start_tower_with_no_escape_is_refused_up_front_with_the_reason() -> None:
     """Field 196 of the test seed starts 11.5 m from a tower's surface heading into it: no escape keeps the safety
-    layer's margin, the check says so before take-off, naming the obstacle, and flown, it meets the tower. Field 112
-    is flagged too (21 m out), and its climbing turn scrapes past: the check warns of likely contact, not certain."""
-    for index, contact in ((196, True), (112, False)):
+    layer's margin, the check says so before take-off, naming the obstacle; its best escape reaches 3.3 m into the
+    tower, and flown, the field meets it. Field 112 is flagged too (21 m out), but its best escape passes 4.3 m from
+    the surface: contact is possible, and flown, it keeps clear."""
+    for index, contact, outcome in ((196, True, "the best reaches 3.3 m into a surface: contact is likely"),
+                                    (112, False, "the best passes 4.3 m from a surface: contact is possible")):
         sc = random_field(TEST_SEED, index)
         assert field_geometry(sc) == "start-tower"
         (finding,) = [str(f) for f in check_scenario(sc) if str(f).startswith("start:")]
-        assert "no escape keeps clear" in finding and "contact is likely" in finding
-        assert "'start-tower'" in finding or "'tower" in finding
+        assert "no escape keeps clear" in finding and finding.endswith(outcome), finding
         assert (fly_and_score(sc).min_clearance_m < 0.0) is contact
 
 

@@ -16,7 +16,9 @@ for the start and each waypoint:
 * **start**: from the start (its heading, the speed floor or the given speed, wings level), no escape of
   the safety layer (:mod:`apf_mav.core.guard`: straight on, full bank either way, full climb, full
   descent, a climbing turn either way, each held for its horizon) keeps the safety layer's margin from every
-  surface: contact is likely (of the 13 such starts in seeds 7 and 11 of the benchmark, 5 ended in contact).
+  surface. The finding gives the best escape's predicted closest approach: into a surface, contact is likely;
+  short of one, possible. Of the 13 such starts in seeds 7 and 11 of the benchmark, the 6 predicted into a surface
+  (by 0.4-3.9 m) flew into it but one (0.2 m clear), and the 7 predicted short of one (0.6-4.3 m) did not.
 
 The check is conservative in one direction only: a warning means the mission as typed
 is very likely unflyable; no warning does not prove it flyable (the guidance still has
@@ -145,8 +147,11 @@ def check(
             est = VehicleEstimate(0.0, *start, start_heading_rad, v, 0.0, 0.0)
             f0 = [surface_distance(p, *start) for p in guard.params]
             if not guard.has_escape(est, f0):
+                best = guard.best_passing_m(est)
+                outcome = (f"the best reaches {-best:.1f} m into a surface: contact is likely" if best < 0.0 else
+                           f"the best passes {best:.1f} m from a surface: contact is possible")  # fmt: skip
                 out.append(Finding("start", f"no escape keeps clear: {d:.1f} m from obstacle {_name(ob)!r}, "
                                    f"straight on, full bank either way, full climb and descent and the climbing turns "
                                    f"all come within {guard.threshold_m(v):.1f} m (the safety layer's margin) of a "
-                                   f"surface within {guard.n * guard.dt:g} s: contact is likely"))  # fmt: skip
+                                   f"surface within {guard.n * guard.dt:g} s; {outcome}"))  # fmt: skip
     return out

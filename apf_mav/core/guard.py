@@ -200,6 +200,22 @@ class Guard:
         assert c is not None
         return self._command(est, v, cmd, c), GuardState(best, c[1], c[0])
 
+    def best_passing_m(self, est: VehicleEstimate, dt_s: float = 0.05) -> float:
+        """How near the surfaces the best escape from ``est`` (level flight straight on, or any escape) comes over the
+        horizon: its closest approach, sampled every ``dt_s``, the largest among them (negative: into a surface). The
+        pre-flight check's measure of how bad a start with no clear escape is."""
+        v = self.speed(est)
+        cmd = Command(0.0, 0.0, 0.0, 0.0, v, 1.0)
+        n = max(1, math.ceil(self.n * self.dt / dt_s - 1e-9))
+        best = -math.inf
+        for c in self._escapes(est, v, cmd):
+            if c is None:
+                continue
+            path = _Path(self.af, est, self.mean_speed(v, self._speed_cmd(cmd), *c) * tas_factor(est), *c)
+            closest = min(surface_distance(p, *path.at(k * dt_s)) for k in range(n + 1) for p in self.params)
+            best = max(best, closest)
+        return best
+
     def has_escape(self, est: VehicleEstimate, f0: list[float], cmd: Command | None = None) -> bool:
         """Whether some escape (or ``cmd``, by default level flight straight on) is clear over the horizon: the
         feasibility check's definition of a state the guard can save."""
