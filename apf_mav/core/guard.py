@@ -108,6 +108,13 @@ class Guard:
         v_bar = v + 0.5 * a * min(self.n * self.dt, 1.0 / self.g.omega_v_per_s if thrust == want else math.inf)
         return min(max(v_bar, 1.0), af.speed_max_mps)
 
+    def flown_speed(self, est: VehicleEstimate, v: float, bank: float, gamma: float, v_c: float | None) -> float:
+        """The true airspeed a held (``bank``, ``gamma``) is predicted at: :meth:`mean_speed` toward the speed command
+        ``v_c`` (None: ``v`` held), equivalent airspeed made true."""
+        if v_c is not None:
+            v = self.mean_speed(v, v_c, bank, gamma)
+        return v * tas_factor(est)
+
     def predict(self, est: VehicleEstimate, v: float, bank: float, gamma: float, f0: list[float],
                 v_c: float | None = None, n: int | None = None) -> Prediction:  # fmt: skip
         """The path of (``bank``, ``gamma``) held over the horizon (``n`` samples; None: the horizon's) at the
@@ -115,9 +122,7 @@ class Guard:
         ``f0``."""
         dt = self.dt
         n = self.n if n is None else n
-        if v_c is not None:
-            v = self.mean_speed(v, v_c, bank, gamma)
-        v *= tas_factor(est)  # the path: true airspeed
+        v = self.flown_speed(est, v, bank, gamma, v_c)
         step = v * dt
         thr = self.threshold_m(v)
         path = _Path(self.af, est, v, bank, gamma)
@@ -147,7 +152,7 @@ class Guard:
         wait = self.g.guard_wait_s
         if wait <= 0.0:
             return False
-        v_bar = self.mean_speed(v, cmd.speed_mps, cmd.bank_rad, cmd.gamma_rad) * tas_factor(est)
+        v_bar = self.flown_speed(est, v, cmd.bank_rad, cmd.gamma_rad, cmd.speed_mps)
         later = _Path(self.af, est, v_bar, cmd.bank_rad, cmd.gamma_rad).state(wait)
         f0 = [surface_distance(p, later.north_m, later.east_m, later.down_m) for p in self.params]
         return self.has_escape(later, f0, cmd)
@@ -211,7 +216,7 @@ class Guard:
         for c in self._escapes(est, v, cmd):
             if c is None:
                 continue
-            path = _Path(self.af, est, self.mean_speed(v, self._speed_cmd(cmd), *c) * tas_factor(est), *c)
+            path = _Path(self.af, est, self.flown_speed(est, v, *c, self._speed_cmd(cmd)), *c)
             closest = min(surface_distance(p, *path.at(k * dt_s)) for k in range(n + 1) for p in self.params)
             best = max(best, closest)
         return best

@@ -217,9 +217,9 @@ class Guidance:
         h = math.hypot(dn, de)
         if above <= h * self._tan_descent * self.gains.descent_orbit or h < 1e-6:
             return att, False
-        psi = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
-        # the sine of the heading's angle right of the bearing, times h: dead ahead or dead astern, right
-        s = (math.sin(psi) * dn - math.cos(psi) * de) if math.isfinite(est.heading_rad) else 0.0
+        psi = est.heading_rad
+        # the sine of the heading's angle right of the bearing, times h: dead ahead, astern or no heading: right
+        s = math.sin(psi) * dn - math.cos(psi) * de if math.isfinite(psi) else 0.0
         k = math.hypot(att[0], att[1]) / h * (1.0 if s > -SIDE_DEADBAND * h else -1.0)
         return (-k * de, k * dn, att[2]), True
 

@@ -206,7 +206,7 @@ def print_report(result: ReplayResult, out_dir: Path, flown: Any) -> None:
     c = s["commands"]
     if "exact_float32" in c:
         e, a = c["exact_float32"], c["time_aligned"]
-        g = c.get("across_gaps", {"matches": 0, "of": 0})
+        g = c["across_gaps"]  # written with exact_float32 (tlog.py)
         print(f"  replayed = flown (float32): {e['matches']}/{e['of']} commands; time-aligned {a['matches']}/{a['of']}"
               f"; predicted across telemetry gaps {g['matches']}/{g['of']}")
     for key, label, scale, unit in (("bank_rad", "bank", 180 / math.pi, "deg"), ("pitch_rad", "pitch", 180 / math.pi,
