@@ -85,6 +85,8 @@ BAD = [
     ("zero traffic influence", GOOD + "[gains]\ntraffic_influence_m = 0.0\n",
      "traffic_influence_m must be positive, got 0.0"),
     ("zero decay", GOOD + "[gains]\nrepulsion_decay_per_m = 0.0\n", "repulsion_decay_per_m must be positive, got 0.0"),
+    ("negative descent orbit", GOOD + "[gains]\ndescent_orbit = -0.5\n",
+     "descent_orbit must not be negative, got -0.5"),
     ("bad shape", GOOD + '[[obstacles]]\nshape = "cube"\nnorth_m = 1.0\neast_m = 0.0\nradius_m = 2.0\n',
      "obstacles[0].shape: must be one of sphere, hemisphere, cylinder, prism, keep-in, got 'cube'"),
     ("prism of two", GOOD + '[[obstacles]]\nshape = "prism"\nvertices = [[0.0, 0.0], [5.0, 5.0]]\n',
