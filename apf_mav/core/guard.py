@@ -81,6 +81,7 @@ class Guard:
         self.dt = gains.guard_step_s
         self.n = max(1, math.ceil(gains.guard_horizon_s / gains.guard_step_s - 1e-9))
         self.v_floor = airframe.speed_min_mps + gains.speed_margin_mps
+        self._memo: tuple[VehicleEstimate, _Origin] | None = None  # the last estimate's origin (see _origin)
 
     def threshold_m(self, v: float) -> float:
         """The sample clearance below which a path is in conflict, at airspeed ``v``."""
@@ -125,8 +126,10 @@ class Guard:
         v = self.flown_speed(est, v, bank, gamma, v_c)
         step = v * dt
         thr = self.threshold_m(v)
-        path = _Path(self.af, est, v, bank, gamma)
-        at = path.at
+        path = _Path(self.af, est, v, bank, gamma, self._origin(est))
+        pieces, last = path.pieces, len(path.pieces) - 1
+        pn, pe, pd = path.pn, path.pe, path.pd
+        sin, cos = math.sin, math.cos
         cache: list[tuple[float, float, float] | None] = [None] * (n + 1)
         conflict = n + 1
         clear = math.inf
@@ -135,8 +138,19 @@ class Guard:
             k = int((f - thr) / step) + 1 if f > thr else 1  # f_k >= f - k * step: every earlier sample is clear
             while k < conflict and k <= n:
                 p = cache[k]
-                if p is None:
-                    p = cache[k] = at(k * dt)
+                if p is None:  # _Path.at(k dt), written out: this is the guard's innermost loop
+                    t = k * dt
+                    q = last
+                    while q > 0 and pieces[q][0] > t:
+                        q -= 1
+                    t0, n0, e0, u0, psi, w, vh, vz, s0, c0 = pieces[q]
+                    t -= t0
+                    if -1e-6 < w < 1e-6:
+                        dn, de = vh * t * c0, vh * t * s0
+                    else:
+                        r = vh / w
+                        dn, de = r * (sin(psi + w * t) - s0), r * (c0 - cos(psi + w * t))
+                    p = cache[k] = (pn + n0 + dn, pe + e0 + de, pd - u0 - vz * t)
                 f = surface_distance(params[j], p[0], p[1], p[2])
                 if f < clear:
                     clear = f
@@ -145,6 +159,16 @@ class Guard:
                     break
                 k += int((f - thr) / step) + 1
         return Prediction(conflict, clear)
+
+    def _origin(self, est: VehicleEstimate) -> _Origin:
+        """:func:`_origin` of ``est``, worked out once for the several paths predicted from it (a one-entry memo: the
+        estimate it holds cannot be another one of the same identity)."""
+        memo = self._memo
+        if memo is not None and memo[0] is est:
+            return memo[1]
+        o = _origin(self.af, est)
+        self._memo = (est, o)
+        return o
 
     def can_wait(self, est: VehicleEstimate, v: float, cmd: Command) -> bool:
         """Whether, after flying ``cmd`` for ``guard_wait_s`` more, some escape would still be clear: then the
@@ -273,6 +297,20 @@ class Guard:
         return Command(thrust_cmd_n(self.af, self.g, v, v_c, n_c, gam), bank, gamma, wrap_pi(heading), v_c, n_c)
 
 
+_Origin = tuple[float, float, float, float, float, float, float, float, float, float, float, tuple[float, ...]]
+
+
+def _origin(af: Airframe, est: VehicleEstimate) -> _Origin:
+    """What every path from ``est`` shares: position (NED), heading, bank and flight-path angle (0 where not finite),
+    g tan(bank), cos and sin of the flight-path angle, time, the true-airspeed factor and the pieces' split times."""
+    psi0 = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
+    phi0 = est.bank_rad if math.isfinite(est.bank_rad) else 0.0
+    gam0 = est.gamma_rad if math.isfinite(est.gamma_rad) else 0.0
+    ends = tuple(sorted({af.tau_bank_s, af.tau_gamma_s, math.inf}))
+    return (est.north_m, est.east_m, est.down_m, psi0, phi0, gam0, af.gravity_mps2 * math.tan(phi0), math.cos(gam0),
+            math.sin(gam0), est.t_s, tas_factor(est), ends)  # fmt: skip
+
+
 class _Path:
     """The closed-form path of one held command from one estimate (see the module docs).
 
@@ -282,31 +320,31 @@ class _Path:
 
     __slots__ = ("pieces", "pn", "pe", "pd", "psi0", "phi0", "gam0", "bank", "gamma", "t0", "v", "tb", "tg", "r")
 
-    def __init__(self, af: Airframe, est: VehicleEstimate, v: float, bank: float, gamma: float) -> None:
-        """``v``: the true airspeed flown."""
-        grav = af.gravity_mps2
-        self.tb, self.tg = af.tau_bank_s, af.tau_gamma_s
-        self.psi0 = est.heading_rad if math.isfinite(est.heading_rad) else 0.0
-        self.phi0 = est.bank_rad if math.isfinite(est.bank_rad) else 0.0
-        self.gam0 = est.gamma_rad if math.isfinite(est.gamma_rad) else 0.0
-        self.bank, self.gamma, self.t0, self.v, self.r = bank, gamma, est.t_s, v, tas_factor(est)
-        self.pn, self.pe, self.pd = est.north_m, est.east_m, est.down_m
-        w0, w1 = grav * math.tan(self.phi0) / v, grav * math.tan(bank) / v
-        c0, c1 = (v * math.cos(self.gam0), v * math.sin(self.gam0)), (v * math.cos(gamma), v * math.sin(gamma))
-        # pieces: (start time, north, east, up, heading at the start, turn rate, horizontal speed, climb rate)
+    def __init__(self, af: Airframe, est: VehicleEstimate, v: float, bank: float, gamma: float,
+                 origin: _Origin | None = None) -> None:  # fmt: skip
+        """``v``: the true airspeed flown; ``origin``: :func:`_origin` of ``est``, if worked out already."""
+        self.pn, self.pe, self.pd, self.psi0, self.phi0, self.gam0, g_tan0, cos0, sin0, self.t0, self.r, ends = (
+            origin or _origin(af, est))  # fmt: skip
+        self.tb, self.tg = tb, tg = af.tau_bank_s, af.tau_gamma_s
+        self.bank, self.gamma, self.v = bank, gamma, v
+        w0, w1 = g_tan0 / v, af.gravity_mps2 * math.tan(bank) / v
+        c0, c1 = (v * cos0, v * sin0), (v * math.cos(gamma), v * math.sin(gamma))
+        # pieces: (start time, north, east, up, heading at the start, turn rate, horizontal speed, climb rate, and the
+        # heading's sine and cosine)
         pieces = []
         t, n, e, u, psi = 0.0, 0.0, 0.0, 0.0, self.psi0
-        for end in sorted({self.tb, self.tg, math.inf}):
-            w = w0 if t < self.tb else w1
-            vh, vz = c0 if t < self.tg else c1
-            pieces.append((t, n, e, u, psi, w, vh, vz))
+        for end in ends:
+            w = w0 if t < tb else w1
+            vh, vz = c0 if t < tg else c1
+            s, c = math.sin(psi), math.cos(psi)
+            pieces.append((t, n, e, u, psi, w, vh, vz, s, c))
             if end == math.inf:
                 break
-            dn, de = _arc(psi, w, vh, end - t)
+            dn, de = _arc(psi, w, vh, end - t, s, c)
             n, e, u, psi, t = n + dn, e + de, u + vz * (end - t), psi + w * (end - t), end
         self.pieces = pieces
 
-    def _piece(self, t: float) -> tuple[float, float, float, float, float, float, float, float]:
+    def _piece(self, t: float) -> tuple[float, float, float, float, float, float, float, float, float, float]:
         pieces = self.pieces
         k = len(pieces) - 1
         while k > 0 and pieces[k][0] > t:
@@ -315,23 +353,24 @@ class _Path:
 
     def at(self, t: float) -> tuple[float, float, float]:
         """The position (NED) ``t`` s ahead."""
-        t0, n, e, u, psi, w, vh, vz = self._piece(t)
-        dn, de = _arc(psi, w, vh, t - t0)
+        t0, n, e, u, psi, w, vh, vz, s, c = self._piece(t)
+        dn, de = _arc(psi, w, vh, t - t0, s, c)
         return self.pn + n + dn, self.pe + e + de, self.pd - u - vz * (t - t0)
 
     def state(self, t: float) -> VehicleEstimate:
         """The estimate ``t`` s ahead: the position of :meth:`at`, the heading, and the lags' exact bank and gamma."""
         n, e, d = self.at(t)
-        t0, _, _, _, psi, w, _, _ = self._piece(t)
+        t0, _, _, _, psi, w, _, _, _, _ = self._piece(t)
         psi += w * (t - t0)
         bank = self.bank + (self.phi0 - self.bank) * math.exp(-t / self.tb)
         gamma = self.gamma + (self.gam0 - self.gamma) * math.exp(-t / self.tg)
         return VehicleEstimate(self.t0 + t, n, e, d, wrap_pi(psi), self.v / self.r, gamma, bank, self.r)
 
 
-def _arc(psi: float, w: float, vh: float, t: float) -> tuple[float, float]:
-    """Displacement (north, east) after ``t`` s at horizontal speed ``vh`` from heading ``psi`` turning at ``w``."""
+def _arc(psi: float, w: float, vh: float, t: float, sin_psi: float, cos_psi: float) -> tuple[float, float]:
+    """Displacement (north, east) after ``t`` s at horizontal speed ``vh`` from heading ``psi`` (its sine and cosine
+    given) turning at ``w``."""
     if -1e-6 < w < 1e-6:
-        return vh * t * math.cos(psi), vh * t * math.sin(psi)
+        return vh * t * cos_psi, vh * t * sin_psi
     r = vh / w
-    return r * (math.sin(psi + w * t) - math.sin(psi)), r * (math.cos(psi) - math.cos(psi + w * t))
+    return r * (math.sin(psi + w * t) - sin_psi), r * (cos_psi - math.cos(psi + w * t))
