@@ -240,7 +240,7 @@ def tasks(spec: Spec) -> list[tuple[int, int, int]]:
 
 def run_task(spec: Spec, task: tuple[int, int, int]) -> dict[str, list[Any]]:
     """Fly one task: its columns (the setting, the field, :data:`METRICS`)."""
-    from .batch import batches, fly_batch
+    from .batch import TAIL, batches, fly_batch
     from .drivers.sim import fly, scenario_summary
 
     _, a, b = task
@@ -251,7 +251,8 @@ def run_task(spec: Spec, task: tuple[int, int, int]) -> dict[str, list[Any]]:
     scs = [_apply(base[f - lo], spec.names, spec.settings[s], spec.base_dir) for s, f in pairs]
     rows: list[dict[str, Any]] = [{} for _ in scs]
     for fast in batches(scs, spec.engine):  # the batch engine's; the rest fly one by one
-        r = fly_batch([scs[i] for i in fast])
+        # "auto": the last few flights of a batch in the scalar core, which is faster for them; "batch": all in it
+        r = fly_batch([scs[i] for i in fast], tail=TAIL if spec.engine == "auto" else 0)
         for j, i in enumerate(fast):
             sc, late, clear = scs[i], float(r.min_speed_after_check_mps[j]), float(r.min_clearance_m[j])
             flown = float(r.steps[j] - 1) * (1.0 / sc.control_rate_hz)  # the last row's time, as the summary's

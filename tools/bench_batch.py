@@ -13,9 +13,10 @@ where the scalar ones do.
 
 ``--fields``: the obstacle-field benchmark (:func:`apf_mav.fields.random_field`, as ``tools/bench_fields.py``
 draws it): every field flown by the scalar loop and by the batch engine, each over ``--jobs`` processes; the wall
-times, their ratio, the batch engine's steps (its iterations: the longest flight) and its time per iteration; the
+times, their ratio, the batch engine's steps and longest flight; the
 verdicts compared field by field. ``--check`` then compares every step of every flight (the rows of both engines,
-within 1e-6), field by field in the worker processes.
+within 1e-6), the shares flown as in the timed run (the last ``TAIL`` flights of each by the scalar core), in the
+worker processes.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from apf_mav.batch import fly_batch, fly_batch_jobs  # noqa: E402
+from apf_mav.batch import TAIL, fly_batch, fly_batch_jobs  # noqa: E402
 from apf_mav.drivers.sim import fly, scenario_summary  # noqa: E402
 from apf_mav.fields import random_field  # noqa: E402
 from apf_mav.formats.scenario import Scenario, load_scenario  # noqa: E402
@@ -44,8 +45,9 @@ def _scalar(sc: Scenario) -> tuple[int, bool, float]:
 
 
 def _check(scs: list[Scenario]) -> list[float]:
-    """The largest difference (any column) between the two engines' rows, per flight; inf: not the same steps."""
-    res = fly_batch(scs, record=True)
+    """The largest difference (any column) between the two engines' rows, per flight; inf: not the same steps. The
+    share flies as in the timed run: in one batch, its last ``TAIL`` flights handed on to the scalar core."""
+    res = fly_batch(scs, record=True, tail=TAIL)
     out = []
     for sc, rows in zip(scs, res.rows or []):
         ref = np.array(fly(sc))
@@ -70,11 +72,11 @@ def fields(args: argparse.Namespace) -> int:
     print(f"{args.fields} fields (seed {args.seed}), {steps} vehicle-steps, the longest flight {int(res.steps.max())}")
     print(f"scalar loop ({args.jobs} processes): {scalar_s:.2f} s, {sum(r[1] for r in ref)} succeed")
     print(f"batch engine ({args.jobs} processes): {batch_s:.2f} s (target <= 3 s), {int(res.success.sum())} succeed; "
-          f"{1e3 * batch_s / int(res.steps.max()):.2f} ms per iteration of the longest share")  # fmt: skip
+          f"the last {TAIL} flights of each share in the scalar core")  # fmt: skip
     print(f"scalar / batch wall = {scalar_s / batch_s:.2f}; {same} of {args.fields} fields with the same steps, "
           f"verdict and clearance")  # fmt: skip
     if args.check:
-        cut = [len(scs) * k // (4 * args.jobs) for k in range(4 * args.jobs + 1)]
+        cut = [len(scs) * k // args.jobs for k in range(args.jobs + 1)]  # the timed run's shares
         with get_context("spawn").Pool(args.jobs) as pool:
             devs = [x for part in pool.map(_check, [scs[a:b] for a, b in zip(cut, cut[1:])]) for x in part]
         bad = [scs[i].name for i, x in enumerate(devs) if not x <= 1e-6]

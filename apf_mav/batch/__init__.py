@@ -7,9 +7,10 @@ over arrays and :mod:`.guard` the safety layer; each is the scalar core's arithm
 
 from typing import Any
 
-from .engine import BatchResult, BatchUnsupported, fly_batch, fly_batch_jobs, unsupported
+from .engine import TAIL, BatchResult, BatchUnsupported, fly_batch, fly_batch_jobs, unsupported
 
-__all__ = ["BatchResult", "BatchUnsupported", "MIN_BATCH", "batches", "fly_batch", "fly_batch_jobs", "unsupported"]
+__all__ = ["BatchResult", "BatchUnsupported", "MIN_BATCH", "TAIL", "batches", "fly_batch", "fly_batch_jobs",
+           "unsupported"]
 
 MIN_BATCH = {"obstacles": 160, "free": 16}
 """Flights from which the batch engine beats the scalar one here (``engine = "auto"``): it pays a fixed cost per

@@ -30,6 +30,7 @@ from ..errors import InputError
 from ..formats.scenario import Scenario
 from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_obstacle
 from .guard import apply as guard_apply
+from .tail import hand_on
 
 TWO_PI = 2.0 * math.pi
 MIN_MODEL_SPEED_MPS = 1.0  # sitl_plant.dynamics
@@ -203,16 +204,24 @@ def _rk4(p: _Params, s: Any, thrust: Any, bank: Any, gamma: Any, h: Any) -> Any:
     return new
 
 
-def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2) -> BatchResult:
+TAIL = 32
+"""The flights from which on the scalar core flies the last of a batch (:mod:`.tail`): the engine's cost per step
+falls little with the flights it holds, and at 32 the scalar core takes about as long. Measured on the 300-field
+benchmark (2 processes of 150 flights, wall seconds, two runs): 0 (never) 15.6 and 18.2 s; 16: 13.9 s; 24: 12.6 s;
+32: 12.3 and 13.1 s; 48: 13.3 s; 64: 13.5 s; 96: 13.1 s."""
+
+
+def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2, tail: int = TAIL) -> BatchResult:
     """:func:`fly_batch` over ``jobs`` processes (a contiguous share of the scenarios each), the results joined in
-    the scenarios' order."""
+    the scenarios' order; ``tail`` as :func:`fly_batch`'s."""
     if jobs <= 1 or len(scenarios) < 2 * jobs:
-        return fly_batch(scenarios)
+        return fly_batch(scenarios, tail=tail)
+    from functools import partial
     from multiprocessing import get_context
 
     cut = [len(scenarios) * k // jobs for k in range(jobs + 1)]
     with get_context("spawn").Pool(jobs) as pool:
-        parts = pool.map(fly_batch, [scenarios[a:b] for a, b in zip(cut, cut[1:])])
+        parts = pool.map(partial(fly_batch, tail=tail), [scenarios[a:b] for a, b in zip(cut, cut[1:])])
     w = max(r.reached_t_s.shape[1] for r in parts)
 
     def pad(x: Any, fill: float) -> Any:  # as fly_batch pads: NaN (never reached), inf (never approached)
@@ -228,14 +237,17 @@ def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2) -> BatchResult:
                        np.concatenate([r.min_clearance_m for r in parts]))  # fmt: skip
 
 
+
 RESULTS = ("steps", "reached_t", "closest", "path", "min_v", "min_alt", "outside", "min_clear")
 
 
-def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | None = None) -> BatchResult:
+def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | None = None,
+              tail: int = 0) -> BatchResult:  # fmt: skip
     """Fly every scenario, ``lanes`` at a time (None: all at once; see the module docs); :class:`BatchUnsupported`
     for one the engine does not fly. The control rates and plant sub-steps may differ; each flight keeps its own
     duration. A flight that ends gives its lane to the next scenario (the arrays stay full of flights that fly),
-    and once none is left the lanes of the flights that ended are dropped."""
+    and once none is left the lanes of the flights that ended are dropped. ``tail``: once no scenario is queued and
+    at most this many still fly, the scalar core flies them on (:mod:`.tail`; 0: never)."""
     from sitl_plant.dynamics import Dynamics
 
     from ..drivers.sim import initial_plant_state
@@ -273,6 +285,12 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
     st = {key: x[:lanes].copy() for key, x in init.items()}
     p, ob = take_rows(p_all, st["gid"]), ob_all.take(st["gid"])
     while True:
+        if queue >= N and int(st["active"].sum()) <= tail:  # the last few: the scalar core is faster
+            ended = ~st["active"]
+            for key in RESULTS:
+                final[key][st["gid"][ended]] = st[key][ended]
+            hand_on(scenarios, st, p, ob_all, final, rows if record else None)
+            break
         # flights that ended hand in their results; their lanes take the next flights, or are dropped at the end
         free = int((~st["active"]).sum())
         enough = max(1, lanes // 16) if queue < N else len(st["active"]) // 4

@@ -18,7 +18,7 @@ from sitl_plant.dynamics import Dynamics, PlantState
 from ..core.airframe import Airframe
 from ..core.frames import thrust_fraction, thrust_newtons
 from ..core.guidance import Guidance
-from ..core.types import VehicleEstimate
+from ..core.types import GuidanceState, VehicleEstimate
 from ..formats.files import write_json
 from ..formats.scenario import Scenario
 from ..formats.trajectory import Row, summarize, write_csv
@@ -53,16 +53,18 @@ def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
     return PlantState(s.north_m, s.east_m, s.down_m, s.heading_rad, v, s.gamma_rad, s.bank_rad, thrust)
 
 
-def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
+def fly(sc: Scenario, plant_airframe: Airframe | None = None, *,
+        resume: tuple[int, PlantState, GuidanceState] | None = None) -> list[Row]:  # fmt: skip
     """Fly the scenario; the trajectory rows (see :data:`apf_mav.formats.trajectory.COLUMNS`).
 
     ``plant_airframe``: the aircraft as it really is, when the guidance's profile (``sc.airframe``) is wrong
     about it: its dynamics fly, and a thrust command is the throttle fraction of the profile's maximum thrust,
-    which makes that fraction of the plant's (as over MAVLink)."""
+    which makes that fraction of the plant's (as over MAVLink). ``resume``: (control step, plant state, guidance
+    state) to fly on from, instead of the start (the batch engine hands its last few flights on so); the rows from
+    that step on."""
     dyn = Dynamics(plant_airframe or sc.airframe, sc.wind_ned_mps, sc.origin_alt_m)
     guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
-    gs = guidance.initial_state()
-    s = initial_plant_state(sc, dyn)
+    k0, s, gs = resume if resume is not None else (0, initial_plant_state(sc, dyn), guidance.initial_state())
     profile_max, plant_max = sc.airframe.thrust_max_n, dyn.airframe.thrust_max_n
     dt = 1.0 / sc.control_rate_hz
     sub = sc.plant_substeps
@@ -75,7 +77,7 @@ def fly(sc: Scenario, plant_airframe: Airframe | None = None) -> list[Row]:
     step = dyn.step
     intruders = sc.intruders
     new = _new
-    for k in range(steps + 1):
+    for k in range(k0, steps + 1):
         t = k * dt
         traffic = [tr.moved_to(t) for tr in intruders] if intruders else ()  # scripted intruders, known exactly
         est = estimate_of(dyn, t, s)
