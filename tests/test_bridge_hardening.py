@@ -122,8 +122,17 @@ def test_fuzzed_datagrams_change_nothing(flying_bridge, datagram: bytes) -> None
 
 
 def test_fuzzing_left_the_bridge_flying(flying_bridge) -> None:
-    bridge, link, _, th, _ = flying_bridge
+    """After the fuzzing (and a few broken packets of its own: with ``--dist worksteal`` this test may run in another
+    process than the fuzzing, on a fixture of its own)."""
+    bridge, link, port, th, _ = flying_bridge
     n = bridge.commands_sent
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for k in range(3):  # not MAVLink at all; and our own system's packets with a payload bit flipped
+            sock.sendto(b"\x00not mavlink" + bytes([k]), ("127.0.0.1", port))
+            sock.sendto(flip(FORGED[k], 12, 3), ("127.0.0.1", port))
+    finally:
+        sock.close()
     time.sleep(0.5)
     assert th.is_alive() and bridge.commands_sent > n + 5
     assert link.rejected > 0  # the garbage was seen, counted and dropped
