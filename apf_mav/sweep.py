@@ -18,13 +18,14 @@ A sweep spec::
     winds = [[0, 0, 0], [4, 0, 0]]     # NED m/s: a dimension of the grid (default still air)
     airframes = ["aerosonde"]          # built-in names or files: a dimension of the grid
     batch = 256                        # flights per task
-    engine = "auto"                    # "batch", "scalar", or "auto" (the batch engine where it pays)
+    engine = "auto"                    # "batch", "scalar", "compiled" (numba), or "auto" (batch where it pays)
 
 A setting is ``gains.NAME`` for a number of :class:`apf_mav.core.gains.Gains`, or ``airframe.NAME`` for a number of
 :class:`apf_mav.core.airframe.Airframe`. Each setting (a point of the grid) flies every field. The flights go in
 tasks of ``batch`` flights (many settings at once), in the batch engine where ``engine`` and
-:func:`apf_mav.batch.batches` say so, else in the scalar one. The tasks run over this machine's cores, or on a
-Ray cluster (``--ray auto|local|ADDRESS``).
+:func:`apf_mav.batch.batches` say so, else in the scalar one; ``"compiled"``: every flight the batch engine flies
+in the compiled one (:mod:`apf_mav.batch.compiled`, the optional extra ``fast``), the rest in the scalar one. The
+tasks run over this machine's cores, or on a Ray cluster (``--ray auto|local|ADDRESS``).
 Each finished task is a Parquet file in ``OUT/parts/``. A sweep run again into the same folder flies only the tasks
 without one (resume). At the end ``OUT/results.parquet`` holds every row: the setting's values, the field, and the
 metrics (success by the scenario's criteria, waypoints reached, flight time, path, the least airspeed after the
@@ -51,7 +52,7 @@ from typing import Any
 from .errors import InputError, LinkFailure
 
 SPEC_KEYS = {"name", "scenarios", "generator", "grid", "random", "winds", "airframes", "batch", "engine"}
-ENGINES = ("auto", "batch", "scalar")  # apf_mav.batch.batches
+ENGINES = ("auto", "batch", "scalar", "compiled")  # apf_mav.batch.batches; "compiled": apf_mav.batch.compiled
 METRICS = ("success", "waypoints_reached", "waypoints", "flight_time_s", "path_length_m", "min_speed_mps",
            "min_alt_m", "min_clearance_m", "engine")  # fmt: skip
 
@@ -185,6 +186,11 @@ def load_spec(path: Path) -> Spec:
     engine = data.get("engine", "auto")
     if engine not in ENGINES:
         raise InputError("engine", f"one of {', '.join(ENGINES)}, got {engine!r}")
+    if engine == "compiled":
+        from .batch.compiled import INSTALL, available
+
+        if not available():
+            raise InputError("engine", INSTALL)
     settings = tuple((*p, tuple(float(x) for x in w), a) for p in points for w in winds for a in airframes)
     h = hashlib.sha256(json.dumps([data, str(path.resolve().parent)], sort_keys=True, default=str).encode())
     for ref in (*scenarios, *airframes):  # a referenced file that changed is another sweep (resume must not mix)
@@ -240,7 +246,7 @@ def tasks(spec: Spec) -> list[tuple[int, int, int]]:
 
 def run_task(spec: Spec, task: tuple[int, int, int]) -> dict[str, list[Any]]:
     """Fly one task: its columns (the setting, the field, :data:`METRICS`)."""
-    from .batch import TAIL, batches, fly_batch
+    from .batch import fly_groups
     from .drivers.sim import fly, scenario_summary
 
     _, a, b = task
@@ -250,9 +256,7 @@ def run_task(spec: Spec, task: tuple[int, int, int]) -> dict[str, list[Any]]:
     base = _fields(spec, lo, hi)
     scs = [_apply(base[f - lo], spec.names, spec.settings[s], spec.base_dir) for s, f in pairs]
     rows: list[dict[str, Any]] = [{} for _ in scs]
-    for fast in batches(scs, spec.engine):  # the batch engine's; the rest fly one by one
-        # "auto": the last few flights of a batch in the scalar core, which is faster for them; "batch": all in it
-        r = fly_batch([scs[i] for i in fast], tail=TAIL if spec.engine == "auto" else 0)
+    for fast, r, name in fly_groups(scs, spec.engine):  # what the batch engines fly; the rest one by one
         for j, i in enumerate(fast):
             sc, late, clear = scs[i], float(r.min_speed_after_check_mps[j]), float(r.min_clearance_m[j])
             flown = float(r.steps[j] - 1) * (1.0 / sc.control_rate_hz)  # the last row's time, as the summary's
@@ -261,7 +265,7 @@ def run_task(spec: Spec, task: tuple[int, int, int]) -> dict[str, list[Any]]:
                        "path_length_m": float(r.path_length_m[j]), "min_speed_mps": late if math.isfinite(late)
                        else math.nan, "min_alt_m": float(r.min_alt_m[j]),
                        "min_clearance_m": clear if math.isfinite(clear) else math.nan,
-                       "engine": "batch"}  # fmt: skip
+                       "engine": name}  # fmt: skip
     for i, sc in enumerate(scs):
         if rows[i]:
             continue

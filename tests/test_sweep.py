@@ -97,14 +97,17 @@ engine = "batch"
 """
 
 
-def test_engine_batch_flies_what_the_batch_engine_flies_and_the_rest_as_sim(tmp_path: Path) -> None:
+@pytest.mark.parametrize("engine", ["batch", "compiled"])
+def test_engine_batch_flies_what_the_batch_engine_flies_and_the_rest_as_sim(tmp_path: Path, engine: str) -> None:
     """The figure-eight and the hemisphere in the batch engine (apart: the obstacle-free flights would pay the
-    field's cost), the airframe with a cruise speed in the scalar one; every row as sim's."""
-    (tmp_path / "both.toml").write_text(BOTH)
+    field's cost) or the compiled one, the airframe with a cruise speed in the scalar one; every row as sim's."""
+    if engine == "compiled":
+        pytest.importorskip("numba", reason="the compiled engine is an optional extra (pip install 'apf-mav[fast]')")
+    (tmp_path / "both.toml").write_text(BOTH.replace('engine = "batch"', f'engine = "{engine}"'))
     p = sweep(str(tmp_path / "both.toml"), "--out", str(tmp_path / "out"), "--quiet")
     assert p.returncode == 0, p.stderr
     t = pq.read_table(tmp_path / "out" / "results.parquet").to_pydict()
-    assert t["engine"] == ["batch", "batch", "scalar"] * 2
+    assert t["engine"] == [engine, engine, "scalar"] * 2
     spec = load_spec(tmp_path / "both.toml")
     for k in range(6):
         sc = _apply(load_scenario(spec.scenarios[t["field"][k]]), spec.names, spec.settings[t["setting"][k]],
@@ -118,7 +121,7 @@ def test_engine_batch_flies_what_the_batch_engine_flies_and_the_rest_as_sim(tmp_
 
 
 @pytest.mark.parametrize(("text", "needle"), [
-    ('scenarios = ["paper-figure8"]\nengine = "gpu"\n', "engine: one of auto, batch, scalar, got 'gpu'"),
+    ('scenarios = ["paper-figure8"]\nengine = "gpu"\n', "engine: one of auto, batch, scalar, compiled, got 'gpu'"),
     ('scenarios = ["paper-figure8"]\n[grid]\n"gains.attraction" = [1.0]\n', "grid.gains.attraction: unknown setting"),
     ('scenarios = ["paper-figure8"]\n[grid]\n"gains.swirl" = []\n', "grid.gains.swirl: an empty range"),
     ('scenarios = ["paper-figure8"]\n[grid]\n"gains.swirl" = {from = 0, to = 1, steps = 0}\n', "grid.gains.swirl"),
@@ -186,3 +189,18 @@ def test_a_sweep_on_a_local_ray_cluster_gives_the_local_rows(tmp_path: Path) -> 
     assert q.returncode == 0, q.stderr
     ray_rows = rows_of(tmp_path / "ray" / "results.parquet")
     assert len(ray_rows) == 1000 and ray_rows == rows_of(tmp_path / "local" / "results.parquet")
+
+
+def test_the_compiled_engine_without_numba_says_how_to_install_it(tmp_path: Path, monkeypatch) -> None:
+    """As on a machine without the extra: the spec is refused in one line naming the field and the install, and so
+    is a direct call of the engine."""
+    import apf_mav.batch.compiled as compiled
+    from apf_mav.errors import InputError
+
+    monkeypatch.setattr(compiled, "njit", None)
+    f = tmp_path / "c.toml"
+    f.write_text('scenarios = ["paper-figure8"]\nengine = "compiled"\n')
+    with pytest.raises(InputError, match=r"engine.*pip install 'apf-mav\[fast\]'"):
+        load_spec(f)
+    with pytest.raises(InputError, match="numba"):
+        compiled.fly_compiled([load_scenario("paper-figure8")])

@@ -16,7 +16,8 @@ draws it): every field flown by the scalar loop and by the batch engine, each ov
 times, their ratio, the batch engine's steps and longest flight; the
 verdicts compared field by field. ``--check`` then compares every step of every flight (the rows of both engines,
 within 1e-6), the shares flown as in the timed run (the last ``TAIL`` flights of each by the scalar core), in the
-worker processes.
+worker processes. With numba installed (``pip install 'apf-mav[fast]'``) both benchmarks also fly the compiled engine
+(:mod:`apf_mav.batch.compiled`), and ``--check`` checks it too.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from apf_mav.batch import TAIL, fly_batch, fly_batch_jobs  # noqa: E402
+from apf_mav.batch import TAIL, BatchResult, fly_batch, fly_batch_jobs  # noqa: E402
 from apf_mav.drivers.sim import fly, scenario_summary  # noqa: E402
 from apf_mav.fields import random_field  # noqa: E402
 from apf_mav.formats.scenario import Scenario, load_scenario  # noqa: E402
@@ -55,6 +56,34 @@ def _check(scs: list[Scenario]) -> list[float]:
     return out
 
 
+def _check_compiled(scs: list[Scenario]) -> list[float]:
+    """:func:`_check` of the compiled engine."""
+    from apf_mav.batch.compiled import fly_compiled
+
+    res = fly_compiled(scs, record=True)
+    out = []
+    for sc, rows in zip(scs, res.rows or []):
+        ref = np.array(fly(sc))
+        out.append(float(np.max(np.abs(rows - ref))) if rows.shape == ref.shape else math.inf)
+    return out
+
+
+def _compiled(scs: list[Scenario]) -> tuple[float, float, BatchResult] | None:
+    """The compiled engine on ``scs`` (None without numba): the first call's seconds on two of them (loading the
+    kernels, or compiling them on a machine's first run), then the wall seconds of all, and the result."""
+    from apf_mav.batch.compiled import available, fly_compiled
+
+    if not available():
+        print("compiled engine: not installed (pip install 'apf-mav[fast]')")
+        return None
+    t0 = time.perf_counter()
+    fly_compiled(scs[:2])
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = fly_compiled(scs)
+    return first, time.perf_counter() - t0, res
+
+
 def fields(args: argparse.Namespace) -> int:
     from multiprocessing import get_context
 
@@ -75,6 +104,17 @@ def fields(args: argparse.Namespace) -> int:
           f"the last {TAIL} flights of each share in the scalar core")  # fmt: skip
     print(f"scalar / batch wall = {scalar_s / batch_s:.2f}; {same} of {args.fields} fields with the same steps, "
           f"verdict and clearance")  # fmt: skip
+    comp = _compiled(scs)
+    if comp is not None:
+        first, comp_s, cres = comp
+        c_same = sum(n == b_n and ok == bool(b_ok) and (clear == b_clear or abs(clear - b_clear) < 1e-6)
+                     for (n, ok, clear), b_n, b_ok, b_clear in zip(ref, cres.steps, cres.success,
+                                                                    cres.min_clearance_m))  # fmt: skip
+        print(f"compiled engine (threads on the cores): {comp_s:.2f} s (target <= 3 s), {int(cres.success.sum())} "
+              f"succeed; its first call {first:.2f} s (loading the kernels); scalar / compiled wall = "
+              f"{scalar_s / comp_s:.1f}; {c_same} of {args.fields} fields with the same steps, verdict and "
+              f"clearance")  # fmt: skip
+        same = min(same, c_same)
     if args.check:
         cut = [len(scs) * k // args.jobs for k in range(args.jobs + 1)]  # the timed run's shares
         with get_context("spawn").Pool(args.jobs) as pool:
@@ -82,6 +122,13 @@ def fields(args: argparse.Namespace) -> int:
         bad = [scs[i].name for i, x in enumerate(devs) if not x <= 1e-6]
         print(f"every step of every flight: the largest difference {max(devs):.3g}; {len(bad)} of {len(scs)} flights "
               f"beyond 1e-6{': ' + ', '.join(bad) if bad else ''}")  # fmt: skip
+        if comp is not None:
+            with get_context("spawn").Pool(args.jobs) as pool:
+                devs = [x for part in pool.map(_check_compiled, [scs[a:b] for a, b in zip(cut, cut[1:])]) for x in part]
+            c_bad = [scs[i].name for i, x in enumerate(devs) if not x <= 1e-6]
+            print(f"compiled, every step of every flight: the largest difference {max(devs):.3g}; {len(c_bad)} of "
+                  f"{len(scs)} flights beyond 1e-6{': ' + ', '.join(c_bad) if c_bad else ''}")  # fmt: skip
+            bad += c_bad
         return 1 if bad else 0
     return 0 if same == args.fields else 1
 
@@ -116,6 +163,14 @@ def main() -> int:
           f"{batch_s:.2f} s = {batch_rate:,.0f} vehicle-steps/s (target >= 1,000,000); "
           f"{int((res.waypoints_reached == 4).sum())} of {args.vehicles} reached every waypoint")  # fmt: skip
     print(f"batch / scalar = {batch_rate / scalar_rate:.1f}")
+    comp = _compiled(scs)
+    if comp is not None:
+        first, comp_s, cres = comp
+        assert list(cres.steps[: args.scalar]) == scalar_steps, "the compiled flights end elsewhere than scalar ones"
+        rate = int(cres.steps.sum()) / comp_s
+        print(f"compiled engine (threads on the cores): {int(cres.steps.sum())} vehicle-steps in {comp_s:.2f} s = "
+              f"{rate:,.0f} vehicle-steps/s (its first call {first:.2f} s); compiled / scalar = "
+              f"{rate / scalar_rate:.1f}")  # fmt: skip
     return 0
 
 

@@ -10,7 +10,7 @@ from typing import Any
 from .engine import TAIL, BatchResult, BatchUnsupported, fly_batch, fly_batch_jobs, unsupported
 
 __all__ = ["BatchResult", "BatchUnsupported", "MIN_BATCH", "TAIL", "batches", "fly_batch", "fly_batch_jobs",
-           "unsupported"]
+           "fly_groups", "unsupported"]
 
 MIN_BATCH = {"obstacles": 160, "free": 16}
 """Flights from which the batch engine beats the scalar one here (``engine = "auto"``): it pays a fixed cost per
@@ -32,3 +32,19 @@ def batches(scenarios: list[Any], engine: str = "auto") -> list[list[int]]:
         if group and (engine == "batch" or len(group) >= MIN_BATCH[kind]):
             out.append(group)
     return out
+
+
+def fly_groups(scenarios: list[Any], engine: str = "auto") -> list[tuple[list[int], BatchResult, str]]:
+    """Fly what the batch engines fly of ``scenarios`` as ``engine`` says: (the indices, their result, the engine's
+    name) per group; the rest are the scalar core's to fly. ``"compiled"``: every flight the batch engine flies, in
+    one call of the compiled engine (:mod:`.compiled`: no fixed cost per step, so no groups and no threshold);
+    ``"auto"``: :func:`batches`, the last :data:`TAIL` flights of each in the scalar core; ``"batch"``: all of each
+    group in the batch engine."""
+    if engine == "compiled":
+        from .compiled import fly_compiled
+
+        fit = sorted(i for group in batches(scenarios, "batch") for i in group)
+        return [(fit, fly_compiled([scenarios[i] for i in fit]), "compiled")] if fit else []
+    tail = TAIL if engine == "auto" else 0
+    return [(group, fly_batch([scenarios[i] for i in group], tail=tail), "batch")
+            for group in batches(scenarios, engine)]  # fmt: skip

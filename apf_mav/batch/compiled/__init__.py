@@ -1,0 +1,80 @@
+"""The compiled engine (issue 15): the batch engine's flights in machine code, one flight at a time.
+
+The numpy engine (:mod:`apf_mav.batch.engine`) pays a fixed cost per step for every array operation, whatever the
+number of flights it holds: the 300-field benchmark's bar (3 s on 2 cores, about 5 us per flight-step) is beyond
+it. Here each flight is a plain loop over its steps, the arithmetic of :func:`apf_mav.batch.engine.fly_batch`
+(which is the scalar core's, ``tests/test_batch.py``) written per flight and compiled by
+`numba <https://numba.pydata.org>`_, the flights spread over the cores (``prange``). It flies what the numpy engine
+flies and refuses the same (:func:`apf_mav.batch.unsupported`); ``tests/test_compiled.py`` checks it against the
+scalar core step for step.
+
+* :mod:`.flight`: the plant (eqs. 1-11, RK4) and the guidance step (sequencing, attraction, descent orbit,
+  pursuit arc, turn-circle hold, eq. (16)'s filter, altitude floor, command law, speed integral);
+* :mod:`.field`: the obstacles' surfaces, the look-ahead and the swirl repulsion;
+* :mod:`.guard`: the last-resort safety layer.
+
+numba is an optional extra (``pip install 'apf-mav[fast]'``), imported with this package only; it compiles the
+kernels once per machine (cached beside them: the first call takes some seconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ...errors import InputError
+from ...formats.scenario import Scenario
+from ..engine import BatchResult, BatchUnsupported, _Params, unsupported
+from .common import INSTALL, PAR, njit
+
+__all__ = ["fly_compiled", "available"]
+
+
+def available() -> bool:
+    """Whether numba is installed (the compiled engine can fly)."""
+    return njit is not None
+
+
+def fly_compiled(scenarios: list[Scenario], *, record: bool = False) -> BatchResult:
+    """Fly every scenario in the compiled engine: :func:`apf_mav.batch.engine.fly_batch`'s result;
+    :class:`BatchUnsupported` for one it does not fly, and an InputError (exit 2) without numba."""
+    if njit is None:
+        raise InputError("engine", INSTALL)
+    from sitl_plant.dynamics import Dynamics
+
+    from ...drivers.sim import initial_plant_state
+    from .field import pack_obstacles
+    from .flight import fly_all
+
+    if not scenarios:
+        raise InputError("batch", "no scenarios to fly")
+    for sc in scenarios:
+        why = unsupported(sc)
+        if why is not None:
+            raise BatchUnsupported(f"scenario {sc.name}", f"the compiled engine does not fly {why} (apf-mav sim does)")
+    p = _Params(scenarios)
+    N, W = p.n, p.wps.shape[1]
+    par = np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])
+    s = np.array([list(initial_plant_state(sc, Dynamics(sc.airframe, sc.wind_ned_mps))) for sc in scenarios])
+    dt = np.array([1.0 / sc.control_rate_hz for sc in scenarios])
+    sub = np.array([sc.plant_substeps for sc in scenarios], dtype=np.int64)
+    steps_max = np.array([int(math.floor(sc.duration_s * sc.control_rate_hz + 1e-9)) for sc in scenarios])
+    check_after = np.array([sc.success.speed_check_after_s for sc in scenarios], dtype=float)
+    obs = pack_obstacles([sc.obstacles for sc in scenarios])
+    m = np.array([len(sc.obstacles) for sc in scenarios], dtype=np.int64)
+    reached_t, closest = np.full((N, W), np.nan), np.full((N, W), math.inf)
+    min_clear = np.full((N, obs.shape[1]), math.inf)
+    rows = np.zeros((N, int(steps_max.max()) + 1, 17) if record else (1, 1, 17))
+    steps, out_f, outside = np.zeros(N, dtype=np.int64), np.zeros((N, 3)), np.zeros(N, dtype=bool)
+    fly_all(par, p.wps, p.radii, p.n_wp.astype(np.int64), s, dt, sub, steps_max.astype(np.int64), check_after, obs, m,
+            reached_t, closest, min_clear, rows, record, steps, out_f, outside, int(p.g_n.max()))  # fmt: skip
+    path, min_v, min_alt = out_f[:, 0], out_f[:, 1], out_f[:, 2]
+    reached = (~np.isnan(reached_t)).sum(axis=1)
+    min_speed = np.array([sc.success.min_speed_mps if sc.success.min_speed_mps is not None else
+                          sc.airframe.speed_min_mps for sc in scenarios])  # fmt: skip
+    clearance = min_clear.min(axis=1)
+    need = np.array([sc.success.min_clearance_m for sc in scenarios])
+    success = (reached == p.n_wp) & ~(min_v < min_speed) & (min_alt >= -1e-6) & ~outside & ~(clearance < need)
+    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt, success, ~outside, clearance,
+                       [rows[i, : steps[i]].copy() for i in range(N)] if record else None)  # fmt: skip

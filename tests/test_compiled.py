@@ -1,0 +1,51 @@
+"""The compiled engine (issue 15: apf_mav.batch.compiled, numba) against the scalar core: every step of every
+flight, and the same summary. One test, so that one process compiles the kernels (some seconds, then cached)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_batch import obstacle_flights, varied
+
+from apf_mav.batch import BatchUnsupported, fly_batch
+from apf_mav.batch.compiled import fly_compiled
+from apf_mav.core.field import polygon_obstacle
+from apf_mav.drivers.sim import fly, scenario_summary
+from apf_mav.formats.scenario import load_scenario
+from apf_mav.formats.trajectory import Row
+
+pytest.importorskip("numba", reason="the compiled engine is an optional extra (pip install 'apf-mav[fast]')")
+
+
+def test_every_step_of_every_flight_is_the_scalar_cores_and_what_it_cannot_fly_is_refused() -> None:
+    """The numpy engine's samples (14 obstacle fields: 8 geometries, 6 with varied field and guard settings; 12
+    obstacle-free figure-eights with every setting drawn at random) and the paper's hemisphere, flown in one call:
+    every row within 1e-6 of the scalar core's, the same steps and verdicts, the summary's values; the safety layer
+    acts in the sample (full-bank escapes flown). A prism is refused naming it, as the numpy engine refuses it."""
+    scs = obstacle_flights() + varied(15, 12) + [load_scenario("paper-figure8-hemisphere")]
+    res = fly_compiled(scs, record=True)
+    escapes = 0
+    for i, sc in enumerate(scs):
+        ref = fly(sc)
+        a = np.array(ref)
+        assert res.rows[i].shape == a.shape, sc.name
+        assert np.allclose(res.rows[i], a, rtol=0.0, atol=1e-6), sc.name
+        su = scenario_summary(sc, [Row(*r) for r in ref], {})
+        assert bool(res.success[i]) == su["success"], sc.name
+        assert int(res.waypoints_reached[i]) == su["waypoints_reached"], sc.name
+        assert res.path_length_m[i] == pytest.approx(su["path_length_m"], abs=1e-6), sc.name
+        assert res.min_alt_m[i] == pytest.approx(su["min_alt_m"], abs=1e-6), sc.name
+        clear = min([o["min_clearance_m"] for o in su["obstacles"]] + [math.inf])
+        assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6), sc.name
+        escapes += int(np.sum(np.isclose(np.abs(res.rows[i][:, 11]), sc.airframe.bank_max_rad))) if sc.obstacles else 0
+    assert escapes > 0 and res.success.any() and not res.success.all()
+    batch = fly_batch(scs)  # and the numpy engine's summary, value for value
+    for name in ("steps", "waypoints_reached", "success", "within_limits"):
+        assert np.array_equal(getattr(res, name), getattr(batch, name)), name
+    hemi = load_scenario("paper-figure8-hemisphere")
+    prism = replace(hemi, obstacles=(polygon_obstacle("prism", ((0, 0), (30, 0), (0, 30)), height_m=40.0),))
+    with pytest.raises(BatchUnsupported, match="paper-figure8-hemisphere.*compiled engine.*prism"):
+        fly_compiled([load_scenario("paper-figure8"), prism])
