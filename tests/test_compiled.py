@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from test_batch import obstacle_flights, varied
 
-from apf_mav.batch import BatchUnsupported, fly_batch
+from apf_mav.batch import BatchUnsupported, fly_groups
 from apf_mav.batch.compiled import fly_compiled
 from apf_mav.core.field import polygon_obstacle
 from apf_mav.drivers.sim import fly, scenario_summary
@@ -24,7 +24,8 @@ def test_every_step_of_every_flight_is_the_scalar_cores_and_what_it_cannot_fly_i
     """The numpy engine's samples (14 obstacle fields: 8 geometries, 6 with varied field and guard settings; 12
     obstacle-free figure-eights with every setting drawn at random) and the paper's hemisphere, flown in one call:
     every row within 1e-6 of the scalar core's, the same steps and verdicts, the summary's values; the safety layer
-    acts in the sample (full-bank escapes flown). A prism is refused naming it, as the numpy engine refuses it."""
+    acts in the sample (full-bank escapes flown). A sweep's task flies in it what the batch engine flies. A prism
+    is refused naming it, as the numpy engine refuses it."""
     scs = obstacle_flights() + varied(15, 12) + [load_scenario("paper-figure8-hemisphere")]
     res = fly_compiled(scs, record=True)
     escapes = 0
@@ -42,9 +43,11 @@ def test_every_step_of_every_flight_is_the_scalar_cores_and_what_it_cannot_fly_i
         assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6), sc.name
         escapes += int(np.sum(np.isclose(np.abs(res.rows[i][:, 11]), sc.airframe.bank_max_rad))) if sc.obstacles else 0
     assert escapes > 0 and res.success.any() and not res.success.all()
-    batch = fly_batch(scs)  # and the numpy engine's summary, value for value
-    for name in ("steps", "waypoints_reached", "success", "within_limits"):
-        assert np.array_equal(getattr(res, name), getattr(batch, name)), name
+    # a sweep's task with engine = "compiled": the batch engine's flights in it, in one call, the rest left to sim
+    both = [scs[0], load_scenario("arduplane-figure8"), scs[-1]]
+    groups = fly_groups(both, "compiled")
+    assert [(g, name) for g, _, name in groups] == [([0, 2], "compiled")]
+    assert list(groups[0][1].steps) == [res.steps[0], res.steps[-1]]
     hemi = load_scenario("paper-figure8-hemisphere")
     prism = replace(hemi, obstacles=(polygon_obstacle("prism", ((0, 0), (30, 0), (0, 30)), height_m=40.0),))
     with pytest.raises(BatchUnsupported, match="paper-figure8-hemisphere.*compiled engine.*prism"):

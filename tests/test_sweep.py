@@ -97,13 +97,12 @@ engine = "batch"
 """
 
 
-@pytest.mark.parametrize("engine", ["batch", "compiled"])
-def test_engine_batch_flies_what_the_batch_engine_flies_and_the_rest_as_sim(tmp_path: Path, engine: str) -> None:
+def test_engine_batch_flies_what_the_batch_engine_flies_and_the_rest_as_sim(tmp_path: Path) -> None:
     """The figure-eight and the hemisphere in the batch engine (apart: the obstacle-free flights would pay the
-    field's cost) or the compiled one, the airframe with a cruise speed in the scalar one; every row as sim's."""
-    if engine == "compiled":
-        pytest.importorskip("numba", reason="the compiled engine is an optional extra (pip install 'apf-mav[fast]')")
-    (tmp_path / "both.toml").write_text(BOTH.replace('engine = "batch"', f'engine = "{engine}"'))
+    field's cost), the airframe with a cruise speed in the scalar one; every row as sim's. (``engine =
+    "compiled"``: ``tests/test_compiled.py``, in its one process that compiles the kernels.)"""
+    engine = "batch"
+    (tmp_path / "both.toml").write_text(BOTH)
     p = sweep(str(tmp_path / "both.toml"), "--out", str(tmp_path / "out"), "--quiet")
     assert p.returncode == 0, p.stderr
     t = pq.read_table(tmp_path / "out" / "results.parquet").to_pydict()
