@@ -36,10 +36,12 @@ def available() -> bool:
     return njit is not None
 
 
-def fly_compiled(scenarios: list[Scenario], *, record: bool = False) -> BatchResult:
+def fly_compiled(scenarios: list[Scenario], *, record: bool = False, interpreted: bool = False) -> BatchResult:
     """Fly every scenario in the compiled engine: :func:`apf_mav.batch.engine.fly_batch`'s result;
-    :class:`BatchUnsupported` for one it does not fly, and an InputError (exit 2) without numba."""
-    if njit is None:
+    :class:`BatchUnsupported` for one it does not fly, and an InputError (exit 2) without numba. ``interpreted``:
+    without numba, run the kernels as plain Python instead (hundreds of times slower: the test suite checks their
+    arithmetic so where numba is not installed); with numba they run compiled all the same."""
+    if njit is None and not interpreted:
         raise InputError("engine", INSTALL)
     from sitl_plant.dynamics import Dynamics
 

@@ -8,8 +8,9 @@ from typing import Any
 
 try:
     from numba import njit, prange
-except ImportError:  # pragma: no cover - the extra is missing: fly_compiled says how to install it
-    njit = prange = None
+except ImportError:  # the extra is missing: fly_compiled says how to install it, or runs the kernels as Python
+    njit = None
+    prange = range
 
 INSTALL = "the compiled engine needs numba: pip install 'apf-mav[fast]'"
 
@@ -29,7 +30,7 @@ TOL = 1e-9  # trajectory.summarize's: the flown state and the commands within th
 
 
 def jit(fn: Any = None, **kw: Any) -> Any:
-    """numba's njit, cached; without numba the plain function (fly_compiled refuses to run it)."""
+    """numba's njit, cached; without numba the plain function (fly_compiled runs it only when asked to)."""
     if njit is None:
         return fn if fn is not None else (lambda f: f)
     return njit(cache=True, **kw)(fn) if fn is not None else njit(cache=True, **kw)
