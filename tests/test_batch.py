@@ -191,7 +191,15 @@ def test_the_last_few_flights_handed_on_to_the_scalar_core_fly_the_same(flown, m
     hand_on = engine.hand_on
     monkeypatch.setattr(engine, "hand_on", spy)
     scs = [replace(sc, duration_s=20.0 + 2.0 * i) for i, sc in enumerate(obstacle_flights())]
-    _same_flights(fly_batch(scs, record=True, tail=len(scs) // 2), fly_batch(scs, record=True), len(scs))
+    res = fly_batch(scs, record=True, tail=len(scs) // 2)
+    for i, sc in enumerate(scs):  # against the scalar core's own flights
+        ref = fly(sc)
+        assert res.rows[i].shape == (len(ref), 17) and np.allclose(res.rows[i], np.array(ref), rtol=0.0, atol=1e-6)
+        su = scenario_summary(sc, ref, {})
+        assert bool(res.success[i]) == su["success"] and int(res.waypoints_reached[i]) == su["waypoints_reached"]
+        assert res.path_length_m[i] == pytest.approx(su["path_length_m"], abs=1e-6)
+        assert res.min_alt_m[i] == pytest.approx(su["min_alt_m"], abs=1e-6)
+        assert res.min_clearance_m[i] == pytest.approx(min(o["min_clearance_m"] for o in su["obstacles"]), abs=1e-6)
     n, escapes, senses, _, _ = handed[0]
     assert n == len(scs) // 2 and escapes >= 1 and senses >= 1
     scs, res = flown
