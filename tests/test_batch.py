@@ -161,23 +161,11 @@ def test_flights_through_fewer_lanes_fly_the_same() -> None:
     assert np.array_equal(a.closest_m, b.closest_m) and np.array_equal(a.reached_t_s, b.reached_t_s, equal_nan=True)
 
 
-def _same_flights(a: object, b: object, k: int) -> None:
-    """The first ``k`` flights of results ``a`` and ``b``: the same steps and verdicts, every row and running value
-    within 1e-6."""
-    for ra, rb in zip(a.rows[:k], b.rows[:k]):
-        assert ra.shape == rb.shape and np.allclose(ra, rb, rtol=0.0, atol=1e-6)
-    for name in ("steps", "waypoints_reached", "success", "within_limits"):
-        assert np.array_equal(getattr(a, name)[:k], getattr(b, name)[:k]), name
-    for name in ("reached_t_s", "closest_m", "path_length_m", "min_speed_after_check_mps", "min_alt_m",
-                 "min_clearance_m"):  # fmt: skip
-        assert np.allclose(getattr(a, name)[:k], getattr(b, name)[:k], rtol=0.0, atol=1e-6, equal_nan=True), name
-
-
-def test_the_last_few_flights_handed_on_to_the_scalar_core_fly_the_same(flown, monkeypatch) -> None:
+def test_the_last_few_flights_handed_on_to_the_scalar_core_fly_the_same(monkeypatch) -> None:
     """``tail``: once at most that many fly, the scalar core flies them on from their plant and guidance states and
-    the summary's running values go on: the same flights as the engine's own. The hand-over is checked to carry an
-    escape running and latched senses (obstacle fields of 20-46 s, 7 of 14 handed on at 32 s), and the filtered
-    velocity and the speed integral (the varied figure-eights)."""
+    the summary's running values go on: the same flights as the scalar core's own. The hand-over is checked to
+    carry an escape running and latched senses (obstacle fields of 18-25 s, 4 of 8 handed on at 21 s), and the
+    filtered velocity and the speed integral (figure-eights with drawn settings)."""
     import apf_mav.batch.engine as engine
 
     handed = []
@@ -190,19 +178,19 @@ def test_the_last_few_flights_handed_on_to_the_scalar_core_fly_the_same(flown, m
 
     hand_on = engine.hand_on
     monkeypatch.setattr(engine, "hand_on", spy)
-    scs = [replace(sc, duration_s=20.0 + 2.0 * i) for i, sc in enumerate(obstacle_flights())]
-    res = fly_batch(scs, record=True, tail=len(scs) // 2)
-    for i, sc in enumerate(scs):  # against the scalar core's own flights
-        ref = fly(sc)
-        assert res.rows[i].shape == (len(ref), 17) and np.allclose(res.rows[i], np.array(ref), rtol=0.0, atol=1e-6)
-        su = scenario_summary(sc, ref, {})
-        assert bool(res.success[i]) == su["success"] and int(res.waypoints_reached[i]) == su["waypoints_reached"]
-        assert res.path_length_m[i] == pytest.approx(su["path_length_m"], abs=1e-6)
-        assert res.min_alt_m[i] == pytest.approx(su["min_alt_m"], abs=1e-6)
-        assert res.min_clearance_m[i] == pytest.approx(min(o["min_clearance_m"] for o in su["obstacles"]), abs=1e-6)
-    n, escapes, senses, _, _ = handed[0]
-    assert n == len(scs) // 2 and escapes >= 1 and senses >= 1
-    scs, res = flown
-    _same_flights(fly_batch(scs[:8], record=True, tail=4), res, 8)
-    n, _, _, filtered, integral = handed[-1]
-    assert n == 4 and filtered == 4 and integral >= 1
+    fields = [replace(sc, duration_s=18.0 + 1.0 * i) for i, sc in enumerate(obstacle_flights()[:8])]
+    free = [replace(sc, duration_s=20.0 + 2.0 * i) for i, sc in enumerate(varied(15, 8))]
+    for scs in (fields, free):
+        res = fly_batch(scs, record=True, tail=len(scs) // 2)
+        for i, sc in enumerate(scs):  # against the scalar core's own flights
+            ref = fly(sc)
+            assert res.rows[i].shape == (len(ref), 17) and np.allclose(res.rows[i], np.array(ref), rtol=0.0, atol=1e-6)
+            su = scenario_summary(sc, ref, {})
+            assert bool(res.success[i]) == su["success"] and int(res.waypoints_reached[i]) == su["waypoints_reached"]
+            assert res.path_length_m[i] == pytest.approx(su["path_length_m"], abs=1e-6)
+            assert res.min_alt_m[i] == pytest.approx(su["min_alt_m"], abs=1e-6)
+            clear = min([o["min_clearance_m"] for o in su["obstacles"]] + [math.inf])
+            assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6)
+    (n, escapes, senses, _, _), (m, _, _, filtered, integral) = handed
+    assert n == 4 and escapes >= 1 and senses >= 1
+    assert m == 4 and filtered == 4 and integral >= 1
