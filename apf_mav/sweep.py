@@ -432,13 +432,14 @@ def plot_success(spec: Spec, report: dict[str, Any], out: Path) -> Path | None:
         lo, hi = min(known), max(known)
         im = ax.imshow(grid, origin="lower", aspect="auto", vmin=lo, vmax=hi if hi > lo else lo + 1e-3,
                        cmap="viridis", extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5))  # fmt: skip
-        for i, row in enumerate(grid):  # each cell's rate written in it: the colours span only the rates seen
-            for j, v in enumerate(row):
+        for i, row in enumerate(grid if len(xs) <= 10 and len(ys) <= 10 else []):  # each cell's rate written in it
+            for j, v in enumerate(row):  # (up to 10 x 10: beyond, the figures overlap; the colour bar tells)
                 if not math.isnan(v):
                     ax.text(j, i, f"{100 * v:.1f} %", ha="center", va="center", fontsize="small",
                             color="white" if v < (lo + hi) / 2 else "black")  # fmt: skip
-        ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs])
-        ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys])
+        every_x, every_y = max(1, math.ceil(len(xs) / 10)), max(1, math.ceil(len(ys) / 10))  # at most 10 labels
+        ax.set_xticks(range(0, len(xs), every_x), [f"{x:.3g}" for x in xs[::every_x]])
+        ax.set_yticks(range(0, len(ys), every_y), [f"{y:.3g}" for y in ys[::every_y]])
         ax.set_xlabel(spec.names[0])
         ax.set_ylabel(spec.names[1])
         fig.colorbar(im, ax=ax, label="success rate")
