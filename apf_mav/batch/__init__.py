@@ -7,7 +7,8 @@ over arrays and :mod:`.guard` the safety layer; each is the scalar core's arithm
 
 from typing import Any
 
-from .engine import TAIL, BatchResult, BatchUnsupported, fly_batch, fly_batch_jobs, unsupported
+from .engine import BatchResult, BatchUnsupported, fly_batch, fly_batch_jobs, unsupported
+from .tail import TAIL
 
 __all__ = ["BatchResult", "BatchUnsupported", "MIN_BATCH", "TAIL", "batches", "fly_batch", "fly_batch_jobs",
            "fly_groups", "unsupported"]

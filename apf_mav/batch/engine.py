@@ -30,7 +30,7 @@ from ..errors import InputError
 from ..formats.scenario import Scenario
 from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_obstacle
 from .guard import apply as guard_apply
-from .tail import hand_on
+from .tail import TAIL, hand_on
 
 TWO_PI = 2.0 * math.pi
 MIN_MODEL_SPEED_MPS = 1.0  # sitl_plant.dynamics
@@ -59,6 +59,16 @@ def unsupported(sc: Scenario) -> str | None:
         if bad:
             return what
     return None
+
+
+def refuse_unsupported(scenarios: list[Scenario], engine: str) -> None:
+    """One line for no scenarios, or for the first that ``engine`` (its name) does not fly (:func:`unsupported`)."""
+    if not scenarios:
+        raise InputError("batch", "no scenarios to fly")
+    for sc in scenarios:
+        why = unsupported(sc)
+        if why is not None:
+            raise BatchUnsupported(f"scenario {sc.name}", f"{engine} does not fly {why} (apf-mav sim does)")
 
 
 @dataclass
@@ -204,13 +214,6 @@ def _rk4(p: _Params, s: Any, thrust: Any, bank: Any, gamma: Any, h: Any) -> Any:
     return new
 
 
-TAIL = 32
-"""The flights from which on the scalar core flies the last of a batch (:mod:`.tail`): the engine's cost per step
-falls little with the flights it holds, and at 32 the scalar core takes about as long. Measured on the 300-field
-benchmark (2 processes of 150 flights, wall seconds, two runs): 0 (never) 15.6 and 18.2 s; 16: 13.9 s; 24: 12.6 s;
-32: 12.3 and 13.1 s; 48: 13.3 s; 64: 13.5 s; 96: 13.1 s."""
-
-
 def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2, tail: int = TAIL) -> BatchResult:
     """:func:`fly_batch` over ``jobs`` processes (a contiguous share of the scenarios each), the results joined in
     the scenarios' order; ``tail`` as :func:`fly_batch`'s."""
@@ -252,12 +255,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
 
     from ..drivers.sim import initial_plant_state
 
-    if not scenarios:
-        raise InputError("batch", "no scenarios to fly")
-    for sc in scenarios:
-        why = unsupported(sc)
-        if why is not None:
-            raise BatchUnsupported(f"scenario {sc.name}", f"the batch engine does not fly {why} (apf-mav sim does)")
+    refuse_unsupported(scenarios, "the batch engine")
     p_all, ob_all = _Params(scenarios), Obstacles([sc.obstacles for sc in scenarios])
     N, W, M = p_all.n, p_all.wps.shape[1], ob_all.m
     lanes = N if lanes is None else max(1, min(int(lanes), N))

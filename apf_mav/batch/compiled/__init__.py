@@ -25,7 +25,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...formats.scenario import Scenario
-from ..engine import BatchResult, BatchUnsupported, _Params, unsupported
+from ..engine import BatchResult, _Params, refuse_unsupported
 from .common import INSTALL, PAR, njit
 
 __all__ = ["fly_compiled", "available"]
@@ -49,12 +49,7 @@ def fly_compiled(scenarios: list[Scenario], *, record: bool = False, interpreted
     from .field import pack_obstacles
     from .flight import fly_all
 
-    if not scenarios:
-        raise InputError("batch", "no scenarios to fly")
-    for sc in scenarios:
-        why = unsupported(sc)
-        if why is not None:
-            raise BatchUnsupported(f"scenario {sc.name}", f"the compiled engine does not fly {why} (apf-mav sim does)")
+    refuse_unsupported(scenarios, "the compiled engine")
     p = _Params(scenarios)
     N, W = p.n, p.wps.shape[1]
     par = np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])
