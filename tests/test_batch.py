@@ -45,29 +45,26 @@ def varied(seed: int, k: int) -> list[Scenario]:
     return out
 
 
-@pytest.fixture(scope="module")
-def flown() -> tuple[list[Scenario], object]:
+def test_every_step_and_the_summary_of_every_flight_are_the_scalar_cores() -> None:
+    """25 obstacle-free flights (every setting the engine flies drawn at random, and the paper's): every step within
+    1e-6 of the scalar core's, the waypoint sequencing step for step, and the summary's every value. (One test: with
+    --dist worksteal, flights shared by two tests through a fixture are flown again by each process that takes one.)"""
     scs = varied(15, 24) + [load_scenario("paper-figure8")]
-    return scs, fly_batch(scs, record=True)
-
-
-def test_every_step_of_every_flight_is_the_scalar_cores(flown) -> None:
-    scs, res = flown
+    res = fly_batch(scs, record=True)
+    refs = [fly(sc) for sc in scs]
     worst = 0.0
-    for sc, rows in zip(scs, res.rows):
-        ref = np.array(fly(sc))
+    for sc, rows, flown_rows in zip(scs, res.rows, refs):
+        ref = np.array(flown_rows)
         assert rows.shape == ref.shape, sc.name  # the same steps: it ends where sim ends
         worst = max(worst, float(np.max(np.linalg.norm(rows[:, 1:4] - ref[:, 1:4], axis=1))))
         assert np.allclose(rows, ref, rtol=0.0, atol=1e-6), sc.name
         assert np.array_equal(rows[:, 13], ref[:, 13])  # the waypoint sequencing, step for step
     assert worst < 1e-6
-
-
-def test_the_summary_is_the_scalar_cores(flown) -> None:
-    scs, res = flown
+    wins = 0
     for i, (sc, rows) in enumerate(zip(scs, res.rows)):
         mine = scenario_summary(sc, [Row(*r) for r in rows], {})
-        ref = scenario_summary(sc, fly(sc), {})
+        ref = scenario_summary(sc, refs[i], {})
+        wins += mine["success"]
         assert mine["success"] == ref["success"] and mine["failures"] == ref["failures"], sc.name
         assert mine["waypoints_reached"] == ref["waypoints_reached"] == res.waypoints_reached[i]
         assert res.success[i] == ref["success"] and res.within_limits[i] == ref["within_limits"], sc.name
@@ -82,7 +79,6 @@ def test_the_summary_is_the_scalar_cores(flown) -> None:
         assert mine["path_length_m"] == pytest.approx(ref["path_length_m"], abs=1e-6)
         assert res.path_length_m[i] == pytest.approx(ref["path_length_m"], abs=1e-6)
         assert res.steps[i] == ref["steps"]
-    wins = sum(scenario_summary(sc, [Row(*r) for r in rows], {})["success"] for sc, rows in zip(scs, res.rows))
     assert 3 <= wins < len(scs)  # both kinds of flight compared: 5 of the 25 succeed
 
 
@@ -106,14 +102,13 @@ def obstacle_flights() -> list[Scenario]:
     return out
 
 
-@pytest.fixture(scope="module")
-def fields_flown() -> tuple[list[Scenario], object]:
+def test_obstacle_fields_fly_as_the_scalar_core_step_for_step() -> None:
+    """Every step and the verdict and clearance of each field as the scalar core's. And the sample is not one where
+    the guard never acts: the flown bank differs from what the APF alone would command somewhere (the escapes at
+    full bank), and a field is failed, so both verdicts are compared. (One test: with --dist worksteal, a fixture
+    shared by two tests is flown again by each process that takes one.)"""
     scs = obstacle_flights()
-    return scs, fly_batch(scs, record=True)
-
-
-def test_obstacle_fields_fly_as_the_scalar_core_step_for_step(fields_flown) -> None:
-    scs, res = fields_flown
+    res = fly_batch(scs, record=True)
     for i, (sc, rows) in enumerate(zip(scs, res.rows)):
         ref = np.array(fly(sc))
         assert rows.shape == ref.shape, sc.name
@@ -122,15 +117,9 @@ def test_obstacle_fields_fly_as_the_scalar_core_step_for_step(fields_flown) -> N
         assert res.success[i] == summary["success"], sc.name
         clear = min(o["min_clearance_m"] for o in summary["obstacles"])
         assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6)
-
-
-def test_the_safety_layer_and_the_hold_beside_surfaces_are_exercised(fields_flown) -> None:
-    """The sample is not one where the guard never acts: the flown bank differs from what the APF alone would
-    command somewhere (the escapes at full bank), and a field is failed, so both verdicts are compared."""
-    scs, res = fields_flown
     full = sum(int(np.sum(np.isclose(np.abs(r[:, 11]), sc.airframe.bank_max_rad))) for sc, r in zip(scs, res.rows))
     assert full > 0
-    assert res.success.any()
+    assert res.success.any() and not res.success.all()
 
 
 def test_what_it_does_not_fly_it_refuses_naming_the_setting() -> None:
