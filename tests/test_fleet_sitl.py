@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from conftest_plant import free_udp_port, mavutil_link, plant, plant_env
+from shared_runs import shared_run
 
 from apf_mav.core.geo import GeoOrigin, geodetic_to_ned
 from apf_mav.formats.trajectory import read_csv
@@ -26,11 +27,12 @@ def apf(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess[str]:
 
 @pytest.fixture(scope="module")
 def swap_runs(tmp_path_factory):
-    out = tmp_path_factory.mktemp("swap")
-    for bridges in ("one", "process"):
-        p = apf("sitl", "fleet-swap-4", "--bridges", bridges, "--out", str(out / bridges), "--quiet")
-        assert p.returncode == 0, p.stderr + (out / bridges / "plant.log").read_text()
-    return out
+    def build(out: Path) -> None:
+        for bridges in ("one", "process"):
+            p = apf("sitl", "fleet-swap-4", "--bridges", bridges, "--out", str(out / bridges), "--quiet")
+            assert p.returncode == 0, p.stderr + (out / bridges / "plant.log").read_text()
+
+    return shared_run(tmp_path_factory, "fleet-swap", build)
 
 
 def test_the_four_way_swap_flies_through_mavlink_without_loss_of_separation(swap_runs) -> None:

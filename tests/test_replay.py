@@ -20,6 +20,7 @@ DATAFLASH_BIN = Path(__file__).resolve().parent / "fixtures" / "logs" / "ardupla
 
 sys.path.insert(0, str(FIXTURES))
 import make_fixtures  # noqa: E402
+from shared_runs import shared_run  # noqa: E402
 
 from apf_mav.drivers.observer import CommandClock  # noqa: E402
 from apf_mav.drivers.replay import COLUMNS, ReplayOptions, read_csv, replay  # noqa: E402
@@ -59,11 +60,12 @@ def sitl_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """flight.tlog of a real ``apf-mav sitl paper-figure8 --lockstep`` (plant subprocess + bridge over UDP)."""
     if '"sitl"' not in (REPO / "apf_mav" / "cli.py").read_text(encoding="utf-8"):
         pytest.skip("apf-mav sitl is not in apf_mav/cli.py yet")
-    out = tmp_path_factory.mktemp("sitl")
-    p = subprocess.run([sys.executable, "-m", "apf_mav.cli", "sitl", "paper-figure8", "--lockstep", "--out", str(out),
-                        "--quiet"], capture_output=True, text=True, timeout=180, cwd=REPO)  # fmt: skip
-    assert p.returncode == 0, p.stdout + p.stderr
-    return out / "flight.tlog"
+    def build(out: Path) -> None:
+        p = subprocess.run([sys.executable, "-m", "apf_mav.cli", "sitl", "paper-figure8", "--lockstep", "--out",
+                            str(out), "--quiet"], capture_output=True, text=True, timeout=180, cwd=REPO)  # fmt: skip
+        assert p.returncode == 0, p.stdout + p.stderr
+
+    return shared_run(tmp_path_factory, "replay-sitl", build) / "flight.tlog"
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from shared_runs import shared_run
 
 from apf_mav.drivers.sim import fly
 from apf_mav.drivers.sitl import held_scenario
@@ -40,12 +41,13 @@ def check_bars(summary: dict, radius_m: float) -> None:
 
 @pytest.fixture(scope="module", params=SCENARIOS)
 def lockstep_and_sim(request, tmp_path_factory):
-    out = tmp_path_factory.mktemp(request.param)
-    p = apf("sitl", request.param, "--lockstep", "--out", str(out / "sitl"), "--quiet")
-    assert p.returncode == 0, p.stderr + (out / "sitl" / "plant.log").read_text()
-    q = apf("sim", request.param, "--out", str(out / "sim"), "--quiet")
-    assert q.returncode == 0, q.stderr
-    return request.param, out
+    def build(out: Path) -> None:
+        p = apf("sitl", request.param, "--lockstep", "--out", str(out / "sitl"), "--quiet")
+        assert p.returncode == 0, p.stderr + (out / "sitl" / "plant.log").read_text()
+        q = apf("sim", request.param, "--out", str(out / "sim"), "--quiet")
+        assert q.returncode == 0, q.stderr
+
+    return request.param, shared_run(tmp_path_factory, f"lockstep-{request.param}", build)
 
 
 def test_lockstep_meets_the_paper_bars(lockstep_and_sim):
