@@ -365,6 +365,10 @@ def _local(spec: Spec, todo: list[tuple[int, int, int]], jobs: int | None) -> An
         return
     from multiprocessing import get_context
 
+    if spec.engine == "compiled":  # compiled here once, before the processes would each compile it at once
+        from .batch.compiled import warm
+
+        warm()
     with get_context("spawn").Pool(min(n, len(todo))) as pool:
         yield from pool.imap_unordered(_task_main, [(spec, t) for t in todo])
 

@@ -28,7 +28,7 @@ from ...formats.scenario import Scenario
 from ..engine import BatchResult, _Params, refuse_unsupported
 from .common import INSTALL, PAR, njit
 
-__all__ = ["fly_compiled", "available"]
+__all__ = ["available", "fly_compiled", "warm"]
 
 
 def available() -> bool:
@@ -75,3 +75,15 @@ def fly_compiled(scenarios: list[Scenario], *, record: bool = False, interpreted
     success = (reached == p.n_wp) & ~(min_v < min_speed) & (min_alt >= -1e-6) & ~outside & ~(clearance < need)
     return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt, success, ~outside, clearance,
                        [rows[i, : steps[i]].copy() for i in range(N)] if record else None)  # fmt: skip
+
+
+def warm() -> None:
+    """Compile the kernels (or load them from numba's cache) by flying one short flight beside an obstacle: a
+    sweep does it before its processes start, so that they load the kernels rather than each compile them at once
+    on a machine's first sweep (numba's cache has no lock)."""
+    from dataclasses import replace
+
+    from ...formats.scenario import load_scenario
+
+    sc = load_scenario("paper-figure8-hemisphere")
+    fly_compiled([replace(sc, duration_s=0.2)])
