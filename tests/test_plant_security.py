@@ -244,7 +244,13 @@ def test_fuzzed_datagrams_change_nothing(fuzzed: Fuzzed, data: bytes) -> None:
 
 
 def test_after_the_fuzz_it_still_obeys_and_has_counted(fuzzed: Fuzzed) -> None:
+    """After the fuzzing, and 150 packets with a broken CRC of its own: with ``--dist worksteal`` this test may run in
+    another process than the fuzzing, on a fresh plant that saw none (it then failed with 0 errors counted)."""
     assert fuzzed.plant_addr is not None
+    for k in range(150):
+        broken = bytearray(VALID[k % len(VALID)])
+        broken[-1] ^= 0x55
+        fuzzed.send(bytes(broken))
     fuzzed.pump(0.6)  # a SYS_STATUS (1 Hz simulated) after the fuzz
     assert fuzzed.proc.poll() is None and fuzzed.status is not None and fuzzed.status.errors_count1 > 100
     fuzzed.send(VALID[3])  # an intact SET_MODE LOITER is obeyed at once
