@@ -30,7 +30,7 @@ from apf_mav.core.field import Obstacle  # noqa: E402
 from apf_mav.core.guidance import Guidance  # noqa: E402
 from apf_mav.core.types import VehicleEstimate  # noqa: E402
 from apf_mav.drivers.sim import fly  # noqa: E402
-from apf_mav.formats.scenario import load_scenario  # noqa: E402
+from apf_mav.formats.scenario import Scenario, load_scenario  # noqa: E402
 
 
 def best_of(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
@@ -92,6 +92,43 @@ def time_steps(g: Guidance, est: VehicleEstimate, repeat: int, n_steps: int = 20
     return best_of(steps, repeat) / n_steps
 
 
+def compiled_step_s(sc: Scenario, n: int = 4000, repeat: int = 5) -> float | None:
+    """Seconds per guidance step of ``sc``'s start in the compiled engine (apf_mav.batch.compiled; None without
+    numba): ``n`` copies flown one row each (no plant step), the kernel's time alone, best of ``repeat``, on the
+    threads numba is given (NUMBA_NUM_THREADS). Each flight's scratch arrays are in the figure."""
+    from apf_mav.batch.compiled import available, fly_compiled
+
+    if not available():
+        return None
+    import numpy as np
+
+    from apf_mav.batch.compiled.common import PAR
+    from apf_mav.batch.compiled.field import pack_obstacles
+    from apf_mav.batch.compiled.flight import fly_all
+    from apf_mav.batch.engine import _Params
+    from apf_mav.drivers.sim import initial_plant_state
+    from sitl_plant.dynamics import Dynamics
+
+    fly_compiled([sc])  # compile, or load, the kernels
+    scs = [sc] * n
+    p = _Params(scs)
+    par = np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])
+    s0 = np.tile(np.array(initial_plant_state(sc, Dynamics(sc.airframe, sc.wind_ned_mps))), (n, 1))
+    obs, m = pack_obstacles([sc.obstacles] * n), np.full(n, len(sc.obstacles), dtype=np.int64)
+    w = p.wps.shape[1]
+    best = math.inf
+    for _ in range(repeat):
+        s = s0.copy()
+        t0 = time.perf_counter()
+        fly_all(par, p.wps, p.radii, p.n_wp.astype(np.int64), s, np.full(n, 1.0 / sc.control_rate_hz),
+                np.full(n, sc.plant_substeps, dtype=np.int64), np.zeros(n, dtype=np.int64), np.zeros(n), obs, m,
+                np.full((n, w), np.nan), np.full((n, w), np.inf), np.full((n, obs.shape[1]), np.inf),
+                np.zeros((1, 1, 17)), False, np.zeros(n, dtype=np.int64), np.zeros((n, 3)), np.zeros(n, dtype=bool),
+                int(p.g_n.max()))  # fmt: skip
+        best = min(best, time.perf_counter() - t0)
+    return best / n
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
@@ -124,6 +161,14 @@ def main() -> int:
     g_off = Guidance(sc.airframe, replace(sc.gains, guard_horizon_s=0.0), sc.mission, behind)
     off_s = time_steps(g_off, north, args.repeat)
 
+    def at(est: VehicleEstimate, obstacles: tuple[Obstacle, ...]) -> Scenario:  # the scenario starting at est
+        start = replace(sc.start, north_m=est.north_m, east_m=est.east_m, down_m=est.down_m,
+                        heading_rad=est.heading_rad, airspeed_mps=est.airspeed_mps, gamma_rad=est.gamma_rad,
+                        bank_rad=est.bank_rad)  # fmt: skip
+        return replace(sc, obstacles=obstacles, start=start)
+
+    comp = [compiled_step_s(at(est, g.obstacles)), compiled_step_s(at(north, behind))]
+
     print(f"baseline loop (100k scalar iterations): {base_s * 1e3:.2f} ms")
     print(f"paper-figure8 offline loop: {sim_time:.1f} s simulated in {loop_s * 1e3:.1f} ms "
           f"= {rt_factor:.0f}x real time (target >= 1000x); {len(rows)} steps; "
@@ -135,6 +180,12 @@ def main() -> int:
     print(f"guidance step, 10 obstacles in range behind, the commanded path clear: {clear_s * 1e6:.2f} us; step / "
           f"baseline = {clear_s / base_s:.2e}; without the safety layer {off_s * 1e6:.2f} us "
           f"({off_s / base_s:.2e})")  # fmt: skip
+    if comp[0] is None or comp[1] is None:
+        print("the same steps compiled: numba is not installed (pip install 'apf-mav[fast]')")
+    else:
+        print(f"the same steps compiled (apf_mav.batch.compiled: the batch engine's kernel, not the bridge's step): "
+              f"ring {comp[0] * 1e6:.2f} us ({comp[0] / base_s:.2e}), half ring {comp[1] * 1e6:.2f} us "
+              f"({comp[1] / base_s:.2e})")  # fmt: skip
     return 0
 
 
