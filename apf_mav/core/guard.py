@@ -127,9 +127,7 @@ class Guard:
         step = v * dt
         thr = self.threshold_m(v)
         path = _Path(self.af, est, v, bank, gamma, self._origin(est))
-        pieces, last = path.pieces, len(path.pieces) - 1
-        pn, pe, pd = path.pn, path.pe, path.pd
-        sin, cos = math.sin, math.cos
+        at = path.at
         cache: list[tuple[float, float, float] | None] = [None] * (n + 1)
         conflict = n + 1
         clear = math.inf
@@ -138,19 +136,8 @@ class Guard:
             k = int((f - thr) / step) + 1 if f > thr else 1  # f_k >= f - k * step: every earlier sample is clear
             while k < conflict and k <= n:
                 p = cache[k]
-                if p is None:  # _Path.at(k dt), written out: this is the guard's innermost loop
-                    t = k * dt
-                    q = last
-                    while q > 0 and pieces[q][0] > t:
-                        q -= 1
-                    t0, n0, e0, u0, psi, w, vh, vz, s0, c0 = pieces[q]
-                    t -= t0
-                    if -1e-6 < w < 1e-6:
-                        dn, de = vh * t * c0, vh * t * s0
-                    else:
-                        r = vh / w
-                        dn, de = r * (sin(psi + w * t) - s0), r * (c0 - cos(psi + w * t))
-                    p = cache[k] = (pn + n0 + dn, pe + e0 + de, pd - u0 - vz * t)
+                if p is None:
+                    p = cache[k] = at(k * dt)
                 f = surface_distance(params[j], p[0], p[1], p[2])
                 if f < clear:
                     clear = f
