@@ -96,35 +96,19 @@ def compiled_step_s(sc: Scenario, n: int = 4000, repeat: int = 5) -> float | Non
     """Seconds per guidance step of ``sc``'s start in the compiled engine (apf_mav.batch.compiled; None without
     numba): ``n`` copies flown one row each (no plant step), the kernel's time alone, best of ``repeat``, on the
     threads numba is given (NUMBA_NUM_THREADS). Each flight's scratch arrays are in the figure."""
-    from apf_mav.batch.compiled import available, fly_compiled
+    from apf_mav.batch.compiled import available, fly_compiled, kernel_args
 
     if not available():
         return None
-    import numpy as np
-
-    from apf_mav.batch.compiled.common import PAR
-    from apf_mav.batch.compiled.field import pack_obstacles
     from apf_mav.batch.compiled.flight import fly_all
-    from apf_mav.batch.engine import _Params
-    from apf_mav.drivers.sim import initial_plant_state
-    from sitl_plant.dynamics import Dynamics
 
-    fly_compiled([sc])  # compile, or load, the kernels
-    scs = [sc] * n
-    p = _Params(scs)
-    par = np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])
-    s0 = np.tile(np.array(initial_plant_state(sc, Dynamics(sc.airframe, sc.wind_ned_mps))), (n, 1))
-    obs, m = pack_obstacles([sc.obstacles] * n), np.full(n, len(sc.obstacles), dtype=np.int64)
-    w = p.wps.shape[1]
+    one_row = [replace(sc, duration_s=0.0)] * n
+    fly_compiled(one_row[:1])  # compile, or load, the kernels
     best = math.inf
     for _ in range(repeat):
-        s = s0.copy()
+        args = kernel_args(one_row)  # a fresh start: the kernel flies its arrays in place
         t0 = time.perf_counter()
-        fly_all(par, p.wps, p.radii, p.n_wp.astype(np.int64), s, np.full(n, 1.0 / sc.control_rate_hz),
-                np.full(n, sc.plant_substeps, dtype=np.int64), np.zeros(n, dtype=np.int64), np.zeros(n), obs, m,
-                np.full((n, w), np.nan), np.full((n, w), np.inf), np.full((n, obs.shape[1]), np.inf),
-                np.zeros((1, 1, 17)), False, np.zeros(n, dtype=np.int64), np.zeros((n, 3)), np.zeros(n, dtype=bool),
-                int(p.g_n.max()))  # fmt: skip
+        fly_all(*args)
         best = min(best, time.perf_counter() - t0)
     return best / n
 

@@ -240,7 +240,6 @@ def fly_batch_jobs(scenarios: list[Scenario], jobs: int = 2, tail: int = TAIL) -
                        np.concatenate([r.min_clearance_m for r in parts]))  # fmt: skip
 
 
-
 RESULTS = ("steps", "reached_t", "closest", "path", "min_v", "min_alt", "outside", "min_clear")
 
 
@@ -481,15 +480,18 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
                   steps=steps, path=path, min_v=min_v, min_alt=min_alt, outside=outside, senses=senses,
                   min_clear=min_clear, esc=g_state[0], esc_gam=g_state[1], esc_bank=g_state[2], s=s.T,
                   u_prev=u_prev.T)  # fmt: skip
-    p = p_all
-    steps, reached_t, closest, path = final["steps"], final["reached_t"], final["closest"], final["path"]
-    min_v, min_alt, outside, min_clear, ob = final["min_v"], final["min_alt"], final["outside"], final["min_clear"], \
-        ob_all  # fmt: skip
+    return result(scenarios, p_all.n_wp, *(final[key] for key in RESULTS),
+                  [np.array(r) for r in rows] if record else None)  # fmt: skip
+
+
+def result(scenarios: list[Scenario], n_wp: Any, steps: Any, reached_t: Any, closest: Any, path: Any, min_v: Any,
+           min_alt: Any, outside: Any, min_clear: Any, rows: list[Any] | None) -> BatchResult:  # fmt: skip
+    """The flights' running values (in :data:`RESULTS`' order; ``min_clear`` (N, M): each obstacle's smallest surface
+    distance) judged as ``trajectory.summarize`` judges a flight (no intruders): the :class:`BatchResult`."""
     reached = (~np.isnan(reached_t)).sum(axis=1)
     min_speed = np.array([sc.success.min_speed_mps if sc.success.min_speed_mps is not None else
                           sc.airframe.speed_min_mps for sc in scenarios])  # fmt: skip
-    clearance = min_clear.min(axis=1) if ob.m else np.full(N, math.inf)
+    clearance = min_clear.min(axis=1) if min_clear.shape[1] else np.full(len(scenarios), math.inf)
     need = np.array([sc.success.min_clearance_m for sc in scenarios])
-    success = (reached == p.n_wp) & ~(min_v < min_speed) & (min_alt >= -1e-6) & ~outside & ~(clearance < need)
-    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt, success, ~outside, clearance,
-                       [np.array(r) for r in rows] if record else None)  # fmt: skip
+    success = (reached == n_wp) & ~(min_v < min_speed) & (min_alt >= -1e-6) & ~outside & ~(clearance < need)
+    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt, success, ~outside, clearance, rows)

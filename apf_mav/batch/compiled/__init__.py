@@ -20,15 +20,16 @@ kernels once per machine (cached beside them: the first call takes some seconds)
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 from ...errors import InputError
 from ...formats.scenario import Scenario
-from ..engine import BatchResult, _Params, refuse_unsupported
+from ..engine import BatchResult, _Params, refuse_unsupported, result
 from .common import INSTALL, PAR, njit
 
-__all__ = ["available", "fly_compiled", "warm"]
+__all__ = ["available", "fly_compiled", "kernel_args", "warm"]
 
 
 def available() -> bool:
@@ -43,13 +44,26 @@ def fly_compiled(scenarios: list[Scenario], *, record: bool = False, interpreted
     arithmetic so where numba is not installed); with numba they run compiled all the same."""
     if njit is None and not interpreted:
         raise InputError("engine", INSTALL)
+    from .flight import fly_all
+
+    refuse_unsupported(scenarios, "the compiled engine")
+    args = kernel_args(scenarios, record)
+    fly_all(*args)
+    _, _, _, n_wp, _, _, _, _, _, _, _, reached_t, closest, min_clear, rows, _, steps, out_f, outside, _ = args
+    return result(scenarios, n_wp, steps, reached_t, closest, out_f[:, 0], out_f[:, 1], out_f[:, 2], outside,
+                  min_clear, [rows[i, : steps[i]].copy() for i in range(len(scenarios))] if record else None)
+
+
+def kernel_args(scenarios: list[Scenario], record: bool = False) -> tuple[Any, ...]:
+    """:func:`.flight.fly_all`'s arguments for ``scenarios`` (checked by the caller): their parameters, starts and
+    obstacles, and the arrays the kernel fills in place (the plant states, the waypoints' reach times and closest
+    approaches, each obstacle's least clearance, the rows when recording, the steps, path, speed, altitude and
+    limits)."""
     from sitl_plant.dynamics import Dynamics
 
     from ...drivers.sim import initial_plant_state
     from .field import pack_obstacles
-    from .flight import fly_all
 
-    refuse_unsupported(scenarios, "the compiled engine")
     p = _Params(scenarios)
     N, W = p.n, p.wps.shape[1]
     par = np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])
@@ -64,17 +78,8 @@ def fly_compiled(scenarios: list[Scenario], *, record: bool = False, interpreted
     min_clear = np.full((N, obs.shape[1]), math.inf)
     rows = np.zeros((N, int(steps_max.max()) + 1, 17) if record else (1, 1, 17))
     steps, out_f, outside = np.zeros(N, dtype=np.int64), np.zeros((N, 3)), np.zeros(N, dtype=bool)
-    fly_all(par, p.wps, p.radii, p.n_wp.astype(np.int64), s, dt, sub, steps_max.astype(np.int64), check_after, obs, m,
+    return (par, p.wps, p.radii, p.n_wp.astype(np.int64), s, dt, sub, steps_max.astype(np.int64), check_after, obs, m,
             reached_t, closest, min_clear, rows, record, steps, out_f, outside, int(p.g_n.max()))  # fmt: skip
-    path, min_v, min_alt = out_f[:, 0], out_f[:, 1], out_f[:, 2]
-    reached = (~np.isnan(reached_t)).sum(axis=1)
-    min_speed = np.array([sc.success.min_speed_mps if sc.success.min_speed_mps is not None else
-                          sc.airframe.speed_min_mps for sc in scenarios])  # fmt: skip
-    clearance = min_clear.min(axis=1)
-    need = np.array([sc.success.min_clearance_m for sc in scenarios])
-    success = (reached == p.n_wp) & ~(min_v < min_speed) & (min_alt >= -1e-6) & ~outside & ~(clearance < need)
-    return BatchResult(steps, reached, reached_t, closest, path, min_v, min_alt, success, ~outside, clearance,
-                       [rows[i, : steps[i]].copy() for i in range(N)] if record else None)  # fmt: skip
 
 
 def warm() -> None:
