@@ -28,6 +28,7 @@ import numpy as np
 from ..core.field import SIDE_DEADBAND
 from ..errors import InputError
 from ..formats.scenario import Scenario
+from ..formats.trajectory import LIMIT_TOL
 from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_obstacle
 from .guard import apply as guard_apply
 from .tail import TAIL, hand_on
@@ -455,7 +456,7 @@ def fly_batch(scenarios: list[Scenario], *, record: bool = False, lanes: int | N
         alt = -d
         min_alt = np.where(active, np.minimum(min_alt, alt), min_alt)
         min_v = np.where(active & (t >= check_after), np.minimum(min_v, v), min_v)
-        tol = 1e-9  # trajectory.summarize's: the flown state and the commands within the airframe's limits
+        tol = LIMIT_TOL  # trajectory.summarize's: the flown state and the commands within the airframe's limits
         out = ((phi < p.bmin - tol) | (phi > p.bmax + tol) | (phi_c < p.bmin - tol) | (phi_c > p.bmax + tol)
                | (gam < p.gmin - tol) | (gam > p.gmax + tol) | (gamma_c < p.gmin - tol) | (gamma_c > p.gmax + tol)
                | (thr < p.tmin - tol) | (thr > p.tmax + tol) | (thrust < p.tmin - tol) | (thrust > p.tmax + tol))

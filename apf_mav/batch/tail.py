@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..formats.scenario import Scenario
+from ..formats.trajectory import LIMIT_TOL as TOL
 from .field import Obstacles, surfaces
 
 TAIL = 32
@@ -24,8 +25,6 @@ TAIL = 32
 falls little with the flights it holds, and at 32 the scalar core takes about as long. Measured on the 300-field
 benchmark (2 processes of 150 flights, wall seconds, two runs): 0 (never) 15.6 and 18.2 s; 16: 13.9 s; 24: 12.6 s;
 32: 12.3 and 13.1 s; 48: 13.3 s; 64: 13.5 s; 96: 13.1 s."""
-
-TOL = 1e-9  # trajectory.summarize's: the flown state and the commands within the airframe's limits
 
 
 def hand_on(scenarios: list[Scenario], st: dict[str, Any], p: Any, ob_all: Obstacles, final: dict[str, Any],

@@ -25,6 +25,7 @@ COLUMNS = TRAJECTORY_COLUMNS
 INDEX = {name: i for i, name in enumerate(COLUMNS)}
 
 Row = TrajectoryRow
+LIMIT_TOL = 1e-9  # how far outside the airframe's limits a flown value or a command may be and still be within
 
 
 def write_csv(path: Path, rows: Iterable[Row]) -> None:
@@ -122,7 +123,7 @@ def summarize(
     if min_late is not None and min_late < min_speed_mps:
         failures.append(f"speed {min_late:.2f} m/s < {min_speed_mps} m/s after {speed_check_after_s} s")
 
-    tol = 1e-9
+    tol = LIMIT_TOL
     limits = {
         "bank_rad": _range(rows, "bank_rad"),
         "gamma_rad": _range(rows, "gamma_rad"),

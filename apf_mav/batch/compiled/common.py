@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ...formats.trajectory import LIMIT_TOL
+
 try:
     from numba import njit, prange
 except ImportError:  # the extra is missing: fly_compiled says how to install it, or runs the kernels as Python
@@ -26,7 +28,7 @@ PAR = ("mass", "weight", "grav", "rho", "area", "cd0", "k_ind", "gmin", "gmax", 
  G_RELEASE, G_WAIT, G_N, GUARD, V_FLOOR) = range(len(PAR))  # fmt: skip
 WIND = len(PAR)  # three columns: the wind (NED)
 TWO_PI = 2.0 * math.pi
-TOL = 1e-9  # trajectory.summarize's: the flown state and the commands within the airframe's limits
+TOL = LIMIT_TOL  # trajectory.summarize's: the flown state and the commands within the airframe's limits
 
 
 def jit(fn: Any = None, **kw: Any) -> Any:
