@@ -56,6 +56,7 @@ from .common import (
 )
 from .field import lookahead, repulsion, surfaces_at
 from .guard import apply as guard_apply
+from .guard import scratch
 
 
 @jit
@@ -284,8 +285,7 @@ def fly_all(par: Any, wps: Any, radii: Any, n_wp: Any, s: Any, dt: Any, sub: Any
     """Every flight (row i of each array), spread over the cores."""
     for i in prange(par.shape[0]):
         r = rows[i] if record else rows[0]
-        mm = max(m[i], 1)
-        sc = (np.empty((3, 10)), np.empty((2 * n_max + 2, 3)), np.empty(6), np.empty(mm), np.empty((8, 3)))
+        sc = scratch(m[i], n_max)
         st, path, min_v, min_alt, out = _fly_one(par[i], wps[i], radii[i], n_wp[i], s[i], dt[i], sub[i], steps_max[i],
                                                  check_after[i], obs[i], m[i], reached_t[i], closest[i], min_clear[i],
                                                  r, record, sc)  # fmt: skip

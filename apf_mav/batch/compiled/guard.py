@@ -217,6 +217,7 @@ def can_wait(p: Any, obs: Any, m: int, o: Any, v: float, cmd: Any, sc: Any) -> b
     return False
 
 
+@jit
 def scratch(m: int, n_max: int) -> tuple[Any, Any, Any, Any, Any]:
     """The arrays :func:`apply` works in, for ``m`` obstacles and horizons up to ``n_max`` samples."""
     return np.empty((3, 10)), np.empty((2 * n_max + 2, 3)), np.empty(6), np.empty(max(m, 1)), np.empty((NE, 3))
