@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from apf_mav.batch import BatchUnsupported, fly_batch, unsupported
+from apf_mav.batch import BatchResult, BatchUnsupported, fly_batch, unsupported
 from apf_mav.core.field import polygon_obstacle
 from apf_mav.drivers.sim import fly, scenario_summary
 from apf_mav.fields import random_field
@@ -102,6 +102,28 @@ def obstacle_flights() -> list[Scenario]:
     return out
 
 
+def flies_as_the_scalar_core(scs: list[Scenario], res: BatchResult) -> int:
+    """Every flight of ``res`` (flown with its rows) against the scalar core's own: every row within 1e-6, the
+    verdict, the waypoints reached, the path, the lowest altitude and the clearance. How many command rows beside
+    obstacles are at full bank (the safety layer's escapes)."""
+    escapes = 0
+    for i, sc in enumerate(scs):
+        ref = fly(sc)
+        a = np.array(ref)
+        assert res.rows[i].shape == a.shape, sc.name
+        assert np.allclose(res.rows[i], a, rtol=0.0, atol=1e-6), sc.name
+        su = scenario_summary(sc, ref, {})
+        assert bool(res.success[i]) == su["success"], sc.name
+        assert int(res.waypoints_reached[i]) == su["waypoints_reached"], sc.name
+        assert res.path_length_m[i] == pytest.approx(su["path_length_m"], abs=1e-6), sc.name
+        assert res.min_alt_m[i] == pytest.approx(su["min_alt_m"], abs=1e-6), sc.name
+        clear = min([o["min_clearance_m"] for o in su["obstacles"]] + [math.inf])
+        assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6), sc.name
+        if sc.obstacles:
+            escapes += int(np.sum(np.isclose(np.abs(res.rows[i][:, 11]), sc.airframe.bank_max_rad)))
+    return escapes
+
+
 def test_obstacle_fields_fly_as_the_scalar_core_step_for_step() -> None:
     """Every step and the verdict and clearance of each field as the scalar core's. And the sample is not one where
     the guard never acts: the flown bank differs from what the APF alone would command somewhere (the escapes at
@@ -109,16 +131,7 @@ def test_obstacle_fields_fly_as_the_scalar_core_step_for_step() -> None:
     shared by two tests is flown again by each process that takes one.)"""
     scs = obstacle_flights()
     res = fly_batch(scs, record=True)
-    for i, (sc, rows) in enumerate(zip(scs, res.rows)):
-        ref = np.array(fly(sc))
-        assert rows.shape == ref.shape, sc.name
-        assert np.allclose(rows, ref, rtol=0.0, atol=1e-6), sc.name
-        summary = scenario_summary(sc, [Row(*r) for r in ref], {})
-        assert res.success[i] == summary["success"], sc.name
-        clear = min(o["min_clearance_m"] for o in summary["obstacles"])
-        assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6)
-    full = sum(int(np.sum(np.isclose(np.abs(r[:, 11]), sc.airframe.bank_max_rad))) for sc, r in zip(scs, res.rows))
-    assert full > 0
+    assert flies_as_the_scalar_core(scs, res) > 0
     assert res.success.any() and not res.success.all()
 
 
@@ -170,16 +183,7 @@ def test_the_last_few_flights_handed_on_to_the_scalar_core_fly_the_same(monkeypa
     fields = [replace(sc, duration_s=18.0 + 1.0 * i) for i, sc in enumerate(obstacle_flights()[:8])]
     free = [replace(sc, duration_s=20.0 + 2.0 * i) for i, sc in enumerate(varied(15, 8))]
     for scs in (fields, free):
-        res = fly_batch(scs, record=True, tail=len(scs) // 2)
-        for i, sc in enumerate(scs):  # against the scalar core's own flights
-            ref = fly(sc)
-            assert res.rows[i].shape == (len(ref), 17) and np.allclose(res.rows[i], np.array(ref), rtol=0.0, atol=1e-6)
-            su = scenario_summary(sc, ref, {})
-            assert bool(res.success[i]) == su["success"] and int(res.waypoints_reached[i]) == su["waypoints_reached"]
-            assert res.path_length_m[i] == pytest.approx(su["path_length_m"], abs=1e-6)
-            assert res.min_alt_m[i] == pytest.approx(su["min_alt_m"], abs=1e-6)
-            clear = min([o["min_clearance_m"] for o in su["obstacles"]] + [math.inf])
-            assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6)
+        flies_as_the_scalar_core(scs, fly_batch(scs, record=True, tail=len(scs) // 2))
     (n, escapes, senses, _, _), (m, _, _, filtered, integral) = handed
     assert n == 4 and escapes >= 1 and senses >= 1
     assert m == 4 and filtered == 4 and integral >= 1

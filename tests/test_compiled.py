@@ -7,40 +7,17 @@ smaller sample: their arithmetic is still checked against the scalar core's, the
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
-import numpy as np
 import pytest
-from test_batch import obstacle_flights, varied
+from test_batch import flies_as_the_scalar_core, obstacle_flights, varied
 
 from apf_mav.batch import BatchUnsupported, fly_groups
 from apf_mav.batch.compiled import available, fly_compiled
 from apf_mav.core.field import polygon_obstacle
-from apf_mav.drivers.sim import fly, scenario_summary
 from apf_mav.formats.scenario import load_scenario
-from apf_mav.formats.trajectory import Row
 
 NUMBA = available()
-
-
-def _check(scs: list, res: object) -> int:  # type: ignore[type-arg]
-    """Every flight of ``res`` against the scalar core's; how many full-bank command rows beside obstacles."""
-    escapes = 0
-    for i, sc in enumerate(scs):
-        ref = fly(sc)
-        a = np.array(ref)
-        assert res.rows[i].shape == a.shape, sc.name
-        assert np.allclose(res.rows[i], a, rtol=0.0, atol=1e-6), sc.name
-        su = scenario_summary(sc, [Row(*r) for r in ref], {})
-        assert bool(res.success[i]) == su["success"], sc.name
-        assert int(res.waypoints_reached[i]) == su["waypoints_reached"], sc.name
-        assert res.path_length_m[i] == pytest.approx(su["path_length_m"], abs=1e-6), sc.name
-        assert res.min_alt_m[i] == pytest.approx(su["min_alt_m"], abs=1e-6), sc.name
-        clear = min([o["min_clearance_m"] for o in su["obstacles"]] + [math.inf])
-        assert res.min_clearance_m[i] == pytest.approx(clear, abs=1e-6), sc.name
-        escapes += int(np.sum(np.isclose(np.abs(res.rows[i][:, 11]), sc.airframe.bank_max_rad))) if sc.obstacles else 0
-    return escapes
 
 
 @pytest.mark.skipif(NUMBA, reason="numba is installed: the kernels run compiled (the test below)")
@@ -50,7 +27,7 @@ def test_the_kernels_as_plain_python_fly_as_the_scalar_core() -> None:
     settings, run as Python: every row within 1e-6 of the scalar core's, the same summary."""
     scs = [replace(sc, duration_s=25.0) for sc in (obstacle_flights()[k] for k in (0, 2, 4, 9))] + varied(15, 2)
     res = fly_compiled(scs, record=True, interpreted=True)
-    assert _check(scs, res) > 0
+    assert flies_as_the_scalar_core(scs, res) > 0
 
 
 @pytest.mark.skipif(not NUMBA, reason="the compiled engine is an optional extra (pip install 'apf-mav[fast]')")
@@ -62,7 +39,7 @@ def test_every_step_of_every_flight_is_the_scalar_cores_and_what_it_cannot_fly_i
     is refused naming it, as the numpy engine refuses it."""
     scs = obstacle_flights() + varied(15, 12) + [load_scenario("paper-figure8-hemisphere")]
     res = fly_compiled(scs, record=True)
-    escapes = _check(scs, res)
+    escapes = flies_as_the_scalar_core(scs, res)
     assert escapes > 0 and res.success.any() and not res.success.all()
     # a sweep's task with engine = "compiled": the batch engine's flights in it, in one call, the rest left to sim
     both = [scs[0], load_scenario("arduplane-figure8"), scs[-1]]
