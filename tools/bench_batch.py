@@ -27,6 +27,7 @@ import math
 import sys
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -45,10 +46,16 @@ def _scalar(sc: Scenario) -> tuple[int, bool, float]:
     return len(rows), su["success"], min([o["min_clearance_m"] for o in su["obstacles"]] + [math.inf])
 
 
-def _check(scs: list[Scenario]) -> list[float]:
-    """The largest difference (any column) between the two engines' rows, per flight; inf: not the same steps. The
-    share flies as in the timed run: in one batch, its last ``TAIL`` flights handed on to the scalar core."""
-    res = fly_batch(scs, record=True, tail=TAIL)
+def _check(scs: list[Scenario], compiled: bool = False) -> list[float]:
+    """The largest difference (any column) between an engine's rows and the scalar core's, per flight; inf: not the
+    same steps. The share flies as in the timed run: in one batch, its last ``TAIL`` flights handed on to the scalar
+    core; ``compiled``: in the compiled engine."""
+    if compiled:
+        from apf_mav.batch.compiled import fly_compiled
+
+        res = fly_compiled(scs, record=True)
+    else:
+        res = fly_batch(scs, record=True, tail=TAIL)
     out = []
     for sc, rows in zip(scs, res.rows or []):
         ref = np.array(fly(sc))
@@ -56,16 +63,10 @@ def _check(scs: list[Scenario]) -> list[float]:
     return out
 
 
-def _check_compiled(scs: list[Scenario]) -> list[float]:
-    """:func:`_check` of the compiled engine."""
-    from apf_mav.batch.compiled import fly_compiled
-
-    res = fly_compiled(scs, record=True)
-    out = []
-    for sc, rows in zip(scs, res.rows or []):
-        ref = np.array(fly(sc))
-        out.append(float(np.max(np.abs(rows - ref))) if rows.shape == ref.shape else math.inf)
-    return out
+def _same(ref: list[tuple[int, bool, float]], res: BatchResult) -> int:
+    """How many flights of ``res`` have the scalar loop's steps, verdict and clearance (``ref``: :func:`_scalar`'s)."""
+    return sum(n == b_n and ok == bool(b_ok) and (clear == b_clear or abs(clear - b_clear) < 1e-6)
+               for (n, ok, clear), b_n, b_ok, b_clear in zip(ref, res.steps, res.success, res.min_clearance_m))
 
 
 def _compiled(scs: list[Scenario]) -> tuple[float, float, BatchResult] | None:
@@ -96,8 +97,7 @@ def fields(args: argparse.Namespace) -> int:
     res = fly_batch_jobs(scs, args.jobs)
     batch_s = time.perf_counter() - t0
     steps = int(res.steps.sum())
-    same = sum(n == b_n and ok == bool(b_ok) and (clear == b_clear or abs(clear - b_clear) < 1e-6)
-               for (n, ok, clear), b_n, b_ok, b_clear in zip(ref, res.steps, res.success, res.min_clearance_m))
+    same = _same(ref, res)
     print(f"{args.fields} fields (seed {args.seed}), {steps} vehicle-steps, the longest flight {int(res.steps.max())}")
     print(f"scalar loop ({args.jobs} processes): {scalar_s:.2f} s, {sum(r[1] for r in ref)} succeed")
     print(f"batch engine ({args.jobs} processes): {batch_s:.2f} s (target <= 3 s), {int(res.success.sum())} succeed; "
@@ -107,9 +107,7 @@ def fields(args: argparse.Namespace) -> int:
     comp = _compiled(scs)
     if comp is not None:
         first, comp_s, cres = comp
-        c_same = sum(n == b_n and ok == bool(b_ok) and (clear == b_clear or abs(clear - b_clear) < 1e-6)
-                     for (n, ok, clear), b_n, b_ok, b_clear in zip(ref, cres.steps, cres.success,
-                                                                    cres.min_clearance_m))  # fmt: skip
+        c_same = _same(ref, cres)
         print(f"compiled engine (threads on the cores): {comp_s:.2f} s (target <= 3 s), {int(cres.success.sum())} "
               f"succeed; its first call {first:.2f} s (loading the kernels); scalar / compiled wall = "
               f"{scalar_s / comp_s:.1f}; {c_same} of {args.fields} fields with the same steps, verdict and "
@@ -117,18 +115,16 @@ def fields(args: argparse.Namespace) -> int:
         same = min(same, c_same)
     if args.check:
         cut = [len(scs) * k // args.jobs for k in range(args.jobs + 1)]  # the timed run's shares
-        with get_context("spawn").Pool(args.jobs) as pool:
-            devs = [x for part in pool.map(_check, [scs[a:b] for a, b in zip(cut, cut[1:])]) for x in part]
-        bad = [scs[i].name for i, x in enumerate(devs) if not x <= 1e-6]
-        print(f"every step of every flight: the largest difference {max(devs):.3g}; {len(bad)} of {len(scs)} flights "
-              f"beyond 1e-6{': ' + ', '.join(bad) if bad else ''}")  # fmt: skip
-        if comp is not None:
+        bad = []
+        for compiled in (False, True) if comp is not None else (False,):
             with get_context("spawn").Pool(args.jobs) as pool:
-                devs = [x for part in pool.map(_check_compiled, [scs[a:b] for a, b in zip(cut, cut[1:])]) for x in part]
-            c_bad = [scs[i].name for i, x in enumerate(devs) if not x <= 1e-6]
-            print(f"compiled, every step of every flight: the largest difference {max(devs):.3g}; {len(c_bad)} of "
-                  f"{len(scs)} flights beyond 1e-6{': ' + ', '.join(c_bad) if c_bad else ''}")  # fmt: skip
-            bad += c_bad
+                devs = [x for part in pool.map(partial(_check, compiled=compiled),
+                                               [scs[a:b] for a, b in zip(cut, cut[1:])]) for x in part]  # fmt: skip
+            worse = [scs[i].name for i, x in enumerate(devs) if not x <= 1e-6]
+            print(f"{'compiled, ' if compiled else ''}every step of every flight: the largest difference "
+                  f"{max(devs):.3g}; {len(worse)} of {len(scs)} flights beyond 1e-6"
+                  f"{': ' + ', '.join(worse) if worse else ''}")  # fmt: skip
+            bad += worse
         return 1 if bad else 0
     return 0 if same == args.fields else 1
 
