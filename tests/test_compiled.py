@@ -7,15 +7,25 @@ smaller sample: their arithmetic is still checked against the scalar core's, the
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import replace
 
+import numpy as np
 import pytest
 from test_batch import flies_as_the_scalar_core, obstacle_flights, varied
 
 from apf_mav.batch import BatchUnsupported, fly_groups
 from apf_mav.batch.compiled import available, fly_compiled
+from apf_mav.batch.compiled.guidance import CompiledGuidance
+from apf_mav.core.atmosphere import eas_to_tas
 from apf_mav.core.field import polygon_obstacle
-from apf_mav.formats.scenario import load_scenario
+from apf_mav.core.guidance import Guidance
+from apf_mav.core.traffic import Track
+from apf_mav.core.types import GuidanceState, LegProgress, VehicleEstimate
+from apf_mav.drivers.sim import fly
+from apf_mav.errors import InputError
+from apf_mav.formats.scenario import Scenario, load_scenario
 
 NUMBA = available()
 
@@ -50,3 +60,94 @@ def test_every_step_of_every_flight_is_the_scalar_cores_and_what_it_cannot_fly_i
     prism = replace(hemi, obstacles=(polygon_obstacle("prism", ((0, 0), (30, 0), (0, 30)), height_m=40.0),))
     with pytest.raises(BatchUnsupported, match="paper-figure8-hemisphere.*compiled engine.*prism"):
         fly_compiled([load_scenario("paper-figure8"), prism])
+
+
+def estimates(sc: Scenario, tas: Callable[[float], float]) -> list[VehicleEstimate]:
+    """The estimates of the scalar core's own flight of ``sc`` (its rows' true states, the altitude made down),
+    each with the true-airspeed factor ``tas(alt)``."""
+    return [VehicleEstimate(r[0], r[1], r[2], -r[3], r[4], r[5], r[6], r[7], tas(r[3])) for r in fly(sc)]
+
+
+def same_state(a: GuidanceState, b: GuidanceState, m: int) -> bool:
+    """Two guidance states alike within 1e-9 (the senses as latched per obstacle: none latched is () or zeros)."""
+    def senses(s: tuple[int, ...]) -> tuple[int, ...]:
+        return tuple(s) + (0,) * (m - len(s))
+
+    ua, ub = a.desired_velocity_ned, b.desired_velocity_ned
+    close = (ua is None and ub is None) or (ua is not None and ub is not None and np.allclose(ua, ub, 0.0, 1e-9))
+    ga, gb = a.guard, b.guard
+    guards = (ga is None and gb is None) or (ga is not None and gb is not None and ga.escape == gb.escape
+                                             and np.allclose(ga[1:], gb[1:], 0.0, 1e-9))  # fmt: skip
+    return (close and guards and a.wp_index == b.wp_index and a.t_last_s == b.t_last_s
+            and senses(a.senses) == senses(b.senses) and a.best_dist_m == pytest.approx(b.best_dist_m, abs=1e-9)
+            and a.speed_i_n == pytest.approx(b.speed_i_n, abs=1e-9))  # fmt: skip
+
+
+def step_both(sc: Scenario, ests: list[VehicleEstimate], traffic_at: Callable[[int], tuple[Track, ...]] = lambda k: (),
+              ) -> dict[str, int]:  # fmt: skip
+    """The core and the compiled guidance stepped along ``ests``, each from its own state: every command and state
+    alike within 1e-9. What the flight met: steps in an escape, with senses latched, with a waypoint reached."""
+    core = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
+    fast = CompiledGuidance(sc.airframe, sc.gains, sc.mission, sc.obstacles, interpreted=not NUMBA)
+    ga, gb = core.initial_state(), fast.initial_state()
+    seen = {"escape": 0, "latched": 0, "reached": 0}
+    for k, est in enumerate(ests):
+        tr = traffic_at(k)
+        ca, ga2 = core.step(ga, est, tr)
+        cb, gb2 = fast.step(gb, est, tr)
+        assert np.allclose(ca, cb, rtol=0.0, atol=1e-9), (sc.name, k, ca, cb)
+        assert same_state(ga2, gb2, len(sc.obstacles)), (sc.name, k, ga2, gb2)
+        seen["escape"] += ga2.guard is not None
+        seen["latched"] += any(ga2.senses)
+        seen["reached"] += ga2.wp_index > ga.wp_index
+        ga, gb = ga2, gb2
+    return seen
+
+
+def test_the_bridges_compiled_guidance_step_is_the_cores_in_the_isa() -> None:
+    """CompiledGuidance (issue 12: the bridge's step compiled) along whole flights' estimates, each with the ISA's
+    true-airspeed factor at 2000 m more than its altitude (1.10-1.12), or at sea level: every command and state
+    within 1e-9 of the core's. The flights: obstacle fields of the hard geometries, with drawn field and guard
+    settings; the safety layer's escapes, the latched senses and the waypoints all met. Without numba the kernels
+    run as Python on fewer steps."""
+    flights = obstacle_flights()
+    picks = (2, 5, 8, 10, 12) if NUMBA else (5, 10)
+    seen = {"escape": 0, "latched": 0, "reached": 0}
+    for i in picks:
+        sc = flights[i] if NUMBA else replace(flights[i], duration_s=25.0)
+        for tas in ((lambda alt: eas_to_tas(alt + 2000.0)), (lambda alt: 1.0)):
+            for key, n in step_both(sc, estimates(sc, tas)).items():
+                seen[key] += n
+    assert all(n > 0 for n in seen.values()), seen
+
+
+def test_what_the_compiled_guidance_does_not_fly_its_step_leaves_to_the_core() -> None:
+    """A step with traffic, an estimate with NaN in it, or a state with the escape mode's progress is the core's
+    step, and the compiled step goes on from the state the core left; a configuration it does not fly is refused in
+    one line naming --guidance and the setting."""
+    sc = replace(obstacle_flights()[2], duration_s=12.0 if NUMBA else 6.0)
+    ests = estimates(sc, lambda alt: 1.0)
+    ests[40] = ests[40]._replace(airspeed_mps=math.nan)
+    e0 = ests[0]
+    intruder = (Track("x", 0.0, e0.north_m + 60.0, e0.east_m, e0.down_m, -14.0, 0.0, 0.0),)
+    seen = step_both(sc, ests, lambda k: intruder if 20 <= k < 30 else ())
+    assert seen["reached"] >= 0
+    fast = CompiledGuidance(sc.airframe, sc.gains, sc.mission, sc.obstacles, interpreted=not NUMBA)
+    core = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
+    gs = core.initial_state()._replace(progress=LegProgress(50.0, 0.0))
+    assert fast.step(gs, ests[0]) == core.step(gs, ests[0])
+    with pytest.raises(InputError, match=r"--guidance.*capture_pass_radii"):
+        CompiledGuidance(sc.airframe, replace(sc.gains, capture_pass_radii=3.0), sc.mission, sc.obstacles,
+                         interpreted=True)  # fmt: skip
+    prism = (polygon_obstacle("prism", ((0, 0), (30, 0), (0, 30)), height_m=40.0),)
+    with pytest.raises(InputError, match=r"--guidance.*prism"):
+        CompiledGuidance(sc.airframe, sc.gains, sc.mission, prism, interpreted=True)
+
+
+def test_the_compiled_guidance_without_numba_says_how_to_install_it(monkeypatch) -> None:
+    import apf_mav.batch.compiled.guidance as cg
+
+    monkeypatch.setattr(cg, "njit", None)
+    sc = load_scenario("paper-figure8")
+    with pytest.raises(InputError, match=r"--guidance.*pip install 'apf-mav\[fast\]'"):
+        cg.CompiledGuidance(sc.airframe, sc.gains, sc.mission)

@@ -29,7 +29,7 @@ from ..core.field import SIDE_DEADBAND
 from ..errors import InputError
 from ..formats.scenario import Scenario
 from ..formats.trajectory import LIMIT_TOL
-from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_obstacle
+from .field import Obstacles, dist3, lookahead, repulsion, surfaces, unsupported_guidance
 from .guard import apply as guard_apply
 from .tail import TAIL, hand_on
 
@@ -43,23 +43,12 @@ class BatchUnsupported(InputError):
 
 def unsupported(sc: Scenario) -> str | None:
     """Why ``sc`` cannot fly in the batch engine, or None."""
-    g = sc.gains
-    for ob in sc.obstacles:
-        why = unsupported_obstacle(ob)
-        if why is not None:
-            return why
-    checks = (
-        (bool(sc.obstacles) and g.repulsion != "swirl", f"gains.repulsion = {g.repulsion!r} (the swirl form only)"),
-        (bool(sc.intruders), "intruders"),
-        (sc.airframe.speed_cruise_mps is not None, "an airframe with a cruise speed (fly-by turns, leg speeds)"),
-        (g.escape_after_s > 0.0, "gains.escape_after_s > 0"),
-        (g.capture_pass_radii > 0.0, "gains.capture_pass_radii > 0"),
-        (sc.origin_alt_m is not None, "[atmosphere] model = \"isa\""),
-    )
-    for bad, what in checks:
-        if bad:
-            return what
-    return None
+    why = unsupported_guidance(sc.airframe, sc.gains, sc.obstacles)
+    if why is None and sc.intruders:
+        why = "intruders"
+    if why is None and sc.origin_alt_m is not None:
+        why = "[atmosphere] model = \"isa\""
+    return why
 
 
 def refuse_unsupported(scenarios: list[Scenario], engine: str) -> None:

@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from ..core.airframe import Airframe
 from ..core.field import SIDE_DEADBAND, Obstacle
+from ..core.gains import Gains
 
 NONE, SPHERE, HEMISPHERE, CYLINDER = 0, 1, 2, 3
 CODES = {"sphere": SPHERE, "hemisphere": HEMISPHERE, "cylinder": CYLINDER}
@@ -23,6 +25,25 @@ def unsupported_obstacle(ob: Obstacle) -> str | None:
     """Why the batch engine cannot fly beside ``ob``, or None."""
     if ob.shape not in CODES or ob.vertices:
         return f"a {ob.shape} obstacle (spheres, hemispheres and cylinders only)"
+    return None
+
+
+def unsupported_guidance(af: Airframe, g: Gains, obstacles: tuple[Obstacle, ...]) -> str | None:
+    """Why the batch engines' guidance step (and the bridge's compiled one) does not fly this airframe, these gains
+    beside these obstacles, or None: what :class:`apf_mav.core.guidance.Guidance` does that they do not."""
+    for ob in obstacles:
+        why = unsupported_obstacle(ob)
+        if why is not None:
+            return why
+    checks = (
+        (bool(obstacles) and g.repulsion != "swirl", f"gains.repulsion = {g.repulsion!r} (the swirl form only)"),
+        (af.speed_cruise_mps is not None, "an airframe with a cruise speed (fly-by turns, leg speeds)"),
+        (g.escape_after_s > 0.0, "gains.escape_after_s > 0"),
+        (g.capture_pass_radii > 0.0, "gains.capture_pass_radii > 0"),
+    )
+    for bad, what in checks:
+        if bad:
+            return what
     return None
 
 

@@ -29,7 +29,7 @@ from ...formats.scenario import Scenario
 from ..engine import BatchResult, _Params, refuse_unsupported, result
 from .common import INSTALL, PAR, njit
 
-__all__ = ["available", "fly_compiled", "kernel_args", "warm"]
+__all__ = ["available", "fly_compiled", "kernel_args", "parameters", "warm"]
 
 
 def available() -> bool:
@@ -66,7 +66,7 @@ def kernel_args(scenarios: list[Scenario], record: bool = False) -> tuple[Any, .
 
     p = _Params(scenarios)
     N, W = p.n, p.wps.shape[1]
-    par = np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])
+    par = parameters(p)
     s = np.array([list(initial_plant_state(sc, Dynamics(sc.airframe, sc.wind_ned_mps))) for sc in scenarios])
     dt = np.array([1.0 / sc.control_rate_hz for sc in scenarios])
     sub = np.array([sc.plant_substeps for sc in scenarios], dtype=np.int64)
@@ -80,6 +80,11 @@ def kernel_args(scenarios: list[Scenario], record: bool = False) -> tuple[Any, .
     steps, out_f, outside = np.zeros(N, dtype=np.int64), np.zeros((N, 3)), np.zeros(N, dtype=bool)
     return (par, p.wps, p.radii, p.n_wp.astype(np.int64), s, dt, sub, steps_max.astype(np.int64), check_after, obs, m,
             reached_t, closest, min_clear, rows, record, steps, out_f, outside, int(p.g_n.max()))  # fmt: skip
+
+
+def parameters(p: _Params) -> Any:
+    """The kernels' parameter matrix: one row per flight, the columns :data:`.common.PAR` and the wind."""
+    return np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])
 
 
 def warm() -> None:

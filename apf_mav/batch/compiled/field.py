@@ -86,14 +86,14 @@ def surfaces_at(obs: Any, m: int, n: float, e: float, d: float, out: Any) -> flo
 
 
 @jit
-def lookahead(p: Any, obs: Any, m: int, n: float, e: float, d: float, psi: float, v: float, gam: float,
+def lookahead(p: Any, obs: Any, m: int, n: float, e: float, d: float, psi: float, v: float, gam: float, tas: float,
               here: float, sf: Any, sa: Any) -> tuple[float, float, float, bool]:  # fmt: skip
     """Guidance._lookahead_point: the point where the repulsion is taken, and whether it is the one ahead (its
     surfaces then in ``sa``; ``sf`` holds those here, the nearest ``here`` away)."""
     if not p[LOOKAHEAD] > 0.0:
         return n, e, d, False
     vv = min(max(v if math.isfinite(v) else 0.0, 0.0), p[VMAX])
-    f = vv * 1.0 * p[LOOKAHEAD]
+    f = vv * tas * p[LOOKAHEAD]  # the distance flown: true airspeed
     if here - f > p[INFLUENCE]:
         return n, e, d, False
     ch, sg = math.cos(gam), math.sin(gam)

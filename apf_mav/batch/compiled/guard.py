@@ -114,13 +114,15 @@ def at(o: Any, pc: Any, k: int, t: float) -> tuple[float, float, float]:
 
 
 @jit
-def predict(p: Any, obs: Any, m: int, o: Any, f0: Any, v: float, bank: float, gamma: float, v_c: float,
+def predict(p: Any, obs: Any, m: int, o: Any, f0: Any, v: float, tas: float, bank: float, gamma: float, v_c: float,
             n: int, pc: Any, cache: Any) -> tuple[int, float]:  # fmt: skip
-    """Guard.predict from origin ``o`` at airspeed ``v`` toward the speed command ``v_c`` (NaN: held), ``n``
-    samples: (first conflict 1..n, n + 1 none; the clearance evaluated). ``pc``, ``cache`` scratch."""
+    """Guard.predict from origin ``o`` at equivalent airspeed ``v`` (``tas``: true over equivalent) toward the speed
+    command ``v_c`` (NaN: held), ``n`` samples: (first conflict 1..n, n + 1 none; the clearance evaluated). ``pc``,
+    ``cache`` scratch."""
     dt = p[G_DT]
     if not math.isnan(v_c):
         v = mean_speed(p, v, v_c, bank, gamma)
+    v = v * tas  # Guard.flown_speed: the path is flown in true airspeed
     step = v * dt
     thr = p[G_MARGIN] + 0.5 * v * dt
     k_p = pieces(p, o, v, bank, gamma, pc)
@@ -145,8 +147,8 @@ def predict(p: Any, obs: Any, m: int, o: Any, f0: Any, v: float, bank: float, ga
 
 
 @jit
-def escapes(p: Any, d: float, v: float, c_bank: float, c_gamma: float, c_speed: float, gamma: float, bank: float,
-            out: Any) -> None:  # fmt: skip
+def escapes(p: Any, d: float, v: float, tas: float, c_bank: float, c_gamma: float, c_speed: float, gamma: float,
+            bank: float, out: Any) -> None:  # fmt: skip
     """Guard._escapes into ``out`` (8, 3): (bank, flight-path angle, offered); ``gamma``, ``bank`` NaN: the APF's."""
     w = protection(p, v)
     lim = 0.5 + 0.5 * w if w < 1.0 else 1.0
@@ -154,10 +156,11 @@ def escapes(p: Any, d: float, v: float, c_bank: float, c_gamma: float, c_speed: 
     v_end = 2.0 * mean_speed(p, v, max(c_speed, p[V_FLOOR]), 0.0, climb) - v
     climb = p[GMAX] * min(w, protection(p, v_end))
     gam = c_gamma if math.isnan(gamma) else min(gamma, climb)
+    vt = v * tas
     if p[FLOOR] > 0.0:
         sink = max(-d - p[FLOOR], 0.0) / p[FLOOR_TAU]
-        gam = max(gam, -math.asin(min(sink / v, 1.0)))
-    alt_end = -d + v * p[G_N] * p[G_DT] * math.sin(p[GMIN])
+        gam = max(gam, -math.asin(min(sink / vt, 1.0)))
+    alt_end = -d + vt * p[G_N] * p[G_DT] * math.sin(p[GMIN])
     descend = not alt_end < max(p[FLOOR], 0.0) + p[G_MARGIN]
     lo, hi = p[BMIN] * lim, p[BMAX] * lim
     lb = c_bank if math.isnan(bank) else bank
@@ -169,12 +172,12 @@ def escapes(p: Any, d: float, v: float, c_bank: float, c_gamma: float, c_speed: 
 
 
 @jit
-def command(p: Any, gam: float, psi: float, v: float, c_speed: float, bank: float,
+def command(p: Any, gam: float, psi: float, v: float, tas: float, c_speed: float, bank: float,
             gamma: float) -> tuple[float, float, float, float, float, float]:  # fmt: skip
     """Guard._command: the escape (``bank``, ``gamma``) as a command."""
     v_c = max(c_speed, p[V_FLOOR])
     n_c = min(math.cos(gamma) / math.cos(bank), p[NMAX])
-    heading = psi + p[GRAV] * math.tan(bank) / v * p[G_N] * p[G_DT]
+    heading = psi + p[GRAV] * math.tan(bank) / (v * tas) * p[G_N] * p[G_DT]
     thrust = drag(p, v, n_c) + p[OM_V] * p[MASS] * (v_c - v) + p[WEIGHT] * math.sin(gam) + 0.0
     w = protection(p, v)
     if w < 1.0 and thrust < p[TMAX]:
@@ -195,23 +198,23 @@ def _later(p: Any, o: Any, v_bar: float, bank: float, gamma: float, t: float, pc
 
 
 @jit
-def can_wait(p: Any, obs: Any, m: int, o: Any, v: float, cmd: Any, sc: Any) -> bool:
+def can_wait(p: Any, obs: Any, m: int, o: Any, v: float, tas: float, cmd: Any, sc: Any) -> bool:
     """Guard.can_wait: after ``guard_wait_s`` more of ``cmd``, some escape (the command included) still clear over
     the horizon. ``sc``: the scratch arrays of :func:`apply`."""
     pc, cache, later, f0, cands = sc
     wait = p[G_WAIT]
     if wait <= 0.0:
         return False
-    v_bar = mean_speed(p, v, cmd[4], cmd[1], cmd[2])
+    v_bar = mean_speed(p, v, cmd[4], cmd[1], cmd[2]) * tas  # true
     _later(p, o, v_bar, cmd[1], cmd[2], wait, pc, later)
     for j in range(m):
         f0[j] = distance(obs[j], later[0], later[1], later[2])
-    vl = min(max(v_bar, 1.0), p[VMAX])
-    escapes(p, later[2], vl, cmd[1], cmd[2], cmd[4], math.nan, math.nan, cands)
+    vl = min(max(v_bar / tas, 1.0), p[VMAX])  # the estimate there: equivalent (as _Path.state gives it)
+    escapes(p, later[2], vl, tas, cmd[1], cmd[2], cmd[4], math.nan, math.nan, cands)
     n = int(p[G_N])
     v_c = max(cmd[4], p[V_FLOOR])
     for i in range(NE):
-        if cands[i, 2] != 0.0 and predict(p, obs, m, later, f0, vl, cands[i, 0], cands[i, 1], v_c, n, pc,
+        if cands[i, 2] != 0.0 and predict(p, obs, m, later, f0, vl, tas, cands[i, 0], cands[i, 1], v_c, n, pc,
                                           cache)[0] > n:  # fmt: skip
             return True
     return False
@@ -234,21 +237,24 @@ def _beats(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float) -> 
 
 
 @jit
-def apply(p: Any, obs: Any, m: int, o: Any, v_est: float, cmd: Any, state: Any, f0: Any, sc: Any) -> Any:
+def apply(p: Any, obs: Any, m: int, o: Any, v_est: float, tas: float, cmd: Any, state: Any, f0: Any,
+          sc: Any) -> Any:  # fmt: skip
     """Guard.apply: the command to fly (``cmd`` or an escape, a 6-tuple) and the guard's new state in ``state``
-    (escape, gamma, bank); ``o`` the estimate's origin (n, e, d, psi, phi, gam)."""
+    (escape, gamma, bank); ``o`` the estimate's origin (n, e, d, psi, phi, gam), ``v_est`` its equivalent airspeed,
+    ``tas`` true over equivalent."""
     pc, cache, _, _, cands = sc
     v = min(max(v_est, 1.0), p[VMAX])
+    vt = v * tas
     n = int(p[G_N])
-    thr = p[G_MARGIN] + 0.5 * v * p[G_DT]
+    thr = p[G_MARGIN] + 0.5 * vt * p[G_DT]
     low = math.inf
     for j in range(m):
         low = min(low, f0[j])
-    if m == 0 or low >= thr + n * v * p[G_DT]:
+    if m == 0 or low >= thr + n * vt * p[G_DT]:
         state[0] = 0.0
         return cmd
     running = int(state[0])
-    own_k, own_c = predict(p, obs, m, o, f0, v, cmd[1], cmd[2], cmd[4], n, pc, cache)
+    own_k, own_c = predict(p, obs, m, o, f0, v, tas, cmd[1], cmd[2], cmd[4], n, pc, cache)
     if own_k > n and (running == 0 or own_c >= thr + p[G_RELEASE]):
         state[0] = 0.0
         return cmd
@@ -256,19 +262,19 @@ def apply(p: Any, obs: Any, m: int, o: Any, v_est: float, cmd: Any, state: Any, 
     held_ok = False
     h_bank = h_gam = 0.0
     if running != 0:  # a bank escape holds the flight-path angle it engaged with, within today's limits
-        escapes(p, o[2], v, cmd[1], cmd[2], cmd[4], state[1], state[2], cands)
+        escapes(p, o[2], v, tas, cmd[1], cmd[2], cmd[4], state[1], state[2], cands)
         held_ok = cands[running, 2] != 0.0
         h_bank, h_gam = cands[running, 0], cands[running, 1]
-        if held_ok and predict(p, obs, m, o, f0, v, h_bank, h_gam, v_c, n, pc, cache)[0] > n:
-            return command(p, o[5], o[3], v, cmd[4], h_bank, h_gam)  # the running escape is still clear: keep it
-    if running == 0 and can_wait(p, obs, m, o, v, cmd, sc):
+        if held_ok and predict(p, obs, m, o, f0, v, tas, h_bank, h_gam, v_c, n, pc, cache)[0] > n:
+            return command(p, o[5], o[3], v, tas, cmd[4], h_bank, h_gam)  # the running escape is still clear: keep it
+    if running == 0 and can_wait(p, obs, m, o, v, tas, cmd, sc):
         state[0] = 0.0
         return cmd
-    escapes(p, o[2], v, cmd[1], cmd[2], cmd[4], math.nan, math.nan, cands)
+    escapes(p, o[2], v, tas, cmd[1], cmd[2], cmd[4], math.nan, math.nan, cands)
     if held_ok:
         cands[running, 0], cands[running, 1], cands[running, 2] = h_bank, h_gam, 1.0
     long = 2 * n
-    own_k, own_c = predict(p, obs, m, o, f0, v, cmd[1], cmd[2], cmd[4], long, pc, cache)
+    own_k, own_c = predict(p, obs, m, o, f0, v, tas, cmd[1], cmd[2], cmd[4], long, pc, cache)
     b0, b1, b2 = float(own_k), -math.inf, own_c
     best = 0
     for i in range(1, NE):
@@ -276,7 +282,7 @@ def apply(p: Any, obs: Any, m: int, o: Any, v_est: float, cmd: Any, state: Any, 
             break
         if cands[i, 2] == 0.0:
             continue
-        k, c = predict(p, obs, m, o, f0, v, cands[i, 0], cands[i, 1], v_c, long, pc, cache)
+        k, c = predict(p, obs, m, o, f0, v, tas, cands[i, 0], cands[i, 1], v_c, long, pc, cache)
         kk = k
         if running != 0 and i == running:  # the running escape is left only for one STICK samples better
             kk = min(k + STICK, n) if k <= n else k + STICK
@@ -291,4 +297,4 @@ def apply(p: Any, obs: Any, m: int, o: Any, v_est: float, cmd: Any, state: Any, 
         return cmd
     bank, gamma = cands[best, 0], cands[best, 1]
     state[0], state[1], state[2] = float(best), gamma, bank
-    return command(p, o[5], o[3], v, cmd[4], bank, gamma)
+    return command(p, o[5], o[3], v, tas, cmd[4], bank, gamma)
