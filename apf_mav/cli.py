@@ -14,7 +14,7 @@ from typing import Any
 
 from . import __version__
 from .errors import InputError, LinkFailure
-from .options import FAULT_FLAGS, add_guidance_options, warn_feasibility
+from .options import FAULT_FLAGS, add_guidance_options, one_aircraft_guidance, warn_feasibility
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -240,6 +240,7 @@ def _print_summary(summary: dict, out_dir: Path) -> None:  # type: ignore[type-a
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
+    from .drivers.engines import check_engine
     from .drivers.sim import run, write_outputs
     from .formats.fleet import is_fleet
     from .formats.resolve import resolve_scenario
@@ -247,13 +248,16 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     if is_fleet(args.scenario):
         from .cli_fleet import cmd_sim_fleet
 
+        one_aircraft_guidance(args)
         return cmd_sim_fleet(args)
 
     sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
                           acceptance_radius_m=args.acceptance_radius)
     out_dir = args.out if args.out is not None else Path("runs") / sc.name
     warn_feasibility(sc, args.quiet)
-    result = run(sc)
+    result = run(sc, check_engine(args.guidance))
+    if "guidance_note" in result.summary and not args.quiet:
+        print(f"apf-mav: warning: {result.summary['guidance_note']}", file=sys.stderr)
     write_outputs(result, out_dir)
     if args.plot:
         from .plots import plot_trajectory
@@ -299,6 +303,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
     if is_fleet(args.mission) or len(targets) > 1:
         from .drivers.bridge import Bridge
+
+        one_aircraft_guidance(args)
         from .drivers.session import FlightSession
 
         results = Bridge(args.connect, [FlightSession(c) for c in fleet_configs(args, targets)], tlog_path=tlog,
@@ -320,7 +326,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                         target_system=targets[0] if targets else None, telemetry_timeout_s=args.telemetry_timeout,
                         heartbeat_timeout_s=args.heartbeat_timeout, link_name=args.connect, fleet=args.fleet,
                         separation_m=15.0 if args.separation is None else args.separation,
-                        atmosphere=args.atmosphere)  # fmt: skip
+                        atmosphere=args.atmosphere, guidance=args.guidance)  # fmt: skip
     return fly(args.connect, cfg, tlog_path=tlog, signing_key=signing_key, status=not args.quiet).exit_code
 
 
@@ -339,6 +345,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     if is_fleet(args.scenario):
         from .cli_fleet import cmd_sitl_fleet, load_fleet_args
 
+        one_aircraft_guidance(args)
         return cmd_sitl_fleet(args, load_fleet_args(args))
     sc = resolve_scenario(args.scenario, airframe=args.airframe, gains=args.gains,
                           acceptance_radius_m=args.acceptance_radius)
@@ -346,6 +353,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         from .cli_fleet import cmd_sitl_fleet
 
         warn_feasibility(sc, args.quiet)
+        one_aircraft_guidance(args)
         return cmd_sitl_fleet(args, fleet_of_one(sc))
     if args.bridges != "one":
         raise InputError("--bridges", "is for a fleet file")
@@ -368,7 +376,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     result = run_sitl(sc, out_dir, lockstep=lockstep, speedup=1.0 if lockstep else args.speedup,
                       autopilot=args.autopilot, status=not args.quiet, plant_args=tuple(plant_args),
                       plant_airframe=load_airframe(args.plant_airframe) if args.plant_airframe else None,
-                      signing_key_file=args.signing_key, resume=args.resume)  # fmt: skip
+                      signing_key_file=args.signing_key, resume=args.resume, guidance=args.guidance)  # fmt: skip
     if args.plot:
         from .plots import plot_trajectory
 
@@ -389,7 +397,8 @@ def _cmd_sitl_ardupilot(args: argparse.Namespace, sc: Any, out_dir: Path) -> int
         raise InputError("--autopilot", "ArduPlane SITL speaks ardupilot")
     result = run_ardupilot(sc, out_dir, args.ardupilot,
                            alt_offset_m=ALT_OFFSET_M if args.alt_offset is None else args.alt_offset,
-                           speedup=1.0 if args.speedup is None else args.speedup, status=not args.quiet)  # fmt: skip
+                           speedup=1.0 if args.speedup is None else args.speedup, status=not args.quiet,
+                           guidance=args.guidance)  # fmt: skip
     return _firmware_outputs(args, sc, out_dir, result, "ArduPlane", "ardupilot_failsafes")
 
 
@@ -416,7 +425,7 @@ def _cmd_sitl_px4(args: argparse.Namespace, sc: Any, out_dir: Path) -> int:
             raise InputError(f"--{flag.replace('_', '-')}", "is for the bundled plant; not with --px4 (SIH runs in "
                              "real time)")  # fmt: skip
     result = run_px4(sc, out_dir, args.px4, alt_offset_m=ALT_OFFSET_M if args.alt_offset is None else args.alt_offset,
-                     status=not args.quiet)  # fmt: skip
+                     status=not args.quiet, guidance=args.guidance)  # fmt: skip
     return _firmware_outputs(args, sc, out_dir, result, "PX4", "px4_failsafes")
 
 

@@ -9,7 +9,9 @@ Reports, best of N runs on one core:
 * one guidance step with 10 obstacles in range (target < 25 us), in two states: in the middle of a ring of them
   (every path of the safety layer meets a surface: it predicts all its escapes, the worst case), and with them
   in a half ring behind (the commanded path is clear: one prediction, the usual case near obstacles), and the
-  second without the safety layer, for what it costs;
+  second without the safety layer, for what it costs; and both as the bridge's compiled step (``--guidance
+  compiled``, with numba: each step from the state the one before made, as the bridge steps, and from a state it
+  has to pack);
 * both also as ratios to a fixed pure-Python reference loop timed in the same run (the machines are
   shared and noisy; the ratio moves less than the absolute numbers).
 """
@@ -30,7 +32,7 @@ from apf_mav.core.field import Obstacle  # noqa: E402
 from apf_mav.core.guidance import Guidance  # noqa: E402
 from apf_mav.core.types import VehicleEstimate  # noqa: E402
 from apf_mav.drivers.sim import fly  # noqa: E402
-from apf_mav.formats.scenario import Scenario, load_scenario  # noqa: E402
+from apf_mav.formats.scenario import load_scenario  # noqa: E402
 
 
 def best_of(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
@@ -81,36 +83,30 @@ def half_ring_behind(influence_m: float) -> tuple[Obstacle, ...]:
     return tuple(obs)
 
 
-def time_steps(g: Guidance, est: VehicleEstimate, repeat: int, n_steps: int = 20_000) -> float:
-    """Seconds per :meth:`Guidance.step` from the initial state at ``est``, best of ``repeat``."""
-    gs = g.initial_state()
+def time_steps(g: Guidance, est: VehicleEstimate, repeat: int, n_steps: int = 20_000, chained: bool = False) -> float:
+    """Seconds per :meth:`Guidance.step` at ``est``, best of ``repeat``: each from the initial state, or
+    (``chained``) each from the state the step before made, as the bridge steps."""
+    gs0 = g.initial_state()
 
     def steps() -> None:
+        gs = gs0
         for _ in range(n_steps):
-            g.step(gs, est)
+            gs1 = g.step(gs, est)[1]
+            if chained:
+                gs = gs1
 
     return best_of(steps, repeat) / n_steps
 
 
-def compiled_step_s(sc: Scenario, n: int = 4000, repeat: int = 5) -> float | None:
-    """Seconds per guidance step of ``sc``'s start in the compiled engine (apf_mav.batch.compiled; None without
-    numba): ``n`` copies flown one row each (no plant step), the kernel's time alone, best of ``repeat``, on the
-    threads numba is given (NUMBA_NUM_THREADS). Each flight's scratch arrays are in the figure."""
-    from apf_mav.batch.compiled import available, fly_compiled, kernel_args
+def compiled_guidance(g: Guidance) -> Guidance | None:
+    """``g`` as the bridge's compiled guidance (``--guidance compiled``; None without numba)."""
+    from apf_mav.batch.compiled import available
 
     if not available():
         return None
-    from apf_mav.batch.compiled.flight import fly_all
+    from apf_mav.batch.compiled.guidance import CompiledGuidance
 
-    one_row = [replace(sc, duration_s=0.0)] * n
-    fly_compiled(one_row[:1])  # compile, or load, the kernels
-    best = math.inf
-    for _ in range(repeat):
-        args = kernel_args(one_row)  # a fresh start: the kernel flies its arrays in place
-        t0 = time.perf_counter()
-        fly_all(*args)
-        best = min(best, time.perf_counter() - t0)
-    return best / n
+    return CompiledGuidance(g.airframe, g.gains, g.mission, g.obstacles)
 
 
 def main() -> int:
@@ -145,13 +141,12 @@ def main() -> int:
     g_off = Guidance(sc.airframe, replace(sc.gains, guard_horizon_s=0.0), sc.mission, behind)
     off_s = time_steps(g_off, north, args.repeat)
 
-    def at(est: VehicleEstimate, obstacles: tuple[Obstacle, ...]) -> Scenario:  # the scenario starting at est
-        start = replace(sc.start, north_m=est.north_m, east_m=est.east_m, down_m=est.down_m,
-                        heading_rad=est.heading_rad, airspeed_mps=est.airspeed_mps, gamma_rad=est.gamma_rad,
-                        bank_rad=est.bank_rad)  # fmt: skip
-        return replace(sc, obstacles=obstacles, start=start)
-
-    comp = [compiled_step_s(at(est, g.obstacles)), compiled_step_s(at(north, behind))]
+    comp = []
+    for gg, e in ((g, est), (g_clear, north)):
+        cg = compiled_guidance(gg)
+        if cg is not None:
+            assert cg.step(cg.initial_state(), e) == gg.step(gg.initial_state(), e), "the compiled step differs"
+            comp.append((time_steps(cg, e, args.repeat), time_steps(cg, e, args.repeat, chained=True)))
 
     print(f"baseline loop (100k scalar iterations): {base_s * 1e3:.2f} ms")
     print(f"paper-figure8 offline loop: {sim_time:.1f} s simulated in {loop_s * 1e3:.1f} ms "
@@ -164,12 +159,14 @@ def main() -> int:
     print(f"guidance step, 10 obstacles in range behind, the commanded path clear: {clear_s * 1e6:.2f} us; step / "
           f"baseline = {clear_s / base_s:.2e}; without the safety layer {off_s * 1e6:.2f} us "
           f"({off_s / base_s:.2e})")  # fmt: skip
-    if comp[0] is None or comp[1] is None:
-        print("the same steps compiled: numba is not installed (pip install 'apf-mav[fast]')")
+    if not comp:
+        print("the bridge's step compiled (--guidance compiled): numba is not installed (pip install 'apf-mav[fast]')")
     else:
-        print(f"the same steps compiled (apf_mav.batch.compiled: the batch engine's kernel, not the bridge's step): "
-              f"ring {comp[0] * 1e6:.2f} us ({comp[0] / base_s:.2e}), half ring {comp[1] * 1e6:.2f} us "
-              f"({comp[1] / base_s:.2e})")  # fmt: skip
+        (ring_s, ring_c), (half_s, half_c) = comp
+        print(f"the bridge's step compiled (--guidance compiled; each from the state it made / from a state to pack): "
+              f"ring {ring_c * 1e6:.2f} / {ring_s * 1e6:.2f} us (target < 25 us; {ring_c / base_s:.2e}), "
+              f"half ring {half_c * 1e6:.2f} / {half_s * 1e6:.2f} us ({half_c / base_s:.2e}); python / compiled "
+              f"ring {step_s / ring_c:.0f}x, half ring {clear_s / half_c:.0f}x")  # fmt: skip
     return 0
 
 

@@ -182,7 +182,7 @@ def repulsion(g: Any, sf: tuple[Any, Any, Any, Any], q: tuple[Any, Any, Any], go
               psi: Any, latched: Any, d_goal: Any) -> tuple[tuple[Any, Any, Any], Any]:  # fmt: skip
     """Eq. (14) summed over each flight's obstacles at its point ``q`` (the swirl form), and the rotation sense used
     for each ((N, M): +1, -1; 0 out of range); ``sf``: the :func:`surfaces` at ``q``, ``latched``: the senses
-    latched so far (0: none), ``g``: the gains as (N,) arrays (:class:`apf_mav.batch.engine._Params`). Only the
+    latched so far (0: none), ``g``: the gains as (N,) arrays (:class:`apf_mav.batch.params.Params`). Only the
     flights with a surface in range are worked out."""
     dist = sf[0]
     near_any = (dist <= g.influence[:, None]).any(axis=1)

@@ -30,6 +30,8 @@ NO_PROGRESS = LegProgress()
 class Guidance:
     """One mission, obstacle set, airframe and gain set; :meth:`step` is a pure function."""
 
+    engine = "python"  # which guidance flies (apf_mav.drivers.engines): the flight note and replay read it
+
     def __init__(
         self, airframe: Airframe, gains: Gains, mission: Mission, obstacles: tuple[Obstacle, ...] = (),
         traffic_cfg: TrafficConfig | None = None,

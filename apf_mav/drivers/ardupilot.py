@@ -151,9 +151,11 @@ def run_ardupilot(
     speedup: float = 1.0,
     status: bool = True,
     wait_s: float = WAIT_S,
+    guidance: str = "python",
 ) -> ArduPilotResult:
-    """Fly ``sc`` on ArduPlane SITL (see the module docstring); InputError for bad input (exit 2),
-    LinkFailure when ArduPlane does not start, talk or take off (exit 3)."""
+    """Fly ``sc`` on ArduPlane SITL (see the module docstring) with the ``guidance`` engine
+    (:mod:`apf_mav.drivers.engines`); InputError for bad input (exit 2), LinkFailure when ArduPlane does not start,
+    talk or take off (exit 3)."""
     exe, flown = checked_flight(sc, binary, "--ardupilot", "ArduPlane", alt_offset_m)
     if not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
         raise InputError("--speedup", f"must be within 0.1..100, got {speedup!r}")
@@ -177,6 +179,7 @@ def run_ardupilot(
         upload=True,  # the mission and fence on ArduPlane, flown as it sends them back: the log holds them
         telemetry_timeout_s=2.0,
         link_name=f"udpin:127.0.0.1:{port} (ArduPlane SITL)",
+        guidance=guidance,
     )
     session = FlightSession(cfg)
     takeoff = ArduPlaneTakeoff(takeoff_alt, wait_s=TAKEOFF_WAIT_S)

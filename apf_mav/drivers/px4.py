@@ -60,9 +60,9 @@ def px4_command(binary: Path, work: Path, instance: int) -> list[str]:
 
 
 def run_px4(sc: Scenario, out_dir: Path, binary: str | Path, *, alt_offset_m: float = ALT_OFFSET_M,
-            status: bool = True, wait_s: float = WAIT_S) -> ArduPilotResult:  # fmt: skip
-    """Fly ``sc`` on PX4 SITL (see the module docstring); InputError for bad input (exit 2), LinkFailure when PX4
-    does not start, talk or take off (exit 3)."""
+            status: bool = True, wait_s: float = WAIT_S, guidance: str = "python") -> ArduPilotResult:  # fmt: skip
+    """Fly ``sc`` on PX4 SITL (see the module docstring) with the ``guidance`` engine; InputError for bad input
+    (exit 2), LinkFailure when PX4 does not start, talk or take off (exit 3)."""
     exe, flown = checked_flight(sc, binary, "--px4", "PX4", alt_offset_m)
     if not (exe.parent.parent / "etc").is_dir():
         raise InputError("--px4", f"no etc/ beside {str(exe.parent)!r}: PATH must be build/px4_sitl_default/bin/px4")
@@ -80,7 +80,7 @@ def run_px4(sc: Scenario, out_dir: Path, binary: str | Path, *, alt_offset_m: fl
         mission=MissionSpec(f"scenario {sc.name} +{alt_offset_m:g} m", "local", mission=mission, scenario=flown),
         gains=sc.gains, obstacles=ObstacleSpec("scenario", flown.obstacles), autopilot="px4",
         rate_hz=sc.control_rate_hz, wait_s=wait_s, max_flight_s=sc.duration_s, engage=True,
-        telemetry_timeout_s=2.0, link_name=f"udpin:127.0.0.1:{port} (PX4 SITL)",
+        telemetry_timeout_s=2.0, link_name=f"udpin:127.0.0.1:{port} (PX4 SITL)", guidance=guidance,
     )  # fmt: skip
     session = FlightSession(cfg)
     takeoff = Px4Takeoff(takeoff_alt, wait_s=TAKEOFF_WAIT_S)

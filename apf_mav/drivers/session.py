@@ -53,6 +53,7 @@ from ..mavlink.messages import (
 )
 from ..mavlink.modes import Autopilot, guided_mode, mode_requests
 from ..mavlink.setpoints import setpoint
+from .engines import make_guidance
 from .lockstep import LockstepReplies
 from .observer import CommandClock, Observer, Telemetry
 from .session_types import (
@@ -250,12 +251,14 @@ class FlightSession:
     def _start_flying(self, now: float) -> None:
         mission, obstacles = self.setup.mission, self.setup.obstacles
         assert mission is not None
-        self.guidance = Guidance(self.cfg.airframe, self.cfg.gains, mission, obstacles)
+        self.guidance, why = make_guidance(self.cfg.guidance, self.cfg.airframe, self.cfg.gains, mission, obstacles)
         self.gstate = self.guidance.initial_state()
         self._say(f"mission: {len(mission)} waypoints, {len(obstacles)} obstacles")
+        if why is not None:
+            self._say(f"warning: {why}")
         self._send(flight_note(mission, obstacles, self.cfg.mission.local_frame, self.setup.filter_from_ms,
-                               self.cfg.separation_m if self.cfg.fleet else None,
-                               self.cfg.atmosphere == "isa"))  # fmt: skip
+                               self.cfg.separation_m if self.cfg.fleet else None, self.cfg.atmosphere == "isa",
+                               self.guidance.engine == "compiled"))  # fmt: skip
         for finding in check(self.cfg.airframe, self.cfg.gains, mission, obstacles):
             self._say(f"warning: {finding}")
         self.phase = Phase.FLYING

@@ -15,6 +15,7 @@ from ..errors import InputError
 from ..formats.resolve import MissionSpec, ObstacleSpec
 from ..mavlink.messages import MAV_COMP_ID_ONBOARD_COMPUTER, Record
 from ..mavlink.modes import Autopilot
+from .engines import check_engine
 from .observer import Telemetry
 
 EXIT_OK = 0
@@ -75,6 +76,7 @@ class SessionConfig:
     separation_m: float = 15.0  # the protected radius of the traffic heard
     linger: bool = False  # lockstep fleets: after the end, go on answering step markers (idle) for the others
     atmosphere: str = "isa"  # isa: VFR_HUD's airspeed is equivalent (ArduPilot, PX4); constant: it is the true one
+    guidance: str = "python"  # which guidance flies (apf_mav.drivers.engines): python | compiled
 
     def __post_init__(self) -> None:
         if not (0.5 <= self.rate_hz <= 200.0):
@@ -82,6 +84,7 @@ class SessionConfig:
         self.on_exit = self.on_exit.upper()
         if self.on_exit not in ("LOITER", "RTL"):
             raise InputError("--on-exit", f"must be LOITER or RTL, got {self.on_exit!r}")
+        check_engine(self.guidance)
         if self.atmosphere not in ("isa", "constant"):
             raise InputError("--atmosphere", f"must be isa or constant, got {self.atmosphere!r}")
         if not (self.separation_m > 0.0 and self.separation_m < 10_000.0):

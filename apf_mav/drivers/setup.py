@@ -60,20 +60,25 @@ def item_record(it: MissionItem, target: tuple[int, int], mission_type: int) -> 
 
 
 FLIGHT_NOTE = "apf-mav: {wp} wp, {ob} obst, {frame}, t={ms}"  # <= 50 characters for any count and time
+JIT = " jit"  # the flight note's mark of the compiled guidance
 
 
 def flight_note(mission: Mission, obstacles: tuple[Obstacle, ...], local_frame: bool, filter_from_ms: int,
-                fleet_separation_m: float | None = None, isa: bool = True) -> Statustext:  # fmt: skip
+                fleet_separation_m: float | None = None, isa: bool = True,
+                compiled: bool = False) -> Statustext:  # fmt: skip
     """The STATUSTEXT the bridge sends as it starts flying. Ground stations show it; replay reads from it which
     positions the guidance flew on (LOCAL_POSITION_NED for a mission in local metres, else GLOBAL_POSITION_INT),
     the fix the filter started afresh on (``t=`` its time_boot_ms) and, in a fleet, `` fleet R``: the others'
     positions were traffic, R metres the protected radius (left out where it would not fit in 50 characters).
     The frame is marked ``-C`` (``LOCAL-C``) where the airspeed was taken as true (``--atmosphere constant``), not
-    equivalent with the ISA's density at the altitude."""
+    equivalent with the ISA's density at the altitude; `` jit`` where the compiled guidance flew
+    (:mod:`apf_mav.drivers.engines`; left out where it would not fit, as the fleet's part)."""
     frame = ("LOCAL" if local_frame else "GLOBAL") + ("" if isa else "-C")
     text = FLIGHT_NOTE.format(wp=len(mission), ob=len(obstacles), frame=frame, ms=filter_from_ms)
     if fleet_separation_m is not None and len(text) + len(suffix := f" fleet {fleet_separation_m:g}") <= 50:
         text += suffix
+    if compiled and len(text) + len(JIT) <= 50:
+        text += JIT
     return Statustext(MAV_SEVERITY_INFO, text)
 
 

@@ -22,6 +22,7 @@ from ..core.types import GuidanceState, VehicleEstimate
 from ..formats.files import write_json
 from ..formats.scenario import Scenario
 from ..formats.trajectory import Row, summarize, write_csv
+from .engines import make_guidance
 
 
 @dataclass(frozen=True)
@@ -54,17 +55,20 @@ def initial_plant_state(sc: Scenario, dyn: Dynamics) -> PlantState:
 
 
 def fly(sc: Scenario, plant_airframe: Airframe | None = None, *,
-        resume: tuple[int, PlantState, GuidanceState] | None = None) -> list[Row]:  # fmt: skip
+        resume: tuple[int, PlantState, GuidanceState] | None = None,
+        guidance: str | Guidance = "python") -> list[Row]:  # fmt: skip
     """Fly the scenario; the trajectory rows (see :data:`apf_mav.formats.trajectory.COLUMNS`).
 
     ``plant_airframe``: the aircraft as it really is, when the guidance's profile (``sc.airframe``) is wrong
     about it: its dynamics fly, and a thrust command is the throttle fraction of the profile's maximum thrust,
     which makes that fraction of the plant's (as over MAVLink). ``resume``: (control step, plant state, guidance
     state) to fly on from, instead of the start (the batch engine hands its last few flights on so); the rows from
-    that step on."""
+    that step on. ``guidance``: the engine that flies (:mod:`apf_mav.drivers.engines`; python or compiled), or the
+    guidance itself, made for ``sc``."""
     dyn = Dynamics(plant_airframe or sc.airframe, sc.wind_ned_mps, sc.origin_alt_m)
-    guidance = Guidance(sc.airframe, sc.gains, sc.mission, sc.obstacles)
-    k0, s, gs = resume if resume is not None else (0, initial_plant_state(sc, dyn), guidance.initial_state())
+    core = (make_guidance(guidance, sc.airframe, sc.gains, sc.mission, sc.obstacles)[0] if isinstance(guidance, str)
+            else guidance)  # fmt: skip
+    k0, s, gs = resume if resume is not None else (0, initial_plant_state(sc, dyn), core.initial_state())
     profile_max, plant_max = sc.airframe.thrust_max_n, dyn.airframe.thrust_max_n
     dt = 1.0 / sc.control_rate_hz
     sub = sc.plant_substeps
@@ -81,7 +85,7 @@ def fly(sc: Scenario, plant_airframe: Airframe | None = None, *,
         t = k * dt
         traffic = [tr.moved_to(t) for tr in intruders] if intruders else ()  # scripted intruders, known exactly
         est = estimate_of(dyn, t, s)
-        cmd, gs = guidance.step(gs, est, traffic)
+        cmd, gs = core.step(gs, est, traffic)
         n, e, d, psi, _, gam, phi, thr = s
         v = est[5]  # the airspeed judged against the limits: equivalent
         append(new(Row, (t, n, e, -d, psi, v, gam, phi, thr, cos(gam) / cos(phi), cmd.gamma_rad, cmd.bank_rad,
@@ -120,9 +124,15 @@ def scenario_summary(sc: Scenario, rows: list[Row], extra: dict[str, Any], *,
     )
 
 
-def run(sc: Scenario) -> SimResult:
-    rows = fly(sc)
-    return SimResult(sc, rows, scenario_summary(sc, rows, {"driver": "sim", "plant_substeps": sc.plant_substeps}))
+def run(sc: Scenario, guidance: str = "python") -> SimResult:
+    """Fly ``sc`` with the ``guidance`` engine (:mod:`apf_mav.drivers.engines`): its rows and summary (which names the
+    engine that flew, and ``guidance_note``: why the Python one did where the compiled one was asked for)."""
+    g, why = make_guidance(guidance, sc.airframe, sc.gains, sc.mission, sc.obstacles)
+    rows = fly(sc, guidance=g)
+    extra: dict[str, Any] = {"driver": "sim", "plant_substeps": sc.plant_substeps, "guidance": g.engine}
+    if why is not None:
+        extra["guidance_note"] = why
+    return SimResult(sc, rows, scenario_summary(sc, rows, extra))
 
 
 def write_outputs(result: SimResult, out_dir: Path) -> None:

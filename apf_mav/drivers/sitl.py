@@ -117,13 +117,15 @@ def run_sitl(
     signing_key_file: str | None = None,
     resume: bool = False,
     plant_airframe: Airframe | None = None,
+    guidance: str = "python",
 ) -> SitlResult:
     """Fly ``sc`` through MAVLink against the plant subprocess; returns the bridge result and the summary.
 
     ``plant_args`` go to ``sitl-plant`` as they are (its fault injection: ``--loss``, ``--latency-ms``,
     ``--gps-glitch``, ``--blackout``, ...); ``signing_key_file`` signs both ends; ``resume`` lets
     the bridge fly on after a link failsafe. ``plant_airframe``: the aircraft the plant flies, when the guidance's
-    profile (``sc.airframe``) is wrong about it (``--plant-airframe``).
+    profile (``sc.airframe``) is wrong about it (``--plant-airframe``). ``guidance``: the engine that flies
+    (:mod:`apf_mav.drivers.engines`).
     """
     if sc.intruders:
         raise InputError("intruder", "scripted intruders fly on the fleet plant, which forwards them as ADS-B: "
@@ -148,6 +150,7 @@ def run_sitl(
         telemetry_timeout_s=2.0 if lockstep else max(2.0, 2.0 / speedup),
         link_name=f"udpin:127.0.0.1:{port}",
         atmosphere=atmosphere_of(sc),
+        guidance=guidance,
     )
     signing_key = None
     if signing_key_file is not None:

@@ -27,7 +27,7 @@ import numpy as np
 from ...errors import InputError
 from ...formats.scenario import Scenario
 from ..engine import BatchResult, _Params, refuse_unsupported, result
-from .common import INSTALL, PAR, njit
+from .common import INSTALL, njit, parameters
 
 __all__ = ["available", "fly_compiled", "kernel_args", "parameters", "warm"]
 
@@ -80,11 +80,6 @@ def kernel_args(scenarios: list[Scenario], record: bool = False) -> tuple[Any, .
     steps, out_f, outside = np.zeros(N, dtype=np.int64), np.zeros((N, 3)), np.zeros(N, dtype=bool)
     return (par, p.wps, p.radii, p.n_wp.astype(np.int64), s, dt, sub, steps_max.astype(np.int64), check_after, obs, m,
             reached_t, closest, min_clear, rows, record, steps, out_f, outside, int(p.g_n.max()))  # fmt: skip
-
-
-def parameters(p: _Params) -> Any:
-    """The kernels' parameter matrix: one row per flight, the columns :data:`.common.PAR` and the wind."""
-    return np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])
 
 
 def warm() -> None:

@@ -70,3 +70,9 @@ def inside(p: Any, n: float, e: float, psi: float, gam: float, v: float, e_psi: 
     return inner > 0.0 and (dn - cn) ** 2 + (de - ce) ** 2 < inner * inner
 
 
+def parameters(p: Any) -> Any:
+    """The kernels' parameter matrix of :class:`apf_mav.batch.params.Params` ``p``: one row per flight, the columns
+    :data:`PAR` and the wind."""
+    import numpy as np
+
+    return np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])

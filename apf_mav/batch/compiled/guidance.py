@@ -45,6 +45,8 @@ class CompiledGuidance(Guidance):
     without numba or for a configuration the compiled step does not fly. ``interpreted``: without numba, run the
     kernels as plain Python (the tests' check of their arithmetic where numba is not installed)."""
 
+    engine = "compiled"
+
     def __init__(
         self, airframe: Airframe, gains: Gains, mission: Mission, obstacles: tuple[Obstacle, ...] = (),
         traffic_cfg: TrafficConfig | None = None, *, interpreted: bool = False,
@@ -56,12 +58,12 @@ class CompiledGuidance(Guidance):
         if why is not None:
             raise InputError(OPTION, f"the compiled guidance does not fly {why}; --guidance python does")
         from ...formats.scenario import Scenario, StartState
-        from ..engine import _Params
-        from . import parameters
+        from ..params import Params
+        from .common import parameters
         from .field import pack_obstacles
 
         start = StartState(0.0, 0.0, 0.0, 0.0, airframe.speed_min_mps)
-        p = _Params([Scenario("guidance", airframe, gains, mission, self.obstacles, start, 0.0)])
+        p = Params([Scenario("guidance", airframe, gains, mission, self.obstacles, start, 0.0)])
         self._par = parameters(p)[0]
         self._wps, self._radii, self._n_wp = p.wps[0], p.radii[0], int(p.n_wp[0])
         self._obs = pack_obstacles([self.obstacles])[0]

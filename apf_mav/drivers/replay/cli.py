@@ -34,7 +34,7 @@ def add_replay_parser(subparsers: Any) -> None:
                    help="obstacles TOML, GeoJSON, a .plan's geoFence, or 'log' (the log's fence; the default with the "
                    "log's mission)")  # fmt: skip
     p.add_argument("--airframe", default=None, metavar="FILE", help="airframe TOML file (default aerosonde)")
-    add_guidance_options(p)  # --gains FILE (a 'what if'), --acceptance-radius M
+    add_guidance_options(p, replay=True)  # --gains FILE (a 'what if'), --acceptance-radius M, --guidance
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default runs/replay-LOG)")
     p.add_argument("--plot", action="store_true", help="also write the paper's figures with the logged commands")
     p.add_argument("--refly", action="store_true",
@@ -74,7 +74,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
                          gains=args.gains, acceptance_radius_m=args.acceptance_radius, compid=args.compid,
                          rate_hz=args.rate, steps=args.steps, estimator=args.estimator,
                          progress=False if args.no_progress or args.quiet else None, vehicle=args.vehicle,
-                         alt_offset_m=args.alt_offset)  # fmt: skip
+                         alt_offset_m=args.alt_offset, guidance=args.guidance)  # fmt: skip
     out_dir = args.out if args.out is not None else Path("runs") / f"replay-{args.log.stem}"
     if args.vehicle is None and log_format(args.log) == "tlog":
         from .tlog import own_systems

@@ -133,6 +133,7 @@ def summarize(opts: ReplayOptions, fmt: str, stats: Any, rows: list[ReplayRow], 
         "obstacles": [{"name": o.name, "shape": o.shape} for o in gsetup.obstacles],
         "airframe": gsetup.airframe.name,
         "gains": gsetup.gains.to_dict(),
+        "guidance": gsetup.guidance.engine if gsetup.guidance is not None else None,  # apf_mav.drivers.engines
         "commands": commands,
         "notes": list(gsetup.notes),
     }

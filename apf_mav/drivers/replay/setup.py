@@ -18,6 +18,7 @@ from ...core.types import VehicleEstimate
 from ...errors import InputError
 from ...formats.missions import MissionItem
 from ...mavlink.messages import MAV_COMP_ID_ONBOARD_COMPUTER
+from ..engines import check_engine, make_guidance
 
 LOG_COMMAND_MAX_AGE_S = 1.0  # an autopilot demand older than this is not the demand of the step
 PREDICT_MAX_S = 1.0  # the position is carried forward along the velocity over at most this long
@@ -41,6 +42,7 @@ class ReplayOptions:
     progress: bool | None = None  # None: on a terminal, for logs of a few MB and more
     vehicle: int | None = None  # replay this system id's flight (a fleet's log); None: the first vehicle heard
     alt_offset_m: float = 0.0  # a scenario --mission raised by this (apf-mav sitl --ardupilot/--px4 fly it raised)
+    guidance: str | None = None  # python | compiled (apf_mav.drivers.engines); None: the one that flew
 
 
 @dataclass
@@ -64,6 +66,7 @@ class LogSetup:
     filter_restarts_s: list[float] = field(default_factory=list)  # the vehicle times the flight notes name
     fleet_separation_m: float | None = None  # the flight note's "fleet R": the others' positions were traffic
     isa: bool = True  # the airspeed equivalent (the ISA's density at the altitude); the flight note's "-C": true
+    compiled: bool = False  # the compiled guidance flew (the flight note's " jit"; apf_mav.drivers.engines)
 
     def choose_first(self, first_command_t: float | None) -> None:
         """``mission_items`` and ``fence_items``: those in force at our first command (else at the first mission)."""
@@ -100,6 +103,7 @@ class GuidanceSetup:
     obstacles_from_log: bool = False
     mission_t_s: float | None = None  # the log time of the upload ``guidance`` flies, and of its fence
     fence_t_s: float | None = None
+    engine: str = "python"  # the guidance engine replayed (apf_mav.drivers.engines)
 
     @property
     def mission(self) -> Mission | None:
@@ -205,8 +209,29 @@ def build_guidance(opts: ReplayOptions, setup: LogSetup) -> GuidanceSetup:
         obstacles = resolve_obstacles(opts.obstacles).place(origin, home)
     if opts.gains is not None:
         gains = load_gains(opts.gains, gains)
-    guidance = Guidance(airframe, gains, mission, obstacles) if mission is not None else None
-    return GuidanceSetup(airframe, gains, guidance, source, notes, local, text == "log", from_log, mission_t, fence_t)
+    engine = replay_engine(opts, setup, notes)
+    guidance = None
+    if mission is not None:
+        guidance, why = make_guidance(engine, airframe, gains, mission, obstacles)
+        if why is not None:
+            notes.append(why)
+    return GuidanceSetup(airframe, gains, guidance, source, notes, local, text == "log", from_log, mission_t, fence_t,
+                         engine)  # fmt: skip
+
+
+def replay_engine(opts: ReplayOptions, setup: LogSetup, notes: list[str]) -> str:
+    """The guidance replay steps: ``--guidance``, else the one that flew (the flight note's `` jit``: the compiled
+    one), the Python core where numba is missing (said in ``notes``: the commands then agree in all but their last
+    bits, not bit for bit)."""
+    if opts.guidance is not None:
+        return check_engine(opts.guidance)
+    if setup.compiled:
+        try:
+            return check_engine("compiled")
+        except InputError:
+            notes.append("the compiled guidance flew this log; the Python guidance replays it (numba is not installed: "
+                         "pip install 'apf-mav[fast]'), whose commands differ from it in their last bits")  # fmt: skip
+    return "python"
 
 
 def progress_bar(opts: ReplayOptions, total: int) -> tuple[Callable[[int], None] | None, Any]:

@@ -18,6 +18,7 @@ from ...core.geo import GeoOrigin
 from ...core.guidance import Guidance
 from ...core.types import GuidanceState
 from ...errors import InputError
+from ..engines import make_guidance
 from .setup import GuidanceSetup, LogSetup, ReplayOptions, in_force, log_fence, log_mission
 
 
@@ -82,7 +83,7 @@ class Timeline:
         obstacles = g.obstacles if fence is None else log_fence(self.opts, fence[1], self.origin, self.home)
         entry.update(waypoints=len(m), obstacles=len(obstacles))  # type: ignore[arg-type]
         self.in_force.append(entry)
-        return Guidance(g.airframe, g.gains, m, obstacles)  # type: ignore[arg-type]
+        return make_guidance(g.engine, g.airframe, g.gains, m, obstacles)[0]  # type: ignore[arg-type]
 
 
 def _afresh(g: Guidance | None) -> tuple[Guidance | None, GuidanceState | None]:

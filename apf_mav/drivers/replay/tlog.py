@@ -76,7 +76,8 @@ SETUP_IDS = frozenset({r.MSG_ID for r in (Heartbeat, GpsGlobalOrigin, HomePositi
 # (COMMAND_LONG: a bridge's first packet a router sees is its stream request -- the heartbeat before it went to no
 # one, a udpin port knowing no peer yet -- so it marks where the session began, before the origin it asks for)
 SESSION_GAP_S = 3.0  # own packets resuming after this long of silence: another bridge session (its heartbeat is 1 Hz)
-FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obst, (LOCAL|GLOBAL)(-C)?, t=(\d+)(?: fleet ([0-9.e+]+))?")  # setup.py
+# setup.flight_note's STATUSTEXT
+FLIGHT_NOTE = re.compile(r"apf-mav: \d+ wp, \d+ obst, (LOCAL|GLOBAL)(-C)?, t=(\d+)(?: fleet ([0-9.e+]+))?( jit)?")
 POSITION_IDS = (LocalPositionNed.MSG_ID, GlobalPositionInt.MSG_ID)
 
 
@@ -121,6 +122,8 @@ def scan_tlog_setup(opts: ReplayOptions, index: TlogIndex | None = None) -> LogS
                     setup.positions, setup.isa = note.group(1), note.group(2) is None
                 if note.group(4) is not None and setup.fleet_separation_m is None:
                     setup.fleet_separation_m = float(note.group(4))
+                if note.group(5) is not None:
+                    setup.compiled = True
             continue
         if kind is CommandLong:
             continue  # (counted above, for the sessions)

@@ -1,0 +1,94 @@
+"""--guidance compiled (issue 12): the bridge's guidance step compiled, on the command line as people use it: sim,
+the local SITL loop (real plant subprocess, real UDP) and replay of the log it wrote. With numba installed
+(``pip install -e '.[test,fast]'``) these fly; without it (as CI installs the project) the option is one line
+naming the install. Fleets are refused in one line either way."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from apf_mav.batch.compiled import available
+
+REPO = Path(__file__).resolve().parents[1]
+NUMBA = available()
+needs_numba = pytest.mark.skipif(not NUMBA, reason="the compiled guidance is an optional extra (apf-mav[fast])")
+
+
+def apf(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "apf_mav.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=REPO)  # fmt: skip
+
+
+def one_line_error(p: subprocess.CompletedProcess[str], *fragments: str) -> None:
+    assert p.returncode == 2, p.stdout + p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    for f in fragments:
+        assert f in lines[0], lines[0]
+
+
+@pytest.mark.skipif(NUMBA, reason="numba is installed: the compiled guidance flies (the tests below)")
+def test_without_numba_the_option_says_how_to_install_it(tmp_path: Path) -> None:
+    one_line_error(apf("sim", "paper-figure8", "--guidance", "compiled", "--out", str(tmp_path), "--quiet"),
+                   "--guidance", "pip install 'apf-mav[fast]'")  # fmt: skip
+    one_line_error(apf("sitl", "paper-figure8", "--guidance", "compiled", "--out", str(tmp_path), "--quiet"),
+                   "--guidance", "numba")  # fmt: skip
+
+
+def test_a_fleet_is_refused_the_compiled_guidance(tmp_path: Path) -> None:
+    one_line_error(apf("sim", "fleet-figure8-3", "--guidance", "compiled", "--out", str(tmp_path), "--quiet"),
+                   "--guidance", "one aircraft")  # fmt: skip
+
+
+@needs_numba
+def test_sim_flies_the_compiled_guidance_as_the_python_one(tmp_path: Path) -> None:
+    """The paper's hemisphere flight: the same verdict, waypoints and clearance within a millimetre (the two differ
+    in the last bits of some commands); an airframe with a cruise speed is flown by the core, with a warning."""
+    out = {}
+    for engine in ("python", "compiled"):
+        p = apf("sim", "paper-figure8-hemisphere", "--guidance", engine, "--out", str(tmp_path / engine), "--quiet")
+        assert p.returncode == 0, p.stderr
+        out[engine] = json.loads((tmp_path / engine / "summary.json").read_text())
+    a, b = out["python"], out["compiled"]
+    assert (a["guidance"], b["guidance"]) == ("python", "compiled")
+    assert a["success"] and b["success"] and a["waypoints_reached"] == b["waypoints_reached"] == 4
+    assert abs(a["obstacles"][0]["min_clearance_m"] - b["obstacles"][0]["min_clearance_m"]) < 1e-3
+    assert abs(a["path_length_m"] - b["path_length_m"]) < 1e-3
+    p = apf("sim", "arduplane-figure8", "--guidance", "compiled", "--out", str(tmp_path / "cruise"))
+    assert p.returncode == 0, p.stderr
+    said = "warning: --guidance compiled: the compiled guidance does not fly an airframe with a cruise speed"
+    assert said in p.stderr
+    assert json.loads((tmp_path / "cruise" / "summary.json").read_text())["guidance"] == "python"
+
+
+@needs_numba
+def test_the_sitl_loop_flies_it_and_replay_takes_it_up_from_the_flight_note(tmp_path: Path) -> None:
+    """`apf-mav sitl --guidance compiled` (the plant a subprocess, the bridge over UDP, lockstep): the mission flown;
+    its log's flight note ends in " jit", and replay steps the compiled guidance by itself: every command bit for
+    bit after float32 rounding. Replayed with --guidance python, every command within 1e-6 (the two differ in
+    their last bits, here below float32's rounding: the count is printed)."""
+    p = apf("sitl", "paper-figure8-hemisphere", "--lockstep", "--guidance", "compiled", "--out", str(tmp_path / "f"),
+            "--quiet")  # fmt: skip
+    assert p.returncode == 0, p.stdout + p.stderr
+    s = json.loads((tmp_path / "f" / "summary.json").read_text())
+    assert s["success"] and s["waypoints_reached"] == 4
+    log = tmp_path / "f" / "flight.tlog"
+    assert b" jit" in log.read_bytes()
+    p = apf("replay", str(log), "--out", str(tmp_path / "r"), "--no-progress")
+    assert p.returncode == 0, p.stdout + p.stderr
+    r = json.loads((tmp_path / "r" / "summary.json").read_text())
+    c = r["commands"]
+    sent = c["own_set_attitude_target"]
+    assert r["guidance"] == "compiled" and sent > 1000
+    assert c["exact_float32"] == {"matches": sent, "of": sent}
+    p = apf("replay", str(log), "--guidance", "python", "--out", str(tmp_path / "rp"), "--no-progress")
+    assert p.returncode == 0, p.stdout + p.stderr
+    rp = json.loads((tmp_path / "rp" / "summary.json").read_text())
+    assert rp["guidance"] == "python"
+    assert rp["commands"]["bank_rad"]["max_abs_diff"] < 1e-6 and rp["commands"]["thrust"]["max_abs_diff"] < 1e-6
+    print("exact float32 with the python guidance:", rp["commands"]["exact_float32"])
