@@ -100,6 +100,7 @@ def step_both(sc: Scenario, ests: list[VehicleEstimate], traffic_at: Callable[[i
         seen["escape"] += ga2.guard is not None
         seen["latched"] += any(ga2.senses)
         seen["reached"] += ga2.wp_index > ga.wp_index
+        seen["cruise"] = seen.get("cruise", 0) + (ga2.start_ned is not None)
         ga, gb = ga2, gb2
     return seen
 
@@ -112,13 +113,24 @@ def test_the_bridges_compiled_guidance_step_is_the_cores_in_the_isa() -> None:
     run as Python on fewer steps."""
     flights = obstacle_flights()
     picks = (2, 5, 8, 10, 12) if NUMBA else (5, 10)
-    seen = {"escape": 0, "latched": 0, "reached": 0}
-    for i in picks:
-        sc = flights[i] if NUMBA else replace(flights[i], duration_s=25.0)
+    scs = [flights[i] if NUMBA else replace(flights[i], duration_s=25.0) for i in picks] + cruise_flights(NUMBA)
+    seen = {"escape": 0, "latched": 0, "reached": 0, "cruise": 0}
+    for sc in scs:
         for tas in ((lambda alt: eas_to_tas(alt + 2000.0)), (lambda alt: 1.0)):
             for key, n in step_both(sc, estimates(sc, tas)).items():
                 seen[key] += n
     assert all(n > 0 for n in seen.values()), seen
+
+
+def cruise_flights(long: bool) -> list[Scenario]:
+    """Airframes with a cruise speed (the leg speeds and the fly-by turns): ArduPlane's figure-eight with the speed
+    changed to 18 m/s from the fifth leg, and obstacle fields flown by PX4's SIH airplane (12 m/s cruise)."""
+    ap = load_scenario("arduplane-figure8")
+    speeds = tuple(None if k < 4 else 18.0 for k in range(len(ap.mission)))
+    ap = replace(ap, mission=replace(ap.mission, speeds_mps=speeds), duration_s=ap.duration_s if long else 40.0)
+    px4 = load_scenario("px4-figure8").airframe
+    fields = [replace(obstacle_flights()[i], airframe=px4, duration_s=60.0 if long else 25.0) for i in (5, 10)]
+    return [ap, *fields]
 
 
 def test_what_the_compiled_guidance_does_not_fly_its_step_leaves_to_the_core() -> None:

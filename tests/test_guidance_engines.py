@@ -48,7 +48,8 @@ def test_a_fleet_is_refused_the_compiled_guidance(tmp_path: Path) -> None:
 @needs_numba
 def test_sim_flies_the_compiled_guidance_as_the_python_one(tmp_path: Path) -> None:
     """The paper's hemisphere flight: the same verdict, waypoints and clearance within a millimetre (the two differ
-    in the last bits of some commands); an airframe with a cruise speed is flown by the core, with a warning."""
+    in the last bits of some commands); the capture mode, which it does not fly, is flown by the core, with a
+    warning."""
     out = {}
     for engine in ("python", "compiled"):
         p = apf("sim", "paper-figure8-hemisphere", "--guidance", engine, "--out", str(tmp_path / engine), "--quiet")
@@ -59,11 +60,13 @@ def test_sim_flies_the_compiled_guidance_as_the_python_one(tmp_path: Path) -> No
     assert a["success"] and b["success"] and a["waypoints_reached"] == b["waypoints_reached"] == 4
     assert abs(a["obstacles"][0]["min_clearance_m"] - b["obstacles"][0]["min_clearance_m"]) < 1e-3
     assert abs(a["path_length_m"] - b["path_length_m"]) < 1e-3
-    p = apf("sim", "arduplane-figure8", "--guidance", "compiled", "--out", str(tmp_path / "cruise"))
+    gains = tmp_path / "capture.toml"
+    gains.write_text("[gains]\ncapture_pass_radii = 3.0\n")
+    p = apf("sim", "paper-figure8", "--guidance", "compiled", "--gains", str(gains), "--out", str(tmp_path / "cap"))
     assert p.returncode == 0, p.stderr
-    said = "warning: --guidance compiled: the compiled guidance does not fly an airframe with a cruise speed"
+    said = "warning: --guidance compiled: the compiled guidance does not fly gains.capture_pass_radii > 0"
     assert said in p.stderr
-    assert json.loads((tmp_path / "cruise" / "summary.json").read_text())["guidance"] == "python"
+    assert json.loads((tmp_path / "cap" / "summary.json").read_text())["guidance"] == "python"
 
 
 @needs_numba

@@ -47,6 +47,8 @@ def unsupported(sc: Scenario) -> str | None:
     why = unsupported_guidance(sc.airframe, sc.gains, sc.obstacles)
     if why is None and sc.intruders:
         why = "intruders"
+    if why is None and sc.airframe.speed_cruise_mps is not None:
+        why = "an airframe with a cruise speed (fly-by turns, leg speeds)"
     if why is None and sc.origin_alt_m is not None:
         why = "[atmosphere] model = \"isa\""
     return why

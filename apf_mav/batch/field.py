@@ -37,7 +37,6 @@ def unsupported_guidance(af: Airframe, g: Gains, obstacles: tuple[Obstacle, ...]
             return why
     checks = (
         (bool(obstacles) and g.repulsion != "swirl", f"gains.repulsion = {g.repulsion!r} (the swirl form only)"),
-        (af.speed_cruise_mps is not None, "an airframe with a cruise speed (fly-by turns, leg speeds)"),
         (g.escape_after_s > 0.0, "gains.escape_after_s > 0"),
         (g.capture_pass_radii > 0.0, "gains.capture_pass_radii > 0"),
     )

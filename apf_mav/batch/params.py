@@ -65,3 +65,13 @@ class Params:
         self.g_n = np.array([float(max(1, math.ceil(sc.gains.guard_horizon_s / sc.gains.guard_step_s - 1e-9)))
                              for sc in scs])  # fmt: skip
         self.guard = gn("guard_horizon_s") > 0.0
+        # an airframe with a cruise speed (the compiled guidance step): the leg speeds, the fly-by turns
+        self.cruise = np.array([sc.airframe.speed_cruise_mps is not None for sc in scs])
+        self.fly_by, self.fly_by_frac = flag("fly_by_turns"), gn("fly_by_turn_fraction")
+        self.leg_v = np.zeros((self.n, w))
+        for i, sc in enumerate(scs):
+            c = sc.airframe.speed_cruise_mps
+            if c is not None:  # Guidance._leg_speed
+                for j in range(len(sc.mission)):
+                    v = sc.mission.speed_mps(j)
+                    self.leg_v[i, j] = min(max(c if v is None else v, self.v_floor[i]), self.vmax[i])

@@ -49,7 +49,7 @@ def fly_compiled(scenarios: list[Scenario], *, record: bool = False, interpreted
     refuse_unsupported(scenarios, "the compiled engine")
     args = kernel_args(scenarios, record)
     fly_all(*args)
-    _, _, _, n_wp, _, _, _, _, _, _, _, reached_t, closest, min_clear, rows, _, steps, out_f, outside, _ = args
+    _, _, _, _, n_wp, _, _, _, _, _, _, _, reached_t, closest, min_clear, rows, _, steps, out_f, outside, _ = args
     return result(scenarios, n_wp, steps, reached_t, closest, out_f[:, 0], out_f[:, 1], out_f[:, 2], outside,
                   min_clear, [rows[i, : steps[i]].copy() for i in range(len(scenarios))] if record else None)
 
@@ -78,8 +78,9 @@ def kernel_args(scenarios: list[Scenario], record: bool = False) -> tuple[Any, .
     min_clear = np.full((N, obs.shape[1]), math.inf)
     rows = np.zeros((N, int(steps_max.max()) + 1, 17) if record else (1, 1, 17))
     steps, out_f, outside = np.zeros(N, dtype=np.int64), np.zeros((N, 3)), np.zeros(N, dtype=bool)
-    return (par, p.wps, p.radii, p.n_wp.astype(np.int64), s, dt, sub, steps_max.astype(np.int64), check_after, obs, m,
-            reached_t, closest, min_clear, rows, record, steps, out_f, outside, int(p.g_n.max()))  # fmt: skip
+    return (par, p.wps, p.radii, p.leg_v, p.n_wp.astype(np.int64), s, dt, sub, steps_max.astype(np.int64),
+            check_after, obs, m, reached_t, closest, min_clear, rows, record, steps, out_f, outside,
+            int(p.g_n.max()))  # fmt: skip
 
 
 def warm() -> None:

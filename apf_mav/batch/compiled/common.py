@@ -21,11 +21,12 @@ PAR = ("mass", "weight", "grav", "rho", "area", "cd0", "k_ind", "gmin", "gmax", 
        "tmax", "nmax", "tau_t", "tau_b", "tau_g", "tan_bank", "k_att", "cap", "damping", "vtau", "hold", "orbit",
        "tan_desc", "arc", "om_v", "om_g", "om_p", "margin", "protect", "floor", "floor_tau", "ki", "i_max",
        "influence", "k_rep", "k_rep_decay", "goal_rep", "goal_rep_power", "swirl", "head_on", "latch", "sfa",
-       "lookahead", "g_margin", "g_dt", "g_release", "g_wait", "g_n", "guard", "v_floor")  # fmt: skip
+       "lookahead", "g_margin", "g_dt", "g_release", "g_wait", "g_n", "guard", "v_floor", "cruise", "fly_by",
+       "fly_by_frac")  # fmt: skip
 (MASS, WEIGHT, GRAV, RHO, AREA, CD0, K_IND, GMIN, GMAX, BMIN, BMAX, VMIN, VMAX, TMIN, TMAX, NMAX, TAU_T, TAU_B, TAU_G,
  TAN_BANK, K_ATT, CAP, DAMPING, VTAU, HOLD, ORBIT, TAN_DESC, ARC, OM_V, OM_G, OM_P, MARGIN, PROTECT, FLOOR, FLOOR_TAU,
  KI, I_MAX, INFLUENCE, K_REP, K_DECAY, GOAL_REP, GOAL_POW, SWIRL, HEAD_ON, LATCH, SFA, LOOKAHEAD, G_MARGIN, G_DT,
- G_RELEASE, G_WAIT, G_N, GUARD, V_FLOOR) = range(len(PAR))  # fmt: skip
+ G_RELEASE, G_WAIT, G_N, GUARD, V_FLOOR, CRUISE, FLY_BY, FLY_BY_FRAC) = range(len(PAR))  # fmt: skip
 WIND = len(PAR)  # three columns: the wind (NED)
 TWO_PI = 2.0 * math.pi
 TOL = LIMIT_TOL  # trajectory.summarize's: the flown state and the commands within the airframe's limits

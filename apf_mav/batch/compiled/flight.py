@@ -75,7 +75,7 @@ def _rk4(p: Any, s: Any, thrust: float, bank: float, gamma: float, h: float, k: 
 
 
 @jit
-def _fly_one(p: Any, wps: Any, radii: Any, n_wp: int, s: Any, dt: float, sub: int, steps_max: int,
+def _fly_one(p: Any, wps: Any, radii: Any, leg_v: Any, n_wp: int, s: Any, dt: float, sub: int, steps_max: int,
              check_after: float, obs: Any, m: int, reached_t: Any, closest: Any, min_clear: Any, rows: Any,
              record: bool, ws: Any) -> Any:  # fmt: skip
     """One flight (``s``, its plant state, flown in place) beside its ``m`` obstacles ``obs``: (steps, path length,
@@ -90,8 +90,9 @@ def _fly_one(p: Any, wps: Any, radii: Any, n_wp: int, s: Any, dt: float, sub: in
         t = k * dt
         n, e, d, psi, v, gam, phi, thr = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]
         idx0 = int(st[IDX])
-        thrust, phi_c, gamma_c, heading_c, v_c, n_c = guidance_step(p, wps, radii, n_wp, obs, m, t, n, e, d, psi, v,
-                                                                    gam, phi, 1.0, st, latched, ws)  # fmt: skip
+        thrust, phi_c, gamma_c, heading_c, v_c, n_c = guidance_step(p, wps, radii, leg_v, n_wp, obs, m, t, n, e, d,
+                                                                    psi, v, gam, phi, 1.0, st, latched,
+                                                                    ws)  # fmt: skip
         idx = int(st[IDX])
         for j in range(idx0, idx):
             reached_t[j] = t
@@ -125,16 +126,16 @@ def _fly_one(p: Any, wps: Any, radii: Any, n_wp: int, s: Any, dt: float, sub: in
 
 
 @jit(parallel=True)
-def fly_all(par: Any, wps: Any, radii: Any, n_wp: Any, s: Any, dt: Any, sub: Any, steps_max: Any, check_after: Any,
-            obs: Any, m: Any, reached_t: Any, closest: Any, min_clear: Any, rows: Any, record: bool, steps: Any,
-            out_f: Any, outside: Any, n_max: int) -> None:  # fmt: skip
+def fly_all(par: Any, wps: Any, radii: Any, leg_v: Any, n_wp: Any, s: Any, dt: Any, sub: Any, steps_max: Any,
+            check_after: Any, obs: Any, m: Any, reached_t: Any, closest: Any, min_clear: Any, rows: Any, record: bool,
+            steps: Any, out_f: Any, outside: Any, n_max: int) -> None:  # fmt: skip
     """Every flight (row i of each array), spread over the cores."""
     for i in prange(par.shape[0]):
         r = rows[i] if record else rows[0]
         ws = workspace(m[i], n_max)
-        st, path, min_v, min_alt, out = _fly_one(par[i], wps[i], radii[i], n_wp[i], s[i], dt[i], sub[i], steps_max[i],
-                                                 check_after[i], obs[i], m[i], reached_t[i], closest[i], min_clear[i],
-                                                 r, record, ws)  # fmt: skip
+        st, path, min_v, min_alt, out = _fly_one(par[i], wps[i], radii[i], leg_v[i], n_wp[i], s[i], dt[i], sub[i],
+                                                 steps_max[i], check_after[i], obs[i], m[i], reached_t[i], closest[i],
+                                                 min_clear[i], r, record, ws)  # fmt: skip
         steps[i] = st
         out_f[i, 0], out_f[i, 1], out_f[i, 2] = path, min_v, min_alt
         outside[i] = out

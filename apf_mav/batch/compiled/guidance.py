@@ -35,7 +35,25 @@ from ...core.types import Command, GuardState, GuidanceState, VehicleEstimate
 from ...errors import InputError
 from ..field import unsupported_guidance
 from .common import INSTALL, njit
-from .step import BEST, G_BANK, G_ESC, G_GAM, HAVE_U, IDX, N_STATE, SPEED_I, T_PREV, UD, UE, UN, step_once
+from .step import (
+    BEST,
+    G_BANK,
+    G_ESC,
+    G_GAM,
+    HAVE_START,
+    HAVE_U,
+    IDX,
+    N_STATE,
+    SPEED_I,
+    START_D,
+    START_E,
+    START_N,
+    T_PREV,
+    UD,
+    UE,
+    UN,
+    step_once,
+)
 
 OPTION = "--guidance"
 
@@ -65,7 +83,7 @@ class CompiledGuidance(Guidance):
         start = StartState(0.0, 0.0, 0.0, 0.0, airframe.speed_min_mps)
         p = Params([Scenario("guidance", airframe, gains, mission, self.obstacles, start, 0.0)])
         self._par = parameters(p)[0]
-        self._wps, self._radii, self._n_wp = p.wps[0], p.radii[0], int(p.n_wp[0])
+        self._wps, self._radii, self._leg_v, self._n_wp = p.wps[0], p.radii[0], p.leg_v[0], int(p.n_wp[0])
         self._obs = pack_obstacles([self.obstacles])[0]
         self._m = len(self.obstacles)
         self._n_max = int(p.g_n[0])
@@ -89,8 +107,8 @@ class CompiledGuidance(Guidance):
         tas = r if 0.5 <= r <= 5.0 else 1.0  # law.tas_factor
         st_out, lat_out = np.empty(N_STATE), np.empty_like(lat)
         try:
-            c = step_once(self._par, self._wps, self._radii, self._n_wp, self._obs, self._m, self._n_max, est, tas,
-                          st, lat, st_out, lat_out)  # fmt: skip
+            c = step_once(self._par, self._wps, self._radii, self._leg_v, self._n_wp, self._obs, self._m, self._n_max,
+                          est, tas, st, lat, st_out, lat_out)  # fmt: skip
         except ArithmeticError:
             return super().step(gs, est, traffic)
         if not math.isfinite(c[0] + c[1] + c[2] + c[3] + c[4] + c[5]):
@@ -101,7 +119,7 @@ class CompiledGuidance(Guidance):
 
     def _pack(self, gs: GuidanceState) -> tuple[Any, Any] | None:
         """``gs`` as the kernel's arrays; None where it holds what the compiled step does not fly."""
-        if gs.progress is not None or gs.approach is not None or gs.start_ned is not None:
+        if gs.progress is not None or gs.approach is not None:
             return None
         st = np.zeros(N_STATE)
         u, t, g = gs.desired_velocity_ned, gs.t_last_s, gs.guard
@@ -111,18 +129,21 @@ class CompiledGuidance(Guidance):
         st[T_PREV] = math.nan if t is None else t
         if g is not None:
             st[G_ESC], st[G_GAM], st[G_BANK] = g.escape, g.gamma_rad, g.bank_rad
+        if gs.start_ned is not None:
+            (st[START_N], st[START_E], st[START_D]), st[HAVE_START] = gs.start_ned, 1.0
         lat = np.zeros(max(self._m, 1), dtype=np.int64)
         senses = gs.senses[: self._m]
         lat[: len(senses)] = senses
         return st, lat
 
     def _unpack(self, st: Any, lat: Any) -> GuidanceState:
-        idx, best, un, ue, ud, have_u, t_prev, speed_i, g_esc, g_gam, g_bank = st.tolist()
+        idx, best, un, ue, ud, have_u, t_prev, speed_i, g_esc, g_gam, g_bank, sn, se, sd, have_start = st.tolist()
         senses: tuple[int, ...] = ()
         if self._latch and self._m:
             latched = lat.tolist()[: self._m]
             senses = tuple(latched) if any(latched) else ()
         return GuidanceState(
             int(idx), best, (un, ue, ud) if have_u else None, None if t_prev != t_prev else t_prev, senses, None,
-            None, GuardState(int(g_esc), g_gam, g_bank) if g_esc else None, None, speed_i,
+            (sn, se, sd) if have_start else None, GuardState(int(g_esc), g_gam, g_bank) if g_esc else None, None,
+            speed_i,
         )  # fmt: skip

@@ -20,9 +20,12 @@ from .common import (
     BMAX,
     BMIN,
     CAP,
+    CRUISE,
     DAMPING,
     FLOOR,
     FLOOR_TAU,
+    FLY_BY,
+    FLY_BY_FRAC,
     GMAX,
     GMIN,
     GRAV,
@@ -40,7 +43,9 @@ from .common import (
     OM_V,
     ORBIT,
     SFA,
+    TAN_BANK,
     TAN_DESC,
+    TAU_B,
     TMAX,
     TMIN,
     VMAX,
@@ -53,13 +58,14 @@ from .common import (
     protection,
     wrap,  # fmt: skip
 )
+from .cruise import cruise_velocity, fly_by
 from .field import lookahead, repulsion, surfaces_at
 from .guard import apply as guard_apply
 from .guard import scratch
 
 # the state array: GuidanceState's fields the supported guidance uses (NaN: None)
-IDX, BEST, UN, UE, UD, HAVE_U, T_PREV, SPEED_I, G_ESC, G_GAM, G_BANK = range(11)
-N_STATE = 11
+IDX, BEST, UN, UE, UD, HAVE_U, T_PREV, SPEED_I, G_ESC, G_GAM, G_BANK, START_N, START_E, START_D, HAVE_START = range(15)
+N_STATE = 15
 
 
 @jit
@@ -81,13 +87,14 @@ def workspace(m: int, n_max: int) -> Any:
 
 
 @jit
-def guidance_step(p: Any, wps: Any, radii: Any, n_wp: int, obs: Any, m: int, t: float, n: float, e: float, d: float,
-                  psi: float, v: float, gam: float, phi: float, tas: float, st: Any, latched: Any,
+def guidance_step(p: Any, wps: Any, radii: Any, leg_v: Any, n_wp: int, obs: Any, m: int, t: float, n: float,
+                  e: float, d: float, psi: float, v: float, gam: float, phi: float, tas: float, st: Any, latched: Any,
                   ws: Any) -> tuple[float, float, float, float, float, float]:  # fmt: skip
     """The command (thrust, bank, flight-path angle, heading, speed, load factor) for the estimate at time ``t``
     (NED position, heading, equivalent airspeed ``v``, flight-path angle, bank; ``tas``: true over equivalent
-    airspeed, law.tas_factor's), ``st`` and ``latched`` updated in place. The surfaces at the position are left in
-    ``ws[0]``. Every input finite (the caller sees to it)."""
+    airspeed, law.tas_factor's), ``st`` and ``latched`` updated in place; ``leg_v``: each leg's cruise speed (an
+    airframe with one). The surfaces at the position are left in ``ws[0]``. Every input finite (the caller sees to
+    it)."""
     sf, sa, f0, used, order, origin, sc = ws
     idx, best, speed_i = int(st[IDX]), st[BEST], st[SPEED_I]
     t_prev = st[T_PREV]
@@ -128,11 +135,29 @@ def guidance_step(p: Any, wps: Any, radii: Any, n_wp: int, obs: Any, m: int, t: 
         k_t = math.hypot(att_n, att_e) / dh * (1.0 if side > -SIDE_DEADBAND * dh else -1.0)
         att_n, att_e = -k_t * ae, k_t * an
     hold = p[HOLD] != 0.0 and not orbit
+    turn_rate = 0.0
+    cruise = p[CRUISE] != 0.0
+    v_cmd = 0.0
+    if cruise:  # the leg's speed, and the fly-by turn toward the next waypoint (in true airspeed)
+        if st[HAVE_START] == 0.0:
+            st[START_N], st[START_E], st[START_D], st[HAVE_START] = n, e, d, 1.0
+        v_cmd = leg_v[idx]
+        if p[FLY_BY] != 0.0 and idx + 1 < n_wp:
+            vv = v * tas
+            r_fb = (v_cmd * tas) ** 2 / (p[GRAV] * p[TAN_BANK] * p[FLY_BY_FRAC])
+            fn, fe = (wps[idx - 1, 0], wps[idx - 1, 1]) if idx else (st[START_N], st[START_E])
+            turns, dir_n, dir_e, rate = fly_by(n, e, vv, fn, fe, gn, ge, wps[idx + 1, 0], wps[idx + 1, 1], r_fb,
+                                               vv * p[TAU_B])  # fmt: skip
+            if turns:  # the fly-by turn steers the attraction; its magnitude and climb stay
+                a_h = math.hypot(att_n, att_e)
+                att_n, att_e = a_h * dir_n, a_h * dir_e
+                turn_rate = rate
+                hold = False
+    pursuit = hold and turn_rate == 0.0
     # the pursuit arc (in true airspeed)
     eta = wrap(math.atan2(ae, an) - psi)
-    turn_rate = 0.0
     vt_arc = v * tas
-    if (p[ARC] != 0.0 and not orbit and v > 1.0 and dh >= radius and dh >= 1e-6 and eta != 0.0
+    if (pursuit and p[ARC] != 0.0 and v > 1.0 and dh >= radius and dh >= 1e-6 and eta != 0.0
             and not inside(p, n, e, psi, gam, vt_arc, eta, gn, ge, 0.0)):  # fmt: skip
         need = 2.0 * vt_arc * math.cos(gam) * math.sin(eta) / dh
         have = p[OM_P] * eta
@@ -159,12 +184,16 @@ def guidance_step(p: Any, wps: Any, radii: Any, n_wp: int, obs: Any, m: int, t: 
         if turn_rate != 0.0 and in_range:  # an arc's feed-forward yields to the field
             a_h, r_h = math.hypot(att_n, att_e), math.hypot(rep_n, rep_e)
             turn_rate *= a_h / (a_h + r_h)
-        if p[SFA] != 0.0:  # the speed cap: |U| no more than |F_att| / lambda
+        if p[SFA] != 0.0 and not cruise:  # the speed cap: |U| no more than |F_att| / lambda
             r_mag = math.sqrt(r_n * r_n + r_e * r_e + r_d * r_d)
             a_mag = math.sqrt(att_n * att_n + att_e * att_e + att_d * att_d)
             if r_mag > a_mag:
                 scale *= a_mag / r_mag
-    un, ue, ud = r_n * scale, r_e * scale, r_d * scale
+    if cruise:  # the field gives the direction, the mission the speed
+        un, ue, ud, v_cmd = cruise_velocity(p, m, n, e, psi, tas, r_n, r_e, r_d, att_n, att_e, att_d, v_cmd, gn, ge,
+                                            pursuit, radius)  # fmt: skip
+    else:
+        un, ue, ud = r_n * scale, r_e * scale, r_d * scale
     # eq. (16) solved exactly over the step with R held
     if p[VTAU] > 0.0 and st[HAVE_U] != 0.0 and not math.isnan(t_prev) and t > t_prev:
         wf = math.exp(-(t - t_prev) / p[VTAU])
@@ -184,7 +213,7 @@ def guidance_step(p: Any, wps: Any, radii: Any, n_wp: int, obs: Any, m: int, t: 
     if hold and e_psi != 0.0 and inside(p, n, e, psi, gam, vt, e_psi, gn, ge, radius):
         e_psi, psi_c = 0.0, psi
     cth = math.cos(gam)
-    v_c = un * cth * math.cos(psi) + ue * cth * math.sin(psi) - ud * math.sin(gam)
+    v_c = v_cmd if cruise else un * cth * math.cos(psi) + ue * cth * math.sin(psi) - ud * math.sin(gam)
     v_c = min(max(v_c, p[VMIN] + p[MARGIN]), p[VMAX])
     a = p[OM_G] * vt * (gamma_c - gam) / p[GRAV] + cth
     b = p[OM_P] * vt * e_psi / p[GRAV] * cth + vt * turn_rate / p[GRAV] * cth
@@ -218,12 +247,13 @@ def guidance_step(p: Any, wps: Any, radii: Any, n_wp: int, obs: Any, m: int, t: 
 
 
 @jit
-def step_once(p: Any, wps: Any, radii: Any, n_wp: int, obs: Any, m: int, n_max: int, est: Any, tas: float,
-              st_in: Any, lat_in: Any, st_out: Any, lat_out: Any) -> tuple[float, float, float, float, float, float]:
+def step_once(p: Any, wps: Any, radii: Any, leg_v: Any, n_wp: int, obs: Any, m: int, n_max: int, est: Any,
+              tas: float, st_in: Any, lat_in: Any, st_out: Any,
+              lat_out: Any) -> tuple[float, float, float, float, float, float]:  # fmt: skip
     """One :func:`guidance_step` for the estimate ``est`` (VehicleEstimate's first eight fields) from the state
     (``st_in``, ``lat_in``), which it leaves as it was: the new state goes to (``st_out``, ``lat_out``)."""
     st_out[:] = st_in
     lat_out[:] = lat_in
     ws = workspace(m, n_max)
-    return guidance_step(p, wps, radii, n_wp, obs, m, est[0], est[1], est[2], est[3], est[4], est[5], est[6], est[7],
-                         tas, st_out, lat_out, ws)  # fmt: skip
+    return guidance_step(p, wps, radii, leg_v, n_wp, obs, m, est[0], est[1], est[2], est[3], est[4], est[5], est[6],
+                         est[7], tas, st_out, lat_out, ws)  # fmt: skip
