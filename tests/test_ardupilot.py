@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from apf_mav.batch.compiled import available as compiled_available
 from apf_mav.core.laps import lap
 from apf_mav.drivers.ardupilot import ardupilot_command, raised, run_ardupilot
 from apf_mav.drivers.sim import run as sim_run
@@ -311,3 +312,28 @@ def test_identify_on_an_arduplane_flight_gives_sim_planes_values_and_flies_the_n
     assert two.returncode == 0, two.stderr[-2000:]
     s = json.loads((tmp_path / "two" / "summary.json").read_text())
     assert all(w["closest_approach_m"] <= 5.0 for w in s["waypoints"])
+
+
+@needs_arduplane
+@pytest.mark.skipif(not compiled_available(), reason="the compiled guidance is an optional extra (apf-mav[fast])")
+def test_figure8_on_arduplane_with_the_compiled_guidance(tmp_path: Path) -> None:
+    """--guidance compiled on the real firmware (issue 12): ArduPlane's profile (cruise speed, fly-by turns) flown
+    by the compiled step, the laps as the core's own sim flies them; the log's flight note says so and replay
+    rebuilds every command bit for bit after float32 rounding with the compiled guidance it picks by itself."""
+    sc = resolve_scenario("arduplane-figure8")
+    res = run_ardupilot(sc, tmp_path / "f", ARDUPLANE, alt_offset_m=0.0, speedup=5.0, status=False,  # type: ignore[arg-type]
+                        guidance="compiled")  # fmt: skip
+    s = res.summary
+    assert s["success"], s["failures"]
+    assert s["ardupilot_failsafes"] == [] and s["bridge_reason"] == "mission complete"
+    check_laps(sc, res.rows, sim_run(sc).rows)
+    log = tmp_path / "f" / "flight.tlog"
+    assert b" jit" in log.read_bytes()
+    p = cli("replay", str(log), "--airframe", "arduplane-sitl-plane", "--out", str(tmp_path / "r"), "--no-progress",
+            timeout=180.0)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    r = json.loads((tmp_path / "r" / "summary.json").read_text())
+    c = r["commands"]
+    assert r["guidance"] == "compiled" and c["own_set_attitude_target"] > 1000
+    print("ArduPlane, compiled guidance, replayed:", c["exact_float32"], c["time_aligned"])
+    assert c["exact_float32"]["matches"] == c["exact_float32"]["of"]

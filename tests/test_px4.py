@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from apf_mav.batch.compiled import available
 from apf_mav.formats.airframes import airframe_to_toml, builtin_airframe
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -78,3 +79,16 @@ def test_px4_flies_the_figure_eight_twice_on_a_profile_folded_at_cruise(tmp_path
     assert rs["format"] == "ulog" and rs["mission"]["waypoints_reached_in_replay"] == 8
     assert rs["commands"]["bank_rad"]["compared"] > 1000 and rs["commands"]["bank_rad"]["rms_diff"] < 0.12  # 0.071
     assert rs["commands"]["thrust"]["rms_diff"] < 0.06
+
+
+@needs_px4
+@pytest.mark.skipif(not available(), reason="the compiled guidance is an optional extra (apf-mav[fast])")
+def test_px4_flies_the_figure_eight_with_the_compiled_guidance(tmp_path: Path) -> None:
+    """--guidance compiled on PX4 (issue 12): the SIH airplane's profile (cruise speed, fly-by turns) flown by the
+    compiled step in OFFBOARD, every lap-2 waypoint within 5 m; the log's flight note says so."""
+    p = apf("sitl", "px4-figure8", "--px4", str(PX4), "--guidance", "compiled", "--out", str(tmp_path / "out"),
+            "--quiet", timeout=420)  # fmt: skip
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert p.returncode == 0, p.stderr[-2000:] + str(s["failures"])
+    assert all(w["closest_approach_m"] <= 5.0 for w in s["waypoints"][4:])
+    assert b" jit" in (tmp_path / "out" / "flight.tlog").read_bytes()

@@ -22,13 +22,20 @@ from ..errors import InputError
 ENGINES = ("python", "compiled")
 
 
-def check_engine(name: str) -> str:
+def check_engine(name: str, warm: bool = False) -> str:
     """``name`` if it is a guidance engine this machine can fly; an :class:`InputError` naming ``--guidance``
-    otherwise (numba missing: how to install it). numba is looked for, not imported (start-up stays fast)."""
+    otherwise (numba missing: how to install it). numba is looked for, not imported (start-up stays fast), unless
+    ``warm``: then the compiled guidance's kernel is compiled or loaded now (a flight's first step cannot wait for
+    it: the link's failsafe would trip)."""
     if name not in ENGINES:
         raise InputError("--guidance", f"must be one of {', '.join(ENGINES)}, got {name!r}")
-    if name == "compiled" and importlib.util.find_spec("numba") is None:
-        raise InputError("--guidance", "the compiled guidance needs numba: pip install 'apf-mav[fast]'")
+    if name == "compiled":
+        if importlib.util.find_spec("numba") is None:
+            raise InputError("--guidance", "the compiled guidance needs numba: pip install 'apf-mav[fast]'")
+        if warm:
+            from ..batch.compiled.guidance import warm as load
+
+            load()
     return name
 
 

@@ -147,3 +147,15 @@ class CompiledGuidance(Guidance):
             (sn, se, sd) if have_start else None, GuardState(int(g_esc), g_gam, g_bank) if g_esc else None, None,
             speed_i,
         )  # fmt: skip
+
+
+def warm() -> None:
+    """Compile the step's kernel, or load it from numba's cache, with one step beside an obstacle: the bridge does it
+    before it connects (``--guidance compiled``), so that its first step is not the compile (some seconds on a
+    machine's first use, 0.3-0.8 s from the cache), which a flight cannot wait for."""
+    from ...core.field import Obstacle
+    from ...formats.airframes import builtin_airframe
+
+    g = CompiledGuidance(builtin_airframe(), Gains(), Mission(((100.0, 0.0, -50.0),)),
+                         (Obstacle("sphere", 40.0, 5.0, -50.0, 10.0),))  # fmt: skip
+    g.step(g.initial_state(), VehicleEstimate(0.0, 0.0, 0.0, -50.0, 0.0, 14.0, 0.0, 0.0))
