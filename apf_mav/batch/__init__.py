@@ -37,14 +37,14 @@ def batches(scenarios: list[Any], engine: str = "auto") -> list[list[int]]:
 
 def fly_groups(scenarios: list[Any], engine: str = "auto") -> list[tuple[list[int], BatchResult, str]]:
     """Fly what the batch engines fly of ``scenarios`` as ``engine`` says: (the indices, their result, the engine's
-    name) per group; the rest are the scalar core's to fly. ``"compiled"``: every flight the batch engine flies, in
-    one call of the compiled engine (:mod:`.compiled`: no fixed cost per step, so no groups and no threshold);
-    ``"auto"``: :func:`batches`, the last :data:`TAIL` flights of each in the scalar core; ``"batch"``: all of each
-    group in the batch engine."""
+    name) per group; the rest are the scalar core's to fly. ``"compiled"``: every flight the compiled engine flies
+    (the batch engine's, and those of an airframe with a cruise speed), in one call of it (:mod:`.compiled`: no
+    fixed cost per step, so no groups and no threshold); ``"auto"``: :func:`batches`, the last :data:`TAIL` flights
+    of each in the scalar core; ``"batch"``: all of each group in the batch engine."""
     if engine == "compiled":
         from .compiled import fly_compiled
 
-        fit = sorted(i for group in batches(scenarios, "batch") for i in group)
+        fit = [i for i, sc in enumerate(scenarios) if unsupported(sc, compiled=True) is None]
         return [(fit, fly_compiled([scenarios[i] for i in fit]), "compiled")] if fit else []
     tail = TAIL if engine == "auto" else 0
     return [(group, fly_batch([scenarios[i] for i in group], tail=tail), "batch")

@@ -42,24 +42,25 @@ class BatchUnsupported(InputError):
     """A scenario uses a feature the batch engine does not fly (one line: the scenario and the setting)."""
 
 
-def unsupported(sc: Scenario) -> str | None:
-    """Why ``sc`` cannot fly in the batch engine, or None."""
+def unsupported(sc: Scenario, compiled: bool = False) -> str | None:
+    """Why ``sc`` cannot fly in the batch engine (``compiled``: the compiled engine, which also flies an airframe
+    with a cruise speed), or None."""
     why = unsupported_guidance(sc.airframe, sc.gains, sc.obstacles)
     if why is None and sc.intruders:
         why = "intruders"
-    if why is None and sc.airframe.speed_cruise_mps is not None:
+    if why is None and not compiled and sc.airframe.speed_cruise_mps is not None:
         why = "an airframe with a cruise speed (fly-by turns, leg speeds)"
     if why is None and sc.origin_alt_m is not None:
         why = "[atmosphere] model = \"isa\""
     return why
 
 
-def refuse_unsupported(scenarios: list[Scenario], engine: str) -> None:
+def refuse_unsupported(scenarios: list[Scenario], engine: str, compiled: bool = False) -> None:
     """One line for no scenarios, or for the first that ``engine`` (its name) does not fly (:func:`unsupported`)."""
     if not scenarios:
         raise InputError("batch", "no scenarios to fly")
     for sc in scenarios:
-        why = unsupported(sc)
+        why = unsupported(sc, compiled)
         if why is not None:
             raise BatchUnsupported(f"scenario {sc.name}", f"{engine} does not fly {why} (apf-mav sim does)")
 

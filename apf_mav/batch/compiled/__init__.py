@@ -5,9 +5,11 @@ number of flights it holds: the 300-field benchmark's bar (3 s on 2 cores, about
 it. Here each flight is a plain loop over its steps, the arithmetic of :func:`apf_mav.batch.engine.fly_batch`
 (which is the scalar core's, ``tests/test_batch.py``) written per flight and compiled by
 `numba <https://numba.pydata.org>`_, the flights spread over the cores (``prange``). It flies what the numpy engine
-flies and refuses the same (:func:`apf_mav.batch.unsupported`); ``tests/test_compiled.py`` checks it against the
-scalar core step for step.
+flies, and an airframe with a cruise speed too (the leg speeds and the fly-by turns), and refuses the rest
+(:func:`apf_mav.batch.unsupported`); ``tests/test_compiled.py`` checks it against the scalar core step for step.
 
+* :mod:`.step`: the guidance step, which the bridge's ``--guidance compiled`` runs too (:mod:`.guidance`);
+  :mod:`.cruise`: the fly-by turn and the cruise velocity;
 * :mod:`.flight`: the plant (eqs. 1-11, RK4) and the guidance step (sequencing, attraction, descent orbit,
   pursuit arc, turn-circle hold, eq. (16)'s filter, altitude floor, command law, speed integral);
 * :mod:`.field`: the obstacles' surfaces, the look-ahead and the swirl repulsion;
@@ -46,7 +48,7 @@ def fly_compiled(scenarios: list[Scenario], *, record: bool = False, interpreted
         raise InputError("engine", INSTALL)
     from .flight import fly_all
 
-    refuse_unsupported(scenarios, "the compiled engine")
+    refuse_unsupported(scenarios, "the compiled engine", compiled=True)
     args = kernel_args(scenarios, record)
     fly_all(*args)
     _, _, _, _, n_wp, _, _, _, _, _, _, _, reached_t, closest, min_clear, rows, _, steps, out_f, outside, _ = args
