@@ -13,14 +13,18 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_batch import flies_as_the_scalar_core, obstacle_flights, varied
 
 from apf_mav.batch import BatchUnsupported, fly_batch, fly_groups
 from apf_mav.batch.compiled import available, fly_compiled
 from apf_mav.batch.compiled.guidance import CompiledGuidance
 from apf_mav.core.atmosphere import eas_to_tas
-from apf_mav.core.field import polygon_obstacle
+from apf_mav.core.field import Obstacle, polygon_obstacle
+from apf_mav.core.gains import Gains
 from apf_mav.core.guidance import Guidance
+from apf_mav.core.mission import Mission
 from apf_mav.core.traffic import Track
 from apf_mav.core.types import GuidanceState, LegProgress, VehicleEstimate
 from apf_mav.drivers.sim import fly
@@ -167,3 +171,26 @@ def test_the_compiled_guidance_without_numba_says_how_to_install_it(monkeypatch)
     sc = load_scenario("paper-figure8")
     with pytest.raises(InputError, match=r"--guidance.*pip install 'apf-mav\[fast\]'"):
         cg.CompiledGuidance(sc.airframe, sc.gains, sc.mission)
+
+
+@settings(max_examples=300 if NUMBA else 100, deadline=None)
+@given(st.tuples(*[st.floats(allow_nan=False, allow_infinity=False)] * 7),
+       st.lists(st.tuples(*[st.floats(-1e4, 1e4)] * 3), min_size=1, max_size=4), st.floats(0.0, 5.0),
+       st.booleans(), st.floats(0.0, 3.0))  # fmt: skip
+def test_the_compiled_guidance_commands_stay_within_limits_for_any_finite_state(state, wps, tau, cruise,
+                                                                                ratio) -> None:  # type: ignore[no-untyped-def]  # fmt: skip
+    """As the core's (tests/test_law.py): from any finite state, by any waypoints, with or without a cruise speed
+    and any true-airspeed factor, every command of three steps is finite and within the airframe's limits (a state
+    so far out that the kernel's arithmetic fails is the core's step)."""
+    af = load_scenario("arduplane-figure8").airframe if cruise else load_scenario("paper-figure8").airframe
+    obstacles = (Obstacle("hemisphere", 0.0, 0.0, 0.0, 15.0), Obstacle("cylinder", 50.0, -20.0, 0.0, 5.0, 60.0),
+                 Obstacle("sphere", -30.0, 40.0, -25.0, 8.0))  # fmt: skip
+    g = CompiledGuidance(af, Gains(velocity_tau_s=tau), Mission(tuple(wps)), obstacles, interpreted=not NUMBA)
+    gs = g.initial_state()
+    for k in range(3):
+        with np.errstate(all="ignore"):  # as plain Python (no numba) the kernels' overflows are numpy's warnings
+            cmd, gs = g.step(gs, VehicleEstimate(0.04 * k, *state, ratio))
+        assert all(math.isfinite(x) for x in cmd), cmd
+        assert af.thrust_min_n <= cmd.thrust_n <= af.thrust_max_n and af.bank_min_rad <= cmd.bank_rad <= af.bank_max_rad
+        assert af.gamma_min_rad <= cmd.gamma_rad <= af.gamma_max_rad and 0.0 <= cmd.load_factor <= af.load_factor_max
+        assert af.speed_min_mps <= cmd.speed_mps <= af.speed_max_mps
