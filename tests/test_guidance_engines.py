@@ -95,3 +95,35 @@ def test_the_sitl_loop_flies_it_and_replay_takes_it_up_from_the_flight_note(tmp_
     assert rp["guidance"] == "python"
     assert rp["commands"]["bank_rad"]["max_abs_diff"] < 1e-6 and rp["commands"]["thrust"]["max_abs_diff"] < 1e-6
     print("exact float32 with the python guidance:", rp["commands"]["exact_float32"])
+
+
+PRISM = """
+name = "prism-beside"
+duration_s = 30.0
+[start]
+north_m = 0.0
+east_m = 0.0
+alt_m = 30.0
+heading_deg = 0.0
+speed_mps = 14.0
+[mission]
+waypoints = [[200.0, 0.0, 30.0]]
+[[obstacles]]
+shape = "prism"
+vertices = [[80.0, 30.0], [120.0, 30.0], [120.0, 60.0], [80.0, 60.0]]
+height_m = 60.0
+"""
+
+
+@needs_numba
+def test_the_bridge_says_when_the_python_guidance_flies_instead(tmp_path: Path) -> None:
+    """A prism, which the compiled step does not fly: the SITL loop flies the Python guidance, says so in one warning
+    line, and its flight note has no " jit" (replay then steps the core)."""
+    f = tmp_path / "prism.toml"
+    f.write_text(PRISM)
+    p = apf("sitl", str(f), "--lockstep", "--guidance", "compiled", "--out", str(tmp_path / "o"))
+    assert p.returncode == 0, p.stdout + p.stderr
+    said = [ln for ln in (p.stdout + p.stderr).splitlines() if "--guidance compiled" in ln]
+    assert len(said) == 1 and "does not fly a prism obstacle" in said[0] and "the Python guidance flies" in said[0]
+    log = (tmp_path / "o" / "flight.tlog").read_bytes()
+    assert b"apf-mav: 1 wp, 1 obst" in log and b" jit" not in log
