@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.guidance import leg_speed
 from ..formats.scenario import Scenario
 
 
@@ -70,8 +71,7 @@ class Params:
         self.fly_by, self.fly_by_frac = flag("fly_by_turns"), gn("fly_by_turn_fraction")
         self.leg_v = np.zeros((self.n, w))
         for i, sc in enumerate(scs):
-            c = sc.airframe.speed_cruise_mps
-            if c is not None:  # Guidance._leg_speed
-                for j in range(len(sc.mission)):
-                    v = sc.mission.speed_mps(j)
-                    self.leg_v[i, j] = min(max(c if v is None else v, self.v_floor[i]), self.vmax[i])
+            if sc.airframe.speed_cruise_mps is not None:
+                v_floor = sc.airframe.speed_min_mps + sc.gains.speed_margin_mps
+                self.leg_v[i, : len(sc.mission)] = [leg_speed(sc.airframe, sc.mission, j, v_floor)
+                                                    for j in range(len(sc.mission))]  # fmt: skip

@@ -284,11 +284,7 @@ class Guidance:
         return need - have if abs(need) > abs(have) else 0.0
 
     def _leg_speed(self, idx: int) -> float:
-        """The cruise airspeed of the leg to waypoint ``idx``: the mission's (DO_CHANGE_SPEED), else the airframe's."""
-        v = self.mission.speed_mps(idx)
-        v = self._cruise if v is None else v
-        assert v is not None
-        return min(max(v, self._v_floor), self.airframe.speed_max_mps)
+        return leg_speed(self.airframe, self.mission, idx, self._v_floor)
 
     def _cruise_velocity(self, est: VehicleEstimate, r: Vector, att: Vector, v_leg: float, goal: Vector,
                          pursuit: bool, radius_m: float) -> tuple[Vector, float]:  # fmt: skip
@@ -376,6 +372,15 @@ class Guidance:
         own = math.atan2(est.east_m - wp[1], est.north_m - wp[0])
         return run_up_point(self.obstacles, wp, own, 3.0 * self.turn_radius_m, 0.5 * self.gains.influence_m,
                             bearings=12)  # fmt: skip
+
+
+def leg_speed(airframe: Airframe, mission: Mission, idx: int, v_floor: float) -> float:
+    """The cruise airspeed of the leg to waypoint ``idx`` for an airframe with a cruise speed: the mission's
+    (DO_CHANGE_SPEED), else the airframe's, within ``v_floor`` (V_min + the speed margin) and V_max."""
+    v = mission.speed_mps(idx)
+    v = airframe.speed_cruise_mps if v is None else v
+    assert v is not None
+    return min(max(v, v_floor), airframe.speed_max_mps)
 
 
 def _merge_senses(latched: tuple[int, ...], used: tuple[int, ...]) -> tuple[int, ...]:
