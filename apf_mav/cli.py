@@ -303,10 +303,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
     if is_fleet(args.mission) or len(targets) > 1:
         from .drivers.bridge import Bridge
-
-        one_aircraft_guidance(args)
         from .drivers.session import FlightSession
 
+        one_aircraft_guidance(args)
         results = Bridge(args.connect, [FlightSession(c) for c in fleet_configs(args, targets)], tlog_path=tlog,
                          signing_key=signing_key, status=not args.quiet).run()  # fmt: skip
         return max(r.exit_code for r in results)

@@ -23,9 +23,9 @@ A sweep spec::
 A setting is ``gains.NAME`` for a number of :class:`apf_mav.core.gains.Gains`, or ``airframe.NAME`` for a number of
 :class:`apf_mav.core.airframe.Airframe`. Each setting (a point of the grid) flies every field. The flights go in
 tasks of ``batch`` flights (many settings at once), in the batch engine where ``engine`` and
-:func:`apf_mav.batch.batches` say so, else in the scalar one; ``"compiled"``: every flight the batch engine flies
-in the compiled one (:mod:`apf_mav.batch.compiled`, the optional extra ``fast``), the rest in the scalar one. The
-tasks run over this machine's cores, or on a Ray cluster (``--ray auto|local|ADDRESS``).
+:func:`apf_mav.batch.batches` say so, else in the scalar one; ``"compiled"``: every flight the compiled engine flies
+(:func:`apf_mav.batch.fly_groups`) in it (:mod:`apf_mav.batch.compiled`, the optional extra ``fast``), the rest
+in the scalar one. The tasks run over this machine's cores, or on a Ray cluster (``--ray auto|local|ADDRESS``).
 Each finished task is a Parquet file in ``OUT/parts/``. A sweep run again into the same folder flies only the tasks
 without one (resume). At the end ``OUT/results.parquet`` holds every row: the setting's values, the field, and the
 metrics (success by the scenario's criteria, waypoints reached, flight time, path, the least airspeed after the

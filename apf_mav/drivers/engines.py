@@ -3,14 +3,12 @@
 
 ``--guidance python`` (the default) needs nothing more and replays bit for bit anywhere. ``--guidance compiled``
 takes some microseconds a step where the core takes hundreds beside obstacles (``tools/bench_sim.py``); its commands
-differ from the core's in their last bits. It flies what the batch engines fly; a mission or obstacle set it does
-not fly (a prism or a fence's polygon, a cruise speed, the escape and capture modes) is flown by the core, with a
-warning, and so is every step with traffic.
+differ from the core's in their last bits. It flies what the compiled batch engine flies (cruise speeds and fly-by
+turns included); a mission or obstacle set it does not fly (a prism or a fence's polygon, the plain repulsion, the
+escape and capture modes) is flown by the core, with a warning, and so is every step with traffic.
 """
 
 from __future__ import annotations
-
-import importlib.util
 
 from ..core.airframe import Airframe
 from ..core.field import Obstacle
@@ -22,21 +20,27 @@ from ..errors import InputError
 ENGINES = ("python", "compiled")
 
 
-def check_engine(name: str, warm: bool = False) -> str:
+def check_engine(name: str) -> str:
     """``name`` if it is a guidance engine this machine can fly; an :class:`InputError` naming ``--guidance``
-    otherwise (numba missing: how to install it). numba is looked for, not imported (start-up stays fast), unless
-    ``warm``: then the compiled guidance's kernel is compiled or loaded now (a flight's first step cannot wait for
-    it: the link's failsafe would trip)."""
+    otherwise (numba missing: how to install it)."""
     if name not in ENGINES:
         raise InputError("--guidance", f"must be one of {', '.join(ENGINES)}, got {name!r}")
     if name == "compiled":
-        if importlib.util.find_spec("numba") is None:
-            raise InputError("--guidance", "the compiled guidance needs numba: pip install 'apf-mav[fast]'")
-        if warm:
-            from ..batch.compiled.guidance import warm as load
+        from ..batch.compiled.common import needs_numba, njit  # (not the package: it imports the drivers)
 
-            load()
+        if njit is None:
+            raise InputError("--guidance", needs_numba("the compiled guidance"))
     return name
+
+
+def prepare(name: str) -> None:
+    """Make ready what the ``name`` engine needs before a flight: the compiled guidance's kernel compiled (a
+    machine's first use: some seconds) or loaded from numba's cache. A flight's first step cannot wait for it: the
+    link's failsafe would trip."""
+    if name == "compiled":
+        from ..batch.compiled.guidance import warm
+
+        warm()
 
 
 def make_guidance(engine: str, airframe: Airframe, gains: Gains, mission: Mission,

@@ -53,7 +53,7 @@ from ..mavlink.messages import (
 )
 from ..mavlink.modes import Autopilot, guided_mode, mode_requests
 from ..mavlink.setpoints import setpoint
-from .engines import make_guidance
+from .engines import make_guidance, prepare
 from .lockstep import LockstepReplies
 from .observer import CommandClock, Observer, Telemetry
 from .session_types import (
@@ -92,6 +92,7 @@ class FlightSession:
 
     def __init__(self, cfg: SessionConfig) -> None:
         self.cfg = cfg
+        prepare(cfg.guidance)  # before the link: a first step that compiles would trip its failsafe
         self.obs = Observer(geodetic=not cfg.mission.local_frame, use_filter=cfg.estimator,
                             isa=cfg.atmosphere == "isa")  # fmt: skip
         if cfg.target_system is not None:

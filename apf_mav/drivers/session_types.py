@@ -84,7 +84,7 @@ class SessionConfig:
         self.on_exit = self.on_exit.upper()
         if self.on_exit not in ("LOITER", "RTL"):
             raise InputError("--on-exit", f"must be LOITER or RTL, got {self.on_exit!r}")
-        check_engine(self.guidance, warm=True)
+        check_engine(self.guidance)
         if self.atmosphere not in ("isa", "constant"):
             raise InputError("--atmosphere", f"must be isa or constant, got {self.atmosphere!r}")
         if not (self.separation_m > 0.0 and self.separation_m < 10_000.0):

@@ -8,10 +8,11 @@ it. Here each flight is a plain loop over its steps, the arithmetic of :func:`ap
 flies, and an airframe with a cruise speed too (the leg speeds and the fly-by turns), and refuses the rest
 (:func:`apf_mav.batch.unsupported`); ``tests/test_compiled.py`` checks it against the scalar core step for step.
 
-* :mod:`.step`: the guidance step, which the bridge's ``--guidance compiled`` runs too (:mod:`.guidance`);
+* :mod:`.step`: the guidance step (sequencing, attraction, descent orbit, pursuit arc, turn-circle hold, eq. (16)'s
+  filter, altitude floor, command law, speed integral), which the bridge's ``--guidance compiled`` runs too
+  (:mod:`.guidance`);
   :mod:`.cruise`: the fly-by turn and the cruise velocity;
-* :mod:`.flight`: the plant (eqs. 1-11, RK4) and the guidance step (sequencing, attraction, descent orbit,
-  pursuit arc, turn-circle hold, eq. (16)'s filter, altitude floor, command law, speed integral);
+* :mod:`.flight`: the plant (eqs. 1-11, RK4) and each flight's loop over its steps, the summary's running values;
 * :mod:`.field`: the obstacles' surfaces, the look-ahead and the swirl repulsion;
 * :mod:`.guard`: the last-resort safety layer.
 
@@ -28,7 +29,8 @@ import numpy as np
 
 from ...errors import InputError
 from ...formats.scenario import Scenario
-from ..engine import BatchResult, _Params, refuse_unsupported, result
+from ..engine import BatchResult, refuse_unsupported, result
+from ..params import Params
 from .common import INSTALL, njit, parameters
 
 __all__ = ["available", "fly_compiled", "kernel_args", "parameters", "warm"]
@@ -66,7 +68,7 @@ def kernel_args(scenarios: list[Scenario], record: bool = False) -> tuple[Any, .
     from ...drivers.sim import initial_plant_state
     from .field import pack_obstacles
 
-    p = _Params(scenarios)
+    p = Params(scenarios)
     N, W = p.n, p.wps.shape[1]
     par = parameters(p)
     s = np.array([list(initial_plant_state(sc, Dynamics(sc.airframe, sc.wind_ned_mps))) for sc in scenarios])

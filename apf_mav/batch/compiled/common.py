@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from ...formats.trajectory import LIMIT_TOL
 
 try:
@@ -14,9 +16,16 @@ except ImportError:  # the extra is missing: fly_compiled says how to install it
     njit = None
     prange = range
 
-INSTALL = "the compiled engine needs numba: pip install 'apf-mav[fast]'"
 
-# the columns of the parameter matrix: _Params' arrays of the same names
+
+def needs_numba(what: str) -> str:
+    """The one line that says ``what`` needs the extra, and how to install it."""
+    return f"{what} needs numba: pip install 'apf-mav[fast]'"
+
+
+INSTALL = needs_numba("the compiled engine")
+
+# the columns of the parameter matrix: Params' arrays of the same names
 PAR = ("mass", "weight", "grav", "rho", "area", "cd0", "k_ind", "gmin", "gmax", "bmin", "bmax", "vmin", "vmax", "tmin",
        "tmax", "nmax", "tau_t", "tau_b", "tau_g", "tan_bank", "k_att", "cap", "damping", "vtau", "hold", "orbit",
        "tan_desc", "arc", "om_v", "om_g", "om_p", "margin", "protect", "floor", "floor_tau", "ki", "i_max",
@@ -74,6 +83,4 @@ def inside(p: Any, n: float, e: float, psi: float, gam: float, v: float, e_psi: 
 def parameters(p: Any) -> Any:
     """The kernels' parameter matrix of :class:`apf_mav.batch.params.Params` ``p``: one row per flight, the columns
     :data:`PAR` and the wind."""
-    import numpy as np
-
     return np.column_stack([getattr(p, name).astype(float) for name in PAR] + [p.wind])

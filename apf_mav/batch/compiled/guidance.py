@@ -8,10 +8,11 @@ It is the same guidance, written once more for numba and held equal to the core 
 the ISA included). The two differ in the last bits of some commands, so a log replays bit for bit only in the
 guidance it was flown with (the flight note says which: :mod:`apf_mav.drivers.setup`).
 
-What the compiled step does not do, the core does, in the same call:
+What the compiled step does not do:
 
 * a configuration it does not fly (:func:`apf_mav.batch.field.unsupported_guidance`: prisms, the plain repulsion,
-  a cruise speed, the escape and capture modes) is refused when the guidance is made, in one line;
+  the escape and capture modes) is refused when the guidance is made, in one line
+  (:func:`apf_mav.drivers.engines.make_guidance` then gives the core, with the reason);
 * a step with traffic, an estimate with a value that is not a finite number, a guidance state it did not make
   with modes it does not fly, an arithmetic error or a command that is not finite: that step is the core's
   (:meth:`Guidance.step`), whose state the compiled step takes up again at the next.
@@ -34,7 +35,7 @@ from ...core.traffic import Track, TrafficConfig
 from ...core.types import Command, GuardState, GuidanceState, VehicleEstimate
 from ...errors import InputError
 from ..field import unsupported_guidance
-from .common import INSTALL, njit
+from .common import needs_numba, njit
 from .step import (
     BEST,
     G_BANK,
@@ -70,7 +71,7 @@ class CompiledGuidance(Guidance):
         traffic_cfg: TrafficConfig | None = None, *, interpreted: bool = False,
     ) -> None:  # fmt: skip
         if njit is None and not interpreted:
-            raise InputError(OPTION, INSTALL.replace("the compiled engine", "the compiled guidance"))
+            raise InputError(OPTION, needs_numba("the compiled guidance"))
         super().__init__(airframe, gains, mission, obstacles, traffic_cfg)
         why = unsupported_guidance(airframe, gains, self.obstacles)
         if why is not None:
